@@ -1,0 +1,353 @@
+"""Headless rendering: RGB, z-depth, modal and amodal instance masks, visibility.
+
+One :class:`Renderer` owns an offscreen OpenGL context (EGL by default, OSMesa as
+fallback; see :mod:`redsim._gl`) for one compiled model. It renders from a named
+model camera or from any ``world_T_cam`` pose (the dataset camera
+``view_camera`` is moved there), always with the D435 intrinsics scaled to the
+image size. Shadows, reflections and anti-aliasing are off: they cost a lot on
+llvmpipe and a depth camera has none of them.
+
+Masks:
+
+* **modal**: instance id per pixel, 0 for background (table, turntable, floor, sky);
+* **amodal**: for each object, the pixels it would cover if it were alone in the
+  scene (RED's amodal masks; truncation by the image border is not occlusion);
+* **visibility** psi = |modal_i| / |amodal_i| (PAPER_FACTS), 0 for an object
+  outside the image.
+
+The robot can be hidden (dataset views) by listing its geoms in ``hidden_geoms``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import _gl
+from redsim import geometry as geo
+from redsim.errors import InvalidValueError, RenderError
+
+_FAR_AWAY = 1.0e6  # [m] hidden geoms are moved here, beyond the far clip plane
+
+
+@dataclasses.dataclass
+class View:
+    """One rendered view. Arrays are (rows, columns) = (height, width)."""
+
+    world_T_cam: NDArray[np.float64]
+    """Camera pose, optical frame (x right, y down, z forward) [m]."""
+    intrinsics: geo.Intrinsics
+    rgb: NDArray[np.uint8] | None
+    """(H, W, 3) colour image."""
+    depth_m: NDArray[np.float32] | None
+    """(H, W) z-depth along the optical axis [m]; 0 where nothing was hit."""
+    modal: NDArray[np.uint8] | None
+    """(H, W) instance id of the visible object per pixel, 0 = background."""
+    amodal: NDArray[np.bool_] | None
+    """(N, H, W) full mask of instance ``i + 1`` rendered alone."""
+    instance_ids: tuple[int, ...] = ()
+    """Instance id of each row of ``amodal`` / entry of ``visibility``."""
+
+    @property
+    def visibility(self) -> NDArray[np.float64]:
+        """psi of every instance: visible pixels / amodal pixels (0 if out of view)."""
+        if self.modal is None or self.amodal is None:
+            raise InvalidValueError("visibility needs both the modal and the amodal masks")
+        return visibility(self.modal, self.amodal, self.instance_ids)
+
+    @property
+    def modal_counts(self) -> NDArray[np.int64]:
+        if self.modal is None:
+            raise InvalidValueError("this view was rendered without the modal mask")
+        counts = np.bincount(self.modal.ravel(), minlength=max(self.instance_ids, default=0) + 1)
+        return counts[list(self.instance_ids)]
+
+
+def visibility(
+    modal: NDArray[np.integer], amodal: NDArray[np.bool_], instance_ids: tuple[int, ...]
+) -> NDArray[np.float64]:
+    """psi for each instance from a modal id mask and the stacked amodal masks."""
+    counts = np.bincount(modal.ravel(), minlength=max(instance_ids, default=0) + 1)
+    visible = counts[list(instance_ids)].astype(np.float64)
+    full = amodal.reshape(len(instance_ids), -1).sum(axis=1).astype(np.float64)
+    return np.divide(visible, full, out=np.zeros_like(visible), where=full > 0)
+
+
+def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]
+    """An offscreen GL context: ``MUJOCO_GL`` if set, else EGL, then OSMesa."""
+    import os
+    import sys
+
+    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if requested in ("egl", "osmesa"):
+        backends = [requested]
+    elif requested in ("", "enable", "enabled", "on", "true", "1") and sys.platform.startswith("linux"):
+        backends = ["egl", "osmesa"]
+    else:
+        backends = ["glfw"]
+    errors = []
+    for name in backends:
+        try:
+            if name == "egl":
+                from mujoco.egl import GLContext
+            elif name == "osmesa":
+                from mujoco.osmesa import GLContext  # type: ignore[no-redef]
+            else:
+                from mujoco.glfw import GLContext  # type: ignore[no-redef]
+            ctx = GLContext(width, height)
+            ctx.make_current()
+            return ctx
+        except Exception as exc:  # ImportError, RuntimeError from EGL, ...
+            errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    raise RenderError(
+        "cannot create a headless OpenGL context (" + "; ".join(errors) + "); " + _gl.missing_packages_hint()
+    )
+
+
+class Renderer:
+    """Offscreen renderer for one model.
+
+    Args:
+      model: the compiled model.
+      height, width: image size [px]; 3:4 like the D435 (480 x 640 by default).
+      camera: the model camera moved by :meth:`render_view` (``view_camera``).
+      instance_of_geom: (ngeom,) instance id of every geom, 0 for non-objects.
+      hidden_geoms: geom ids never drawn (e.g. the robot in dataset views).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        height: int = 480,
+        width: int = 640,
+        *,
+        camera: str = "view_camera",
+        instance_of_geom: NDArray[np.integer] | None = None,
+        hidden_geoms: NDArray[np.integer] | None = None,
+    ) -> None:
+        if height <= 0 or width <= 0 or height * 4 != width * 3:
+            raise InvalidValueError(
+                f"image size {height}x{width} must be positive with the D435 aspect 3:4 "
+                "(e.g. 480x640, 240x320, 120x160)"
+            )
+        off_w, off_h = model.vis.global_.offwidth, model.vis.global_.offheight
+        if width > off_w or height > off_h:
+            raise InvalidValueError(
+                f"image size {height}x{width} exceeds the model's offscreen buffer {off_h}x{off_w}"
+            )
+        self.model = model
+        self.height, self.width = height, width
+        self.intrinsics = geo.D435.scaled(height, width)
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam_id < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise InvalidValueError(f"camera {camera!r} does not exist; valid: {', '.join(names)}")
+        self._view_cam_id = cam_id
+        if model.cam_bodyid[cam_id] != 0:
+            raise InvalidValueError(f"camera {camera!r} must be fixed in the world body to be posed")
+
+        if instance_of_geom is None:
+            instance_of_geom = np.zeros(model.ngeom, dtype=np.int64)
+        instance_of_geom = np.asarray(instance_of_geom, dtype=np.int64)
+        if instance_of_geom.shape != (model.ngeom,):
+            raise InvalidValueError(f"instance_of_geom must have shape ({model.ngeom},)")
+        if instance_of_geom.max(initial=0) > 255:
+            raise InvalidValueError("at most 255 instances per scene")
+        self.instance_of_geom = instance_of_geom
+        self.instance_ids: tuple[int, ...] = tuple(int(i) for i in np.unique(instance_of_geom) if i > 0)
+        hidden = np.zeros(model.ngeom, dtype=bool)
+        if hidden_geoms is not None:
+            hidden[np.asarray(hidden_geoms, dtype=np.int64)] = True
+        self._hidden = hidden
+
+        self._gl = _make_context(width, height)
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom))
+        self._option = mujoco.MjvOption()
+        # Groups 0 (world), 1 and 2 (visual meshes); 3 (collision) and 5 (sites) hidden.
+        self._option.geomgroup[:] = [1, 1, 1, 0, 0, 0]
+        self._option.sitegroup[:] = 0
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+        self._depth = np.empty((height, width), dtype=np.float32)
+        extent = model.stat.extent
+        self._znear = np.float32(model.vis.map.znear * extent)
+        self._zfar = np.float32(model.vis.map.zfar * extent)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def close(self) -> None:
+        """Free the GL resources (also done at garbage collection)."""
+        if getattr(self, "_con", None) is not None:
+            self._gl.make_current()
+            self._con.free()
+            self._con = None
+        if getattr(self, "_gl", None) is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ camera
+
+    def set_view_pose(self, data: mujoco.MjData, world_T_cam: NDArray[np.float64]) -> None:
+        """Move the view camera to ``world_T_cam`` (optical frame)."""
+        world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+        if world_T_cam.shape != (4, 4) or not np.all(np.isfinite(world_T_cam)):
+            raise InvalidValueError("world_T_cam must be a finite 4x4 transform")
+        cid = self._view_cam_id
+        self.model.cam_pos[cid] = world_T_cam[:3, 3]
+        self.model.cam_quat[cid] = geo.mujoco_camera_quat(world_T_cam[:3, :3])
+        mujoco.mj_camlight(self.model, data)
+
+    def camera_pose(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.float64]:
+        """``world_T_cam`` (optical frame) of a model camera in the current state."""
+        cid = self._view_cam_id if camera is None else self.model.camera(camera).id
+        rot = geo.optical_from_mujoco(data.cam_xmat[cid].reshape(3, 3))
+        return geo.make_transform(rot, data.cam_xpos[cid])
+
+    # ------------------------------------------------------------------ passes
+
+    def _update(self, data: mujoco.MjData, camera: str | None, keep: NDArray[np.bool_] | None) -> None:
+        cid = self._view_cam_id if camera is None else self.model.camera(camera).id
+        self._camera.fixedcamid = cid
+        mujoco.mjv_updateScene(
+            self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        hide = self._hidden if keep is None else (self._hidden | ~keep)
+        if hide.any():
+            geom_type = mujoco.mjtObj.mjOBJ_GEOM
+            for g in self._scene.geoms[: self._scene.ngeom]:
+                if g.objtype == geom_type and hide[g.objid]:
+                    g.pos[:] = _FAR_AWAY
+
+    def _render(self, segment: bool, depth: bool, rgb: bool) -> None:
+        self._gl.make_current()
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(not segment)
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        mujoco.mjr_readPixels(
+            self._rgb if (rgb or segment) else None, self._depth if depth else None, self._rect, self._con
+        )
+
+    def _linear_depth(self) -> NDArray[np.float32]:
+        """Convert the reversed-Z depth buffer to metric z-depth; 0 where empty."""
+        raw = self._depth[::-1].astype(np.float64)
+        zn, zf = self._znear, self._zfar
+        c = np.float32(-0.5) * (-(zf + zn) / (zf - zn)) - np.float32(0.5)
+        d = np.float32(-0.5) * (-(np.float32(2) * zf * zn) / (zf - zn))
+        with np.errstate(divide="ignore"):
+            z = d / (raw + c)
+        z[raw <= 0.0] = 0.0  # cleared to the far plane: no return
+        return z.astype(np.float32)
+
+    def _segment_lut(self) -> NDArray[np.uint8]:
+        """segid + 1 -> instance id, for the geoms of the current scene."""
+        lut = np.zeros(self._scene.ngeom + 1, dtype=np.uint8)
+        geom_type = mujoco.mjtObj.mjOBJ_GEOM
+        for g in self._scene.geoms[: self._scene.ngeom]:
+            if g.objtype == geom_type and g.segid >= 0:
+                lut[g.segid + 1] = self.instance_of_geom[g.objid]
+        return lut
+
+    def _decode_segmentation(self) -> NDArray[np.uint8]:
+        img = self._rgb[::-1]
+        if self._scene.ngeom < 255:
+            segid = img[..., 0]
+        else:
+            segid = img[..., 0].astype(np.int64) | (img[..., 1].astype(np.int64) << 8) | (
+                img[..., 2].astype(np.int64) << 16
+            )
+        lut = self._segment_lut()
+        return lut[np.minimum(segid, len(lut) - 1)]
+
+    # ------------------------------------------------------------------ public
+
+    def render_rgb_depth(
+        self, data: mujoco.MjData, camera: str | None = None
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+        """RGB and z-depth [m] from one render pass."""
+        self._update(data, camera, None)
+        self._render(segment=False, depth=True, rgb=True)
+        return self._rgb[::-1].copy(), self._linear_depth()
+
+    def render_rgb(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.uint8]:
+        self._update(data, camera, None)
+        self._render(segment=False, depth=False, rgb=True)
+        return self._rgb[::-1].copy()
+
+    def render_depth(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.float32]:
+        self._update(data, camera, None)
+        self._render(segment=False, depth=True, rgb=False)
+        return self._linear_depth()
+
+    def render_modal(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.uint8]:
+        """Instance id per pixel (0 = background)."""
+        self._update(data, camera, None)
+        self._render(segment=True, depth=False, rgb=False)
+        return self._decode_segmentation()
+
+    def render_amodal(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.bool_]:
+        """(N, H, W) mask of each instance rendered alone, in ``instance_ids`` order."""
+        out = np.zeros((len(self.instance_ids), self.height, self.width), dtype=bool)
+        for row, inst in enumerate(self.instance_ids):
+            self._update(data, camera, self.instance_of_geom == inst)
+            self._render(segment=True, depth=False, rgb=False)
+            out[row] = self._decode_segmentation() == inst
+        return out
+
+    def render_view(
+        self,
+        data: mujoco.MjData,
+        world_T_cam: NDArray[np.float64] | None = None,
+        *,
+        camera: str | None = None,
+        rgb: bool = True,
+        depth: bool = True,
+        modal: bool = True,
+        amodal: bool = True,
+    ) -> View:
+        """Render a full view from ``world_T_cam`` (moves the view camera) or a named camera."""
+        if world_T_cam is not None:
+            if camera is not None:
+                raise InvalidValueError("give either world_T_cam or camera, not both")
+            self.set_view_pose(data, world_T_cam)
+        pose = self.camera_pose(data, camera)
+        rgb_img = depth_img = None
+        if rgb and depth:
+            rgb_img, depth_img = self.render_rgb_depth(data, camera)
+        elif rgb:
+            rgb_img = self.render_rgb(data, camera)
+        elif depth:
+            depth_img = self.render_depth(data, camera)
+        return View(
+            world_T_cam=pose,
+            intrinsics=self.intrinsics,
+            rgb=rgb_img,
+            depth_m=depth_img,
+            modal=self.render_modal(data, camera) if modal else None,
+            amodal=self.render_amodal(data, camera) if amodal else None,
+            instance_ids=self.instance_ids,
+        )
