@@ -1,5 +1,174 @@
-"""The ``redsim`` console script (filled in below)."""
+"""The ``redsim`` console script: parse arguments, call the library, print.
+
+Every command exits 0 on success and 2 with one line ``redsim: error: ...`` on
+bad input (a :class:`~redsim.errors.RedsimError`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from redsim.errors import InvalidValueError, RedsimError
+
+DEMO_VIEWPOINTS = ((30.0, 0.0), (50.0, 120.0), (70.0, 240.0))
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse_view(text: str) -> tuple[float, float]:
+    try:
+        el, az = (float(x) for x in text.split(","))
+    except ValueError:
+        raise InvalidValueError(f"view {text!r} is not ELEVATION,AZIMUTH in degrees, e.g. 40,120") from None
+    return el, az
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _cmd_assets_build(args: argparse.Namespace) -> int:
+    from redsim.assets import build
+
+    names = args.objects.split(",") if args.objects else None
+    t0 = time.perf_counter()
+    written = build.build_objects(args.out, names, coacd_seed=args.coacd_seed)
+    print(f"built {len(written)} objects in {time.perf_counter() - t0:.1f} s -> {Path(written[0]).parent.parent}")
     return 0
+
+
+def _cmd_scene_sample(args: argparse.Namespace) -> int:
+    from redsim import scene
+
+    names = args.objects.split(",") if args.objects else None
+    t0 = time.perf_counter()
+    sc = scene.sample_scene(args.seed, num_objects=args.num_objects, names=names)
+    path = sc.save(args.out)
+    print(
+        f"scene seed {args.seed}: {len(sc.objects)} objects ({', '.join(sc.names)}), "
+        f"{sc.info['attempts']} attempt(s), {time.perf_counter() - t0:.1f} s -> {path}"
+    )
+    return 0
+
+
+def _render_views(
+    scene_path: Path | None,
+    seed: int,
+    views: Sequence[tuple[float, float]],
+    out: Path,
+    resolution: str,
+    with_robot: bool,
+) -> list[Path]:
+    from redsim import geometry, render, scene, viz
+
+    height, width = geometry.parse_resolution(resolution)
+    if scene_path is not None:
+        sc = scene.Scene.load(scene_path)
+    else:
+        sc = scene.sample_scene(seed)
+    sm = scene.build_model(sc, with_robot=True)
+    data = sm.make_data()
+    labels = {o.instance_id: o.name for o in sc.objects}
+    written = []
+    with render.SceneRenderer(sm, height, width, hide_robot=not with_robot) as renderer:
+        for el, az in views:
+            vp = geometry.Viewpoint(el, az)
+            view = renderer.render_viewpoint(data, vp)
+            target = out
+            if len(views) > 1 or out.suffix.lower() != ".png":
+                target = out / f"view_el{el:g}_az{az:g}.png"
+            written.append(viz.save_png(target, viz.view_panels(view, labels)))
+    return written
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    views = [_parse_view(v) for v in args.view] if args.view else [(args.elevation, args.azimuth)]
+    if args.scene is None and args.seed is None:
+        raise InvalidValueError("give --scene FILE.json or --seed N")
+    paths = _render_views(
+        args.scene, args.seed if args.seed is not None else 0, views, args.out, args.resolution, args.with_robot
+    )
+    for p in paths:
+        print(f"wrote {p} (RGB | depth | modal | amodal with visibility)")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from redsim import scene
+
+    out: Path = args.out
+    t0 = time.perf_counter()
+    sc = scene.sample_scene(args.seed)
+    scene_path = sc.save(out / "scene.json")
+    print(f"sampled scene seed {args.seed}: {', '.join(sc.names)} -> {scene_path}")
+    paths = _render_views(scene_path, args.seed, DEMO_VIEWPOINTS, out, args.resolution, False)
+    for (el, az), p in zip(DEMO_VIEWPOINTS, paths, strict=True):
+        print(f"  elevation {el:g}, azimuth {az:g}: {p}")
+    print(f"done in {time.perf_counter() - t0:.1f} s; images (RGB | depth | modal | amodal) are in {out}/")
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="redsim",
+        description="Active grasping in clutter on MuJoCo (RED data, viewpoint MDP, GPD, UR5e).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    assets = sub.add_parser("assets", help="build the object assets").add_subparsers(
+        dest="assets_command", required=True, metavar="SUBCOMMAND"
+    )
+    p = assets.add_parser("build", help="rebuild the 17 RED objects (meshes, CoACD parts, object.xml)")
+    p.add_argument("--objects", help="comma-separated subset (default: all 17)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: assets/objects)")
+    p.add_argument("--coacd-seed", type=int, default=0, help="CoACD's seed (default 0)")
+    p.set_defaults(func=_cmd_assets_build)
+
+    scene_cmd = sub.add_parser("scene", help="clutter scenes").add_subparsers(
+        dest="scene_command", required=True, metavar="SUBCOMMAND"
+    )
+    p = scene_cmd.add_parser("sample", help="sample and settle a clutter scene")
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--num-objects", type=int, default=None, help="3..8 (default: drawn from the seed)")
+    p.add_argument("--objects", help="comma-separated object classes to use")
+    p.add_argument("--out", type=Path, default=Path("scene.json"))
+    p.set_defaults(func=_cmd_scene_sample)
+
+    p = sub.add_parser("render", help="render a scene from hemisphere viewpoints")
+    p.add_argument("--scene", type=Path, default=None, help="scene JSON from `redsim scene sample`")
+    p.add_argument("--seed", type=int, default=None, help="sample a scene from this seed instead")
+    p.add_argument("--elevation", type=float, default=50.0, help="[deg] (RED: 30..70)")
+    p.add_argument("--azimuth", type=float, default=0.0, help="[deg] measured on the turntable")
+    p.add_argument("--view", action="append", help="ELEVATION,AZIMUTH; repeat for several views")
+    p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
+    p.add_argument("--with-robot", action="store_true", help="draw the robot (hidden in dataset views)")
+    p.add_argument("--out", type=Path, default=Path("view.png"), help="PNG file, or a folder for several views")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resolution", default="480x640")
+    p.add_argument("--out", type=Path, default=Path("out/demo"))
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except RedsimError as exc:
+        print(f"redsim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("redsim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

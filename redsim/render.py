@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from redsim import _gl
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError, RenderError
+from redsim.scene import SceneModel
 
 _FAR_AWAY = 1.0e6  # [m] hidden geoms are moved here, beyond the far clip plane
 
@@ -107,6 +108,16 @@ def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]
     )
 
 
+def _sky_colour(model: mujoco.MjModel) -> NDArray[np.uint8]:
+    """The mean colour of the model's skybox texture (redsim's is flat), else black."""
+    for t in range(model.ntex):
+        if model.tex_type[t] == mujoco.mjtTexture.mjTEXTURE_SKYBOX:
+            adr, n = model.tex_adr[t], model.tex_width[t] * model.tex_height[t] * model.tex_nchannel[t]
+            pixels = model.tex_data[adr : adr + n].reshape(-1, model.tex_nchannel[t])[:, :3]
+            return pixels.mean(axis=0).round().astype(np.uint8)
+    return np.zeros(3, dtype=np.uint8)
+
+
 class Renderer:
     """Offscreen renderer for one model.
 
@@ -177,6 +188,7 @@ class Renderer:
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
         self._depth = np.empty((height, width), dtype=np.float32)
+        self._background = _sky_colour(model)
         extent = model.stat.extent
         self._znear = np.float32(model.vis.map.znear * extent)
         self._zfar = np.float32(model.vis.map.zfar * extent)
@@ -246,11 +258,14 @@ class Renderer:
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
-        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(not segment)
+        # The skybox would write depth; it is drawn as its flat colour where nothing is hit.
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(
-            self._rgb if (rgb or segment) else None, self._depth if depth else None, self._rect, self._con
+            self._rgb if (rgb or segment) else None, self._depth if (depth or rgb) else None, self._rect, self._con
         )
+        if rgb and not segment:
+            self._rgb[self._depth <= 0.0] = self._background
 
     def _linear_depth(self) -> NDArray[np.float32]:
         """Convert the reversed-Z depth buffer to metric z-depth; 0 where empty."""
@@ -351,3 +366,47 @@ class Renderer:
             amodal=self.render_amodal(data, camera) if amodal else None,
             instance_ids=self.instance_ids,
         )
+
+
+def viewpoint_pose(
+    world_T_turntable: NDArray[np.float64], viewpoint: geo.Viewpoint, radius_m: float = geo.VIEW_RADIUS_M
+) -> NDArray[np.float64]:
+    """``world_T_cam`` of a hemisphere viewpoint around the turntable top.
+
+    Azimuth is measured in the turntable's frame, so a viewpoint sees the same
+    side of the clutter whatever the turntable angle.
+    """
+    return geo.hemisphere_pose(viewpoint, radius_m, world_T_turntable)
+
+
+class SceneRenderer(Renderer):
+    """A :class:`Renderer` for a composed scene: instance ids from the scene, robot hidden."""
+
+    def __init__(
+        self,
+        scene_model: SceneModel,
+        height: int = 480,
+        width: int = 640,
+        *,
+        hide_robot: bool = True,
+    ) -> None:
+        super().__init__(
+            scene_model.model,
+            height,
+            width,
+            instance_of_geom=scene_model.instance_of_geom,
+            hidden_geoms=scene_model.robot_geoms if hide_robot else None,
+        )
+        self.scene_model = scene_model
+
+    def render_viewpoint(
+        self,
+        data: mujoco.MjData,
+        viewpoint: geo.Viewpoint,
+        *,
+        radius_m: float = geo.VIEW_RADIUS_M,
+        **kinds: bool,
+    ) -> View:
+        """Render the hemisphere viewpoint (elevation, azimuth) [deg] of the scene."""
+        pose = viewpoint_pose(self.scene_model.turntable_pose(data), viewpoint, radius_m)
+        return self.render_view(data, pose, **kinds)

@@ -25,7 +25,7 @@
     <!-- near/far clip are fractions of statistic/extent (1 m): 0.02 m .. 10 m -->
     <map znear="0.02" zfar="10"/>
     <quality shadowsize="0" offsamples="0"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0.1 0.1 0.1"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0.05 0.05 0.05"/>
     <rgba haze="0.8 0.82 0.85 1"/>
   </visual>
 
@@ -53,9 +53,9 @@
 
   <worldbody>
     <light name="key" pos="0.6 -0.8 2.2" dir="-0.3 0.4 -1" directional="true" castshadow="false"
-           diffuse="0.45 0.45 0.45" specular="0.15 0.15 0.15"/>
+           diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
     <light name="fill" pos="-0.8 0.9 2.0" dir="0.4 -0.4 -1" directional="true" castshadow="false"
-           diffuse="0.25 0.25 0.25" specular="0 0 0"/>
+           diffuse="0.2 0.2 0.2" specular="0 0 0"/>
 
     <geom name="floor" class="world" type="plane" size="4 4 0.1" material="floor_mat"/>
 

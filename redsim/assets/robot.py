@@ -66,6 +66,15 @@ def _quiet_empty_prefix() -> Iterator[None]:
         mujoco.set_mju_user_warning(previous)
 
 
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile a spec built with redsim's unprefixed attachments."""
+    with _quiet_empty_prefix():
+        try:
+            return spec.compile()
+        except ValueError as exc:
+            raise AssetError(f"MuJoCo cannot compile the model: {exc}") from exc
+
+
 def _load_spec(filename: str) -> mujoco.MjSpec:
     path = paths.robot_dir() / filename
     if not path.is_file():
@@ -113,7 +122,7 @@ def attach_robot(world: mujoco.MjSpec) -> None:
 @functools.lru_cache(maxsize=1)
 def home_arm_qpos() -> tuple[float, ...]:
     """The arm's ``home`` keyframe from ur5e.xml [rad]."""
-    model = arm_spec().compile()
+    model = compile_spec(arm_spec())
     return tuple(float(x) for x in model.key("home").qpos)
 
 
@@ -143,7 +152,7 @@ class GripperGeometry:
 @functools.lru_cache(maxsize=1)
 def gripper_geometry() -> GripperGeometry:
     """Measure the hand from the compiled gripper.xml."""
-    model = gripper_spec().compile()
+    model = compile_spec(gripper_spec())
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)  # qpos0: fingers closed, pads touching at y = 0
 
