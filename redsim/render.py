@@ -325,13 +325,87 @@ class Renderer:
         return self._decode_segmentation()
 
     def render_amodal(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.bool_]:
-        """(N, H, W) mask of each instance rendered alone, in ``instance_ids`` order."""
+        """(N, H, W) mask of each instance rendered alone, in ``instance_ids`` order.
+
+        Each object is drawn alone into a viewport cropped to its projected
+        bounding box, with the projection frustum cut to the same pixels, so a pass
+        costs what the object covers rather than the whole image; the pixels equal
+        those of a full-frame pass (tests/test_render.py checks it).
+        """
+        out = np.zeros((len(self.instance_ids), self.height, self.width), dtype=bool)
+        pose = self.camera_pose(data, camera)
+        cam_T_world = geo.invert_transform(pose)
+        for row, inst in enumerate(self.instance_ids):
+            keep = self.instance_of_geom == inst
+            box = self._projected_box(data, np.flatnonzero(keep), cam_T_world)
+            if box is None:
+                continue  # entirely outside the image
+            self._update(data, camera, keep)
+            out[row] = self._render_crop_segmentation(box) == inst
+        return out
+
+    def render_amodal_full_frame(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.bool_]:
+        """Reference implementation of :meth:`render_amodal`: one full-frame pass per object."""
         out = np.zeros((len(self.instance_ids), self.height, self.width), dtype=bool)
         for row, inst in enumerate(self.instance_ids):
             self._update(data, camera, self.instance_of_geom == inst)
             self._render(segment=True, depth=False, rgb=False)
             out[row] = self._decode_segmentation() == inst
         return out
+
+    def _projected_box(
+        self, data: mujoco.MjData, geoms: NDArray[np.intp], cam_T_world: NDArray[np.float64]
+    ) -> tuple[int, int, int, int] | None:
+        """Pixel box (u0, v0, u1, v1) covering the geoms' bounding boxes, or None if off-image."""
+        aabb = self.model.geom_aabb[geoms]  # local centre (3) and half sizes (3)
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+        local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
+        xmat = data.geom_xmat[geoms].reshape(-1, 3, 3)
+        world = np.einsum("gij,gkj->gki", xmat, local) + data.geom_xpos[geoms][:, None, :]
+        pts = geo.transform_points(cam_T_world, world.reshape(-1, 3))
+        if np.any(pts[:, 2] <= self._znear):
+            return 0, 0, self.width, self.height  # straddles the camera plane: draw it all
+        uv = self.intrinsics.project(pts)
+        u0 = max(int(np.floor(uv[:, 0].min())) - 1, 0)
+        v0 = max(int(np.floor(uv[:, 1].min())) - 1, 0)
+        u1 = min(int(np.ceil(uv[:, 0].max())) + 2, self.width)
+        v1 = min(int(np.ceil(uv[:, 1].max())) + 2, self.height)
+        if u0 >= u1 or v0 >= v1:
+            return None
+        return u0, v0, u1, v1
+
+    def _render_crop_segmentation(self, box: tuple[int, int, int, int]) -> NDArray[np.uint8]:
+        """Segmentation of the pixel box only, returned in a full-size id image."""
+        u0, v0, u1, v1 = box
+        cw, ch = u1 - u0, v1 - v0
+        for cam in self._scene.camera:  # cut the frustum to the box (both eyes; no stereo)
+            left = cam.frustum_center - cam.frustum_width
+            sx = 2.0 * cam.frustum_width / self.width
+            top, sy = cam.frustum_top, (cam.frustum_top - cam.frustum_bottom) / self.height
+            new_left, new_right = left + u0 * sx, left + u1 * sx
+            cam.frustum_center = 0.5 * (new_left + new_right)
+            cam.frustum_width = 0.5 * (new_right - new_left)
+            cam.frustum_top, cam.frustum_bottom = top - v0 * sy, top - v1 * sy
+        self._gl.make_current()
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        rect = mujoco.MjrRect(0, 0, cw, ch)
+        crop = np.empty((ch, cw, 3), dtype=np.uint8)
+        mujoco.mjr_render(rect, self._scene, self._con)
+        mujoco.mjr_readPixels(crop, None, rect, self._con)
+        crop = crop[::-1]
+        if self._scene.ngeom < 255:
+            segid = crop[..., 0].astype(np.int64)
+        else:
+            segid = crop[..., 0].astype(np.int64) | (crop[..., 1].astype(np.int64) << 8) | (
+                crop[..., 2].astype(np.int64) << 16
+            )
+        lut = self._segment_lut()
+        full = np.zeros((self.height, self.width), dtype=np.uint8)
+        full[v0:v1, u0:u1] = lut[np.minimum(segid, len(lut) - 1)]
+        return full
 
     def render_view(
         self,

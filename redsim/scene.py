@@ -374,7 +374,7 @@ def _supported_on_turntable(sm: SceneModel, data: mujoco.MjData) -> tuple[bool, 
     for c in data.contact[: data.ncon]:
         g1, g2 = int(c.geom1), int(c.geom2)
         i1, i2 = int(inst[g1]), int(inst[g2])
-        for a, b, ga, gb in ((i1, i2, g1, g2), (i2, i1, g2, g1)):
+        for a, b, gb in ((i1, i2, g2), (i2, i1, g1)):
             if a > 0 and gb in forbidden:
                 return False, f"object {a} touches {model.geom(gb).name}"
             if a > 0 and gb == platter:

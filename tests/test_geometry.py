@@ -40,7 +40,7 @@ def test_off_grid_index_and_bad_index_raise() -> None:
     """Off-grid viewpoints have no index; out-of-range indices name 0..179."""
     with pytest.raises(InvalidValueError, match="valid elevations"):
         geo.viewpoint_index(45, 0)
-    with pytest.raises(InvalidValueError, match="0..179"):
+    with pytest.raises(InvalidValueError, match=r"0\.\.179"):
         geo.viewpoint_from_index(180)
 
 
@@ -97,5 +97,5 @@ def test_intrinsics_scale_and_unproject_roundtrip(rng: np.random.Generator) -> N
 @pytest.mark.parametrize("text", ["480x641", "abc", "0x0", "480"])
 def test_bad_resolution_raises(text: str) -> None:
     """Resolutions must be ROWSxCOLUMNS with the D435 aspect."""
-    with pytest.raises(InvalidValueError, match="e.g."):
+    with pytest.raises(InvalidValueError, match=r"e\.g\."):
         geo.parse_resolution(text)

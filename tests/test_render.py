@@ -165,3 +165,16 @@ def test_bad_renderer_arguments_raise() -> None:
         render.Renderer(model, 120, 160, camera="nope")
     with pytest.raises(InvalidValueError, match="3:4"):
         render.Renderer(model, 100, 100)
+
+
+def test_cropped_amodal_equals_full_frame_amodal() -> None:
+    """The cropped-viewport amodal passes give exactly the pixels of full-frame passes."""
+    model, inst, _ = _occlusion_scene()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    for size in ((120, 160), (480, 640)):
+        with render.Renderer(model, *size, instance_of_geom=inst) as r:
+            for vp in (geo.Viewpoint(30, 180), geo.Viewpoint(70, 30), geo.Viewpoint(45, 300)):
+                r.set_view_pose(data, geo.hemisphere_pose(vp, 0.5, geo.make_transform(np.eye(3), [0, 0, 0.75])))
+                fast, ref = r.render_amodal(data), r.render_amodal_full_frame(data)
+                assert np.array_equal(fast, ref), (size, vp, int((fast != ref).sum()))
