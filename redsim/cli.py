@@ -47,7 +47,7 @@ def _cmd_scene_sample(args: argparse.Namespace) -> int:
     path = sc.save(args.out)
     print(
         f"scene seed {args.seed}: {len(sc.objects)} objects ({', '.join(sc.names)}), "
-        f"{sc.info['attempts']} attempt(s), {time.perf_counter() - t0:.1f} s -> {path}"
+        f"{sc.info['drops']} drop(s), {time.perf_counter() - t0:.1f} s -> {path}"
     )
     return 0
 

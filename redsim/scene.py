@@ -7,9 +7,10 @@ the turntable top (``turntable_top`` site at turntable angle 0, z up). From it
 model every time: the world of ``assets/ur5e/scene.xml``, the robot (optional) and
 one free body per object, whose initial pose is the settled pose.
 
-:func:`sample_scene` draws 3 to 8 distinct classes of the 17 (RED's range),
-drops them onto the turntable with random poses, lets physics settle them until
-they are at rest, and resamples the layout when an object leaves the turntable or
+:func:`sample_scene` draws 3 to 8 distinct classes of the 17 (RED's range) and
+drops them onto the turntable one at a time, as a person building a clutter would:
+each object gets a random pose above the settled ones, physics settles the pile
+until it is at rest, and the drop is redone when an object leaves the turntable or
 stays in penetration. Everything is a function of the seed.
 """
 
@@ -39,6 +40,7 @@ TURNTABLE_SITE = "turntable_top"
 TURNTABLE_JOINT = "turntable"
 TURNTABLE_GEOM = "turntable_platter"
 SUPPORT_FREE_GEOMS = ("table_top", "floor")  # touching these means "fell off"
+PLATTER_RADIUS_M = 0.2  # the turntable_platter geom of scene.xml (checked in tests)
 
 
 # --------------------------------------------------------------------------- data
@@ -305,12 +307,18 @@ class SettleConfig:
 
     placement_radius_m: float = 0.12
     """Object centres are drawn uniformly in a disc of this radius on the turntable [m]."""
+    edge_margin_m: float = 0.01
+    """Footprints start at least this far inside the platter's edge [m]."""
+    placement_tries: int = 20
+    """Positions tried per object before it is stacked on others."""
     upright_probability: float = 0.5
-    """Share of objects dropped in their upright pose (random yaw); the rest get a uniform
-    random orientation, so cans lie on their side, boxes on any face, as in RED."""
+    """Share of objects dropped upright (random yaw); the rest are dropped on a random face
+    of their bounding box, so cans lie on their side and boxes on any face, as in RED."""
+    max_tilt_deg: float = 15.0
+    """Random tilt added to every drop orientation [deg], so poses are not axis-aligned."""
     drop_gap_m: float = 0.01
     """Clearance below each object when it is dropped [m]."""
-    max_sim_time_s: float = 6.0
+    max_sim_time_s: float = 4.0
     """Give up settling after this much simulated time [s]."""
     rest_time_s: float = 0.3
     """Objects must stay below the speed thresholds for this long [s]."""
@@ -320,46 +328,112 @@ class SettleConfig:
     """[rad/s]"""
     max_penetration_m: float = 0.003
     """A contact deeper than this at rest rejects the layout [m]."""
-    max_attempts: int = 25
-    """Layouts tried before :func:`sample_scene` gives up."""
+    max_attempts: int = 12
+    """Drops tried per object before :func:`sample_scene` gives up."""
 
 
-def _random_rotation(rng: np.random.Generator) -> NDArray[np.float64]:
-    q = rng.normal(size=4)
-    return geo.quat_to_matrix(q / np.linalg.norm(q))
+# The six ways to lay an object on a face of its bounding box: rotations taking
+# body +z, -z, +x, -x, +y, -y to world +z.
+_FACE_UP = (
+    np.eye(3),
+    np.diag([1.0, -1.0, -1.0]),
+    np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+    np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+    np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+)
 
 
-def _initial_layout(
-    names: Sequence[str], rng: np.random.Generator, cfg: SettleConfig
-) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-    """Poses (pos, quat) in the turntable frame for a drop: spread in xy, stacked where crowded."""
-    entries = catalog.load_catalog()
-    placed: list[tuple[NDArray[np.float64], float, float]] = []  # (xy, radius, top z)
-    poses = []
-    for name in names:
-        entry = entries[name]
-        if rng.random() < cfg.upright_probability:
-            rot = geo.rotation_z(rng.uniform(-math.pi, math.pi))
-        else:
-            rot = _random_rotation(rng)
-        # half extent along world z of the rotated AABB
-        lo, hi = np.asarray(entry.aabb_min_m), np.asarray(entry.aabb_max_m)
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        z_world = corners @ rot.T
-        bottom = -float(z_world[:, 2].min())
-        height = float(z_world[:, 2].max() - z_world[:, 2].min())
-        radius = float(np.linalg.norm(z_world[:, :2], axis=1).max())
-        r = cfg.placement_radius_m * math.sqrt(rng.random())
+def _drop_orientation(rng: np.random.Generator, cfg: SettleConfig) -> NDArray[np.float64]:
+    """Upright with a random yaw, or resting on a random face, slightly tilted."""
+    face = _FACE_UP[0] if rng.random() < cfg.upright_probability else _FACE_UP[int(rng.integers(6))]
+    tilt_axis = rng.normal(size=3)
+    tilt_axis[2] = 0.0
+    tilt_axis /= max(float(np.linalg.norm(tilt_axis)), 1e-12)
+    angle = math.radians(cfg.max_tilt_deg) * rng.random()
+    k = np.array([[0, -tilt_axis[2], tilt_axis[1]], [tilt_axis[2], 0, -tilt_axis[0]], [-tilt_axis[1], tilt_axis[0], 0]])
+    tilt = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+    return tilt @ geo.rotation_z(rng.uniform(-math.pi, math.pi)) @ face
+
+
+def _convex_hull_2d(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Counter-clockwise convex hull of 2-D points (monotone chain)."""
+    pts = sorted({(float(x), float(y)) for x, y in points})
+    if len(pts) <= 2:
+        return np.asarray(pts)
+
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while len(out) >= 2 and (
+                (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+            ) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.asarray(lower[:-1] + upper[:-1])
+
+
+def _polygons_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """Separating-axis test for two convex polygons (vertices in order)."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        for nx, ny in np.stack([-edges[:, 1], edges[:, 0]], axis=1):
+            pa, pb = a @ (nx, ny), b @ (nx, ny)
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+    return True
+
+
+def _footprint(entry: catalog.CatalogEntry, rot: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, float]:
+    """(convex footprint seen from above, depth below the origin, height) of a rotated object."""
+    signs = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
+    lo, hi = np.asarray(entry.aabb_min_m), np.asarray(entry.aabb_max_m)
+    corners = (lo + signs * (hi - lo)) @ rot.T
+    return _convex_hull_2d(corners[:, :2]), -float(corners[:, 2].min()), float(np.ptp(corners[:, 2]))
+
+
+def _drop_pose(
+    entry: catalog.CatalogEntry,
+    settled: Sequence[tuple[catalog.CatalogEntry, PlacedObject]],
+    rng: np.random.Generator,
+    cfg: SettleConfig,
+    spread: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A drop pose (pos, quat) in the turntable frame for one more object.
+
+    ``spread`` in (0, 1] scales the placement disc (retries move towards the centre).
+
+    The orientation comes first; then up to ``cfg.placement_tries`` positions in the
+    placement disc. The first whose footprint (the convex hull of the rotated
+    bounding box seen from above) overlaps no settled object's footprint wins; when
+    every try overlaps, the one that stacks lowest wins and the object is dropped
+    just above the settled objects it overlaps, so crowded scenes become piles.
+    """
+    rot = _drop_orientation(rng, cfg)
+    hull, bottom, _ = _footprint(entry, rot)
+    others = []
+    for other_entry, obj in settled:
+        o_rot = geo.quat_to_matrix(obj.quat)
+        o_hull, o_bottom, o_height = _footprint(other_entry, o_rot)
+        others.append((o_hull + np.asarray(obj.pos[:2]), obj.pos[2] - o_bottom + o_height))
+    reach = float(np.linalg.norm(hull, axis=1).max())
+    max_r = spread * max(0.0, min(cfg.placement_radius_m, PLATTER_RADIUS_M - cfg.edge_margin_m - reach))
+    best: tuple[float, NDArray[np.float64]] | None = None
+    for _ in range(cfg.placement_tries):
+        r = max_r * math.sqrt(rng.random())
         phi = rng.uniform(-math.pi, math.pi)
         xy = np.array([r * math.cos(phi), r * math.sin(phi)])
-        base = 0.0
-        for other_xy, other_r, other_top in placed:
-            if np.linalg.norm(xy - other_xy) < radius + other_r:
-                base = max(base, other_top)
-        z = base + cfg.drop_gap_m + bottom
-        placed.append((xy, radius, base + cfg.drop_gap_m + height))
-        poses.append((np.array([xy[0], xy[1], z]), geo.matrix_to_quat(rot)))
-    return poses
+        base = max((top for poly, top in others if _polygons_overlap(hull + xy, poly)), default=0.0)
+        if best is None or base < best[0]:
+            best = (base, xy)
+        if base == 0.0:
+            break
+    assert best is not None
+    base, xy = best
+    return np.array([xy[0], xy[1], base + cfg.drop_gap_m + bottom]), geo.matrix_to_quat(rot)
 
 
 def _supported_on_turntable(sm: SceneModel, data: mujoco.MjData) -> tuple[bool, str]:
@@ -485,34 +559,43 @@ def sample_scene(
     if not chosen:
         raise InvalidValueError("a scene needs at least one object")
 
+    entries = catalog.load_catalog()
+    objects: list[PlacedObject] = []
     failures: list[str] = []
-    for attempt in range(1, cfg.max_attempts + 1):
-        layout = _initial_layout(chosen, rng, cfg)
-        draft = Scene(
-            tuple(
-                PlacedObject(i + 1, n, catalog.spec(n).class_id, tuple(p.tolist()), tuple(q.tolist()))  # type: ignore[arg-type]
-                for i, (n, (p, q)) in enumerate(zip(chosen, layout, strict=True))
-            ),
-            seed=int(seed),
-        )
-        sm = build_model(draft, with_robot=False)
-        data = sm.make_data()
-        ok, reason, sim_s = settle(sm, data, cfg)
-        if not ok:
-            failures.append(reason)
-            continue
-        tt_T_world = geo.invert_transform(sm.turntable_pose(data))
-        poses = [tt_T_world @ p for p in sm.object_poses_world(data)]
-        settled = tuple(
-            dataclasses.replace(
-                obj,
-                pos=tuple(float(x) for x in pose[:3, 3]),  # type: ignore[arg-type]
-                quat=tuple(float(x) for x in geo.matrix_to_quat(pose[:3, :3])),  # type: ignore[arg-type]
+    sim_total = 0.0
+    for k, name in enumerate(chosen, start=1):
+        for attempt in range(1, cfg.max_attempts + 1):
+            spread = 1.0 - (attempt - 1) / cfg.max_attempts  # later tries drop nearer the centre
+            pos, quat = _drop_pose(entries[name], [(entries[o.name], o) for o in objects], rng, cfg, spread)
+            new = PlacedObject(k, name, catalog.spec(name).class_id, _tuple3(pos), _tuple4(quat))
+            sm = build_model(Scene((*objects, new), seed=int(seed)), with_robot=False)
+            data = sm.make_data()
+            ok, reason, sim_s = settle(sm, data, cfg)
+            sim_total += sim_s
+            if ok:
+                tt_T_world = geo.invert_transform(sm.turntable_pose(data))
+                objects = [
+                    dataclasses.replace(
+                        obj, pos=_tuple3(pose[:3, 3]), quat=_tuple4(geo.matrix_to_quat(pose[:3, :3]))
+                    )
+                    for obj, pose in zip(
+                        (*objects, new), (tt_T_world @ p for p in sm.object_poses_world(data)), strict=True
+                    )
+                ]
+                break
+            failures.append(f"{name} (object {k}, try {attempt}): {reason}")
+        else:
+            raise SceneError(
+                f"could not place {name!r} after {cfg.max_attempts} tries (seed {seed}, objects {chosen}); "
+                f"last: {failures[-1]}"
             )
-            for obj, pose in zip(draft.objects, poses, strict=True)
-        )
-        info = {"attempts": attempt, "settle_sim_s": round(sim_s, 4), "rejected": failures}
-        return Scene(settled, seed=int(seed), info=info)
-    raise SceneError(
-        f"could not settle {chosen} in {cfg.max_attempts} attempts (seed {seed}); last: {failures[-3:]}"
-    )
+    info = {"drops": len(chosen) + len(failures), "settle_sim_s": round(sim_total, 4), "rejected": failures}
+    return Scene(tuple(objects), seed=int(seed), info=info)
+
+
+def _tuple3(v: NDArray[np.float64]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _tuple4(v: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]), float(v[3]))

@@ -24,14 +24,16 @@
     <global offwidth="1280" offheight="960" azimuth="150" elevation="-30"/>
     <!-- near/far clip are fractions of statistic/extent (1 m): 0.02 m .. 10 m -->
     <map znear="0.02" zfar="10"/>
-    <quality shadowsize="0" offsamples="0"/>
+    <quality shadowsize="0" offsamples="0" numslices="64"/>
     <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0.05 0.05 0.05"/>
     <rgba haze="0.8 0.82 0.85 1"/>
   </visual>
 
   <default>
     <default class="world">
-      <geom contype="1" conaffinity="1" friction="0.7 0.01 0.0001"/>
+      <!-- condim 6: the table and the platter's rubber mat resist rolling (1 mm lever arm),
+           so a dropped orange or a can on its side comes to rest as it would on a real mat. -->
+      <geom contype="1" conaffinity="1" condim="6" friction="0.7 0.01 0.001"/>
     </default>
     <default class="d435">
       <!-- Same lens as gripper.xml's wrist_camera (see there for the principal-point sign). -->
@@ -74,7 +76,7 @@
         <inertial pos="0 0 0.005" mass="1.5" diaginertia="0.015 0.015 0.03"/>
         <joint name="turntable" type="hinge" axis="0 0 1" damping="2" armature="0.05"/>
         <geom name="turntable_platter" class="world" type="cylinder" size="0.2 0.005" pos="0 0 0.005"
-              friction="0.8 0.01 0.0001" material="turntable_top_mat"/>
+              friction="0.8 0.01 0.001" material="turntable_top_mat"/>
         <site name="turntable_top" pos="0 0 0.01" size="0.005" group="5"/>
       </body>
     </body>
