@@ -22,7 +22,7 @@ import math
 from collections.abc import Iterator
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from redsim.errors import InvalidValueError
 
@@ -77,7 +77,7 @@ class Intrinsics:
             height=height,
         )
 
-    def project(self, points_cam: FloatArray) -> FloatArray:
+    def project(self, points_cam: ArrayLike) -> FloatArray:
         """Project optical-frame points (N, 3) to pixel coordinates (N, 2) as (u, v)."""
         p = np.asarray(points_cam, dtype=np.float64)
         z = p[..., 2]
@@ -178,32 +178,35 @@ def snap_to_grid(elevation_deg: float, azimuth_deg: float) -> Viewpoint:
 # --------------------------------------------------------------------------- SE(3)
 
 
-def make_transform(rotation: FloatArray, translation: FloatArray) -> FloatArray:
+def make_transform(rotation: ArrayLike, translation: ArrayLike) -> FloatArray:
     """4x4 transform from a 3x3 rotation and a 3-vector."""
     t = np.eye(4)
-    t[:3, :3] = rotation
-    t[:3, 3] = translation
+    t[:3, :3] = np.asarray(rotation, dtype=np.float64)
+    t[:3, 3] = np.asarray(translation, dtype=np.float64)
     return t
 
 
-def invert_transform(a_T_b: FloatArray) -> FloatArray:
+def invert_transform(a_T_b: ArrayLike) -> FloatArray:
     """``b_T_a`` from ``a_T_b`` (rigid transforms only)."""
-    r = a_T_b[:3, :3]
+    t = np.asarray(a_T_b, dtype=np.float64)
+    r = t[:3, :3]
     out = np.eye(4)
     out[:3, :3] = r.T
-    out[:3, 3] = -r.T @ a_T_b[:3, 3]
+    out[:3, 3] = -r.T @ t[:3, 3]
     return out
 
 
-def transform_points(a_T_b: FloatArray, points_b: FloatArray) -> FloatArray:
+def transform_points(a_T_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
     """Apply ``a_T_b`` to points (N, 3)."""
     p = np.asarray(points_b, dtype=np.float64)
-    return p @ a_T_b[:3, :3].T + a_T_b[:3, 3]
+    t = np.asarray(a_T_b, dtype=np.float64)
+    return p @ t[:3, :3].T + t[:3, 3]
 
 
-def quat_to_matrix(quat_wxyz: FloatArray) -> FloatArray:
+def quat_to_matrix(quat_wxyz: ArrayLike) -> FloatArray:
     """Rotation matrix of a unit quaternion (wxyz)."""
-    w, x, y, z = np.asarray(quat_wxyz, dtype=np.float64) / np.linalg.norm(quat_wxyz)
+    q = np.asarray(quat_wxyz, dtype=np.float64)
+    w, x, y, z = q / np.linalg.norm(q)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -213,7 +216,7 @@ def quat_to_matrix(quat_wxyz: FloatArray) -> FloatArray:
     )
 
 
-def matrix_to_quat(rotation: FloatArray) -> FloatArray:
+def matrix_to_quat(rotation: ArrayLike) -> FloatArray:
     """Unit quaternion (wxyz, w >= 0) of a rotation matrix (Shepperd's method)."""
     m = np.asarray(rotation, dtype=np.float64)
     tr = np.trace(m)
@@ -238,7 +241,7 @@ def rotation_z(angle_rad: float) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def look_at(eye: FloatArray, target: FloatArray, up: FloatArray = (0.0, 0.0, 1.0)) -> FloatArray:
+def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> FloatArray:
     """``world_T_cam`` (optical frame) of a camera at ``eye`` looking at ``target``."""
     eye = np.asarray(eye, dtype=np.float64)
     forward = np.asarray(target, dtype=np.float64) - eye
@@ -275,12 +278,12 @@ def hemisphere_pose(
 OPTICAL_TO_MUJOCO = np.diag([1.0, -1.0, -1.0])
 
 
-def mujoco_camera_quat(world_R_optical: FloatArray) -> FloatArray:
+def mujoco_camera_quat(world_R_optical: ArrayLike) -> FloatArray:
     """MuJoCo camera quaternion (wxyz) for an optical-frame orientation."""
     return matrix_to_quat(np.asarray(world_R_optical) @ OPTICAL_TO_MUJOCO)
 
 
-def optical_from_mujoco(world_R_mjcam: FloatArray) -> FloatArray:
+def optical_from_mujoco(world_R_mjcam: ArrayLike) -> FloatArray:
     """Optical-frame rotation of a MuJoCo camera's frame rotation."""
     return np.asarray(world_R_mjcam) @ OPTICAL_TO_MUJOCO
 

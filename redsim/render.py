@@ -21,6 +21,7 @@ The robot can be hidden (dataset views) by listing its geoms in ``hidden_geoms``
 from __future__ import annotations
 
 import dataclasses
+from typing import TypeVar
 
 import mujoco
 import numpy as np
@@ -31,6 +32,7 @@ from redsim import geometry as geo
 from redsim.errors import InvalidValueError, RenderError
 from redsim.scene import SceneModel
 
+_R = TypeVar("_R", bound="Renderer")
 _FAR_AWAY = 1.0e6  # [m] hidden geoms are moved here, beyond the far clip plane
 
 
@@ -205,7 +207,7 @@ class Renderer:
             self._gl.free()
             self._gl = None
 
-    def __enter__(self) -> Renderer:
+    def __enter__(self: _R) -> _R:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -262,21 +264,28 @@ class Renderer:
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(
-            self._rgb if (rgb or segment) else None, self._depth if (depth or rgb) else None, self._rect, self._con
+            self._rgb if (rgb or (segment and not depth)) else None,
+            self._depth if (depth or rgb) else None,
+            self._rect,
+            self._con,
         )
         if rgb and not segment:
             self._rgb[self._depth <= 0.0] = self._background
 
     def _linear_depth(self) -> NDArray[np.float32]:
-        """Convert the reversed-Z depth buffer to metric z-depth; 0 where empty."""
-        raw = self._depth[::-1].astype(np.float64)
+        """Convert the reversed-Z depth buffer to metric z-depth; 0 where empty.
+
+        With reversed Z the buffer holds ``(d / z - c)`` for z-depth z; float32 keeps
+        about 7 significant digits of z (sub-micrometre at 0.5 m).
+        """
+        raw = self._depth[::-1]
         zn, zf = self._znear, self._zfar
         c = np.float32(-0.5) * (-(zf + zn) / (zf - zn)) - np.float32(0.5)
         d = np.float32(-0.5) * (-(np.float32(2) * zf * zn) / (zf - zn))
         with np.errstate(divide="ignore"):
             z = d / (raw + c)
         z[raw <= 0.0] = 0.0  # cleared to the far plane: no return
-        return z.astype(np.float32)
+        return z
 
     def _segment_lut(self) -> NDArray[np.uint8]:
         """segid + 1 -> instance id, for the geoms of the current scene."""
@@ -287,11 +296,11 @@ class Renderer:
                 lut[g.segid + 1] = self.instance_of_geom[g.objid]
         return lut
 
-    def _decode_segmentation(self) -> NDArray[np.uint8]:
-        img = self._rgb[::-1]
-        if self._scene.ngeom < 255:
-            segid = img[..., 0]
-        else:
+    def _decode_segmentation(self, img: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+        """Instance ids of a segmentation image (bottom-up GL rows; default: the last pass)."""
+        img = (self._rgb if img is None else img)[::-1]
+        segid: NDArray[np.integer] = img[..., 0]
+        if self._scene.ngeom >= 255:
             segid = img[..., 0].astype(np.int64) | (img[..., 1].astype(np.int64) << 8) | (
                 img[..., 2].astype(np.int64) << 16
             )
@@ -314,8 +323,9 @@ class Renderer:
         return self._rgb[::-1].copy()
 
     def render_depth(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.float32]:
+        """z-depth [m] alone, from an unlit (flat) pass."""
         self._update(data, camera, None)
-        self._render(segment=False, depth=True, rgb=False)
+        self._render(segment=True, depth=True, rgb=False)
         return self._linear_depth()
 
     def render_modal(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.uint8]:
@@ -395,16 +405,8 @@ class Renderer:
         crop = np.empty((ch, cw, 3), dtype=np.uint8)
         mujoco.mjr_render(rect, self._scene, self._con)
         mujoco.mjr_readPixels(crop, None, rect, self._con)
-        crop = crop[::-1]
-        if self._scene.ngeom < 255:
-            segid = crop[..., 0].astype(np.int64)
-        else:
-            segid = crop[..., 0].astype(np.int64) | (crop[..., 1].astype(np.int64) << 8) | (
-                crop[..., 2].astype(np.int64) << 16
-            )
-        lut = self._segment_lut()
         full = np.zeros((self.height, self.width), dtype=np.uint8)
-        full[v0:v1, u0:u1] = lut[np.minimum(segid, len(lut) - 1)]
+        full[v0:v1, u0:u1] = self._decode_segmentation(crop)
         return full
 
     def render_view(
@@ -479,8 +481,11 @@ class SceneRenderer(Renderer):
         viewpoint: geo.Viewpoint,
         *,
         radius_m: float = geo.VIEW_RADIUS_M,
-        **kinds: bool,
+        rgb: bool = True,
+        depth: bool = True,
+        modal: bool = True,
+        amodal: bool = True,
     ) -> View:
         """Render the hemisphere viewpoint (elevation, azimuth) [deg] of the scene."""
         pose = viewpoint_pose(self.scene_model.turntable_pose(data), viewpoint, radius_m)
-        return self.render_view(data, pose, **kinds)
+        return self.render_view(data, pose, rgb=rgb, depth=depth, modal=modal, amodal=amodal)

@@ -6,11 +6,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import mujoco
+import numpy as np
+import pytest
 
-import redsim  # noqa: E402, F401  (selects the GL backend)
+import redsim  # noqa: F401  (selects the GL backend)
 
 SMALL = (120, 160)  # rows x columns used by most rendering tests
 

@@ -29,7 +29,14 @@ ARM_JOINTS: tuple[str, ...] = (
     "wrist_2_joint",
     "wrist_3_joint",
 )
-ARM_ACTUATORS: tuple[str, ...] = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+ARM_ACTUATORS: tuple[str, ...] = (
+    "shoulder_pan",
+    "shoulder_lift",
+    "elbow",
+    "wrist_1",
+    "wrist_2",
+    "wrist_3",
+)
 FINGER_JOINTS: tuple[str, ...] = ("left_finger_joint", "right_finger_joint")
 GRIPPER_ACTUATOR = "gripper"
 TCP_SITE = "tcp"
