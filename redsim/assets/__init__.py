@@ -1,0 +1,1 @@
+"""Robot and object assets: the object catalog, mesh construction and the asset build."""
