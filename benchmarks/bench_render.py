@@ -30,7 +30,9 @@ def main() -> None:
     parser.add_argument("--cores", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--no-write", action="store_true", help="print only; do not update RESULTS.md")
+    parser.add_argument(
+        "--no-write", action="store_true", help="print only; do not update RESULTS.md"
+    )
     args = parser.parse_args()
     _pin(args.cores)
 
@@ -124,13 +126,19 @@ def main() -> None:
 
     def physics() -> None:
         for _ in range(steps):
-            data.ctrl[act] = data.qfrc_bias[arm_v] + 400 * (q_home - data.qpos[arm_q]) - 40 * data.qvel[arm_v]
+            data.ctrl[act] = (
+                data.qfrc_bias[arm_v] + 400 * (q_home - data.qpos[arm_q]) - 40 * data.qvel[arm_v]
+            )
             mujoco.mj_step(m, data)
 
     sm.reset(data)
     phys = timeit(physics, 3, warmup=1)
     rtf = steps * m.opt.timestep / phys["median_s"]
-    drift = float(np.abs(sm.object_poses_world(data)[:, :3, 3] - sm.object_poses_world(sm.make_data())[:, :3, 3]).max())
+    drift = float(
+        np.abs(
+            sm.object_poses_world(data)[:, :3, 3] - sm.object_poses_world(sm.make_data())[:, :3, 3]
+        ).max()
+    )
 
     info = machine()
     commit = git_commit()

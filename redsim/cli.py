@@ -21,7 +21,9 @@ def _parse_view(text: str) -> tuple[float, float]:
     try:
         el, az = (float(x) for x in text.split(","))
     except ValueError:
-        raise InvalidValueError(f"view {text!r} is not ELEVATION,AZIMUTH in degrees, e.g. 40,120") from None
+        raise InvalidValueError(
+            f"view {text!r} is not ELEVATION,AZIMUTH in degrees, e.g. 40,120"
+        ) from None
     return el, az
 
 
@@ -34,7 +36,9 @@ def _cmd_assets_build(args: argparse.Namespace) -> int:
     names = args.objects.split(",") if args.objects else None
     t0 = time.perf_counter()
     written = build.build_objects(args.out, names, coacd_seed=args.coacd_seed)
-    print(f"built {len(written)} objects in {time.perf_counter() - t0:.1f} s -> {Path(written[0]).parent.parent}")
+    print(
+        f"built {len(written)} objects in {time.perf_counter() - t0:.1f} s -> {Path(written[0]).parent.parent}"
+    )
     return 0
 
 
@@ -87,7 +91,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if args.scene is None and args.seed is None:
         raise InvalidValueError("give --scene FILE.json or --seed N")
     paths = _render_views(
-        args.scene, args.seed if args.seed is not None else 0, views, args.out, args.resolution, args.with_robot
+        args.scene,
+        args.seed if args.seed is not None else 0,
+        views,
+        args.out,
+        args.resolution,
+        args.with_robot,
     )
     for p in paths:
         print(f"wrote {p} (RGB | depth | modal | amodal with visibility)")
@@ -105,7 +114,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     paths = _render_views(scene_path, args.seed, DEMO_VIEWPOINTS, out, args.resolution, False)
     for (el, az), p in zip(DEMO_VIEWPOINTS, paths, strict=True):
         print(f"  elevation {el:g}, azimuth {az:g}: {p}")
-    print(f"done in {time.perf_counter() - t0:.1f} s; images (RGB | depth | modal | amodal) are in {out}/")
+    print(
+        f"done in {time.perf_counter() - t0:.1f} s; images (RGB | depth | modal | amodal) are in {out}/"
+    )
     return 0
 
 
@@ -122,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     assets = sub.add_parser("assets", help="build the object assets").add_subparsers(
         dest="assets_command", required=True, metavar="SUBCOMMAND"
     )
-    p = assets.add_parser("build", help="rebuild the 17 RED objects (meshes, CoACD parts, object.xml)")
+    p = assets.add_parser(
+        "build", help="rebuild the 17 RED objects (meshes, CoACD parts, object.xml)"
+    )
     p.add_argument("--objects", help="comma-separated subset (default: all 17)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: assets/objects)")
     p.add_argument("--coacd-seed", type=int, default=0, help="CoACD's seed (default 0)")
@@ -133,7 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p = scene_cmd.add_parser("sample", help="sample and settle a clutter scene")
     p.add_argument("--seed", type=int, required=True)
-    p.add_argument("--num-objects", type=int, default=None, help="3..8 (default: drawn from the seed)")
+    p.add_argument(
+        "--num-objects", type=int, default=None, help="3..8 (default: drawn from the seed)"
+    )
     p.add_argument("--objects", help="comma-separated object classes to use")
     p.add_argument("--out", type=Path, default=Path("scene.json"))
     p.set_defaults(func=_cmd_scene_sample)
@@ -145,8 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--azimuth", type=float, default=0.0, help="[deg] measured on the turntable")
     p.add_argument("--view", action="append", help="ELEVATION,AZIMUTH; repeat for several views")
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
-    p.add_argument("--with-robot", action="store_true", help="draw the robot (hidden in dataset views)")
-    p.add_argument("--out", type=Path, default=Path("view.png"), help="PNG file, or a folder for several views")
+    p.add_argument(
+        "--with-robot", action="store_true", help="draw the robot (hidden in dataset views)"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("view.png"), help="PNG file, or a folder for several views"
+    )
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")

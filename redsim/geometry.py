@@ -126,7 +126,9 @@ class Viewpoint:
                 f"(RED grid: {', '.join(map(str, ELEVATIONS_DEG))})"
             )
         if not math.isfinite(az):
-            raise InvalidValueError(f"azimuth {az!r} deg is not finite; valid: any real, wrapped to [0, 360)")
+            raise InvalidValueError(
+                f"azimuth {az!r} deg is not finite; valid: any real, wrapped to [0, 360)"
+            )
 
     @property
     def azimuth_wrapped_deg(self) -> float:
@@ -150,13 +152,17 @@ def viewpoint_index(elevation_deg: float, azimuth_deg: float) -> int:
             f"viewpoint (elevation {elevation_deg}, azimuth {azimuth_deg}) is not on the RED grid; "
             f"valid elevations {list(ELEVATIONS_DEG)}, azimuths 0..350 step 10"
         )
-    return ELEVATIONS_DEG.index(int(elevation_deg)) * len(AZIMUTHS_DEG) + AZIMUTHS_DEG.index(int(az))
+    return ELEVATIONS_DEG.index(int(elevation_deg)) * len(AZIMUTHS_DEG) + AZIMUTHS_DEG.index(
+        int(az)
+    )
 
 
 def viewpoint_from_index(index: int) -> Viewpoint:
     """The grid viewpoint with this index (0..179)."""
     if not (isinstance(index, int | np.integer) and 0 <= index < NUM_VIEWPOINTS):
-        raise InvalidValueError(f"viewpoint index {index!r} is out of range; valid: 0..{NUM_VIEWPOINTS - 1}")
+        raise InvalidValueError(
+            f"viewpoint index {index!r} is out of range; valid: 0..{NUM_VIEWPOINTS - 1}"
+        )
     e, a = divmod(int(index), len(AZIMUTHS_DEG))
     return Viewpoint(float(ELEVATIONS_DEG[e]), float(AZIMUTHS_DEG[a]))
 
@@ -222,16 +228,24 @@ def matrix_to_quat(rotation: ArrayLike) -> FloatArray:
     tr = np.trace(m)
     if tr > 0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+        q = np.array(
+            [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+        )
     elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
         s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+        q = np.array(
+            [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+        )
     elif m[1, 1] > m[2, 2]:
         s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+        q = np.array(
+            [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        )
     else:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+        q = np.array(
+            [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+        )
     q /= np.linalg.norm(q)
     return q if q[0] >= 0 else -q
 
@@ -269,7 +283,9 @@ def hemisphere_pose(
         raise InvalidValueError(f"radius {radius_m!r} m must be positive")
     el = math.radians(viewpoint.elevation_deg)
     az = math.radians(viewpoint.azimuth_deg)
-    eye = radius_m * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    eye = radius_m * np.array(
+        [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+    )
     local = look_at(eye, np.zeros(3))
     return local if center_T is None else center_T @ local
 
@@ -313,5 +329,7 @@ def unproject_depth(
     z = d[valid]
     u = uu[valid].astype(np.float64)
     v = vv[valid].astype(np.float64)
-    pts = np.stack([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], -1)
+    pts = np.stack(
+        [(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z], -1
+    )
     return pts, np.stack([vv[valid], uu[valid]], -1)

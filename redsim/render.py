@@ -87,7 +87,9 @@ def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]
     requested = os.environ.get("MUJOCO_GL", "").strip().lower()
     if requested in ("egl", "osmesa"):
         backends = [requested]
-    elif requested in ("", "enable", "enabled", "on", "true", "1") and sys.platform.startswith("linux"):
+    elif requested in ("", "enable", "enabled", "on", "true", "1") and sys.platform.startswith(
+        "linux"
+    ):
         backends = ["egl", "osmesa"]
     else:
         backends = ["glfw"]
@@ -106,7 +108,10 @@ def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]
         except Exception as exc:  # ImportError, RuntimeError from EGL, ...
             errors.append(f"{name}: {type(exc).__name__}: {exc}")
     raise RenderError(
-        "cannot create a headless OpenGL context (" + "; ".join(errors) + "); " + _gl.missing_packages_hint()
+        "cannot create a headless OpenGL context ("
+        + "; ".join(errors)
+        + "); "
+        + _gl.missing_packages_hint()
     )
 
 
@@ -114,7 +119,10 @@ def _sky_colour(model: mujoco.MjModel) -> NDArray[np.uint8]:
     """The mean colour of the model's skybox texture (redsim's is flat), else black."""
     for t in range(model.ntex):
         if model.tex_type[t] == mujoco.mjtTexture.mjTEXTURE_SKYBOX:
-            adr, n = model.tex_adr[t], model.tex_width[t] * model.tex_height[t] * model.tex_nchannel[t]
+            adr, n = (
+                model.tex_adr[t],
+                model.tex_width[t] * model.tex_height[t] * model.tex_nchannel[t],
+            )
             pixels = model.tex_data[adr : adr + n].reshape(-1, model.tex_nchannel[t])[:, :3]
             return pixels.mean(axis=0).round().astype(np.uint8)
     return np.zeros(3, dtype=np.uint8)
@@ -160,7 +168,9 @@ class Renderer:
             raise InvalidValueError(f"camera {camera!r} does not exist; valid: {', '.join(names)}")
         self._view_cam_id = cam_id
         if model.cam_bodyid[cam_id] != 0:
-            raise InvalidValueError(f"camera {camera!r} must be fixed in the world body to be posed")
+            raise InvalidValueError(
+                f"camera {camera!r} must be fixed in the world body to be posed"
+            )
 
         if instance_of_geom is None:
             instance_of_geom = np.zeros(model.ngeom, dtype=np.int64)
@@ -170,7 +180,9 @@ class Renderer:
         if instance_of_geom.max(initial=0) > 255:
             raise InvalidValueError("at most 255 instances per scene")
         self.instance_of_geom = instance_of_geom
-        self.instance_ids: tuple[int, ...] = tuple(int(i) for i in np.unique(instance_of_geom) if i > 0)
+        self.instance_ids: tuple[int, ...] = tuple(
+            int(i) for i in np.unique(instance_of_geom) if i > 0
+        )
         hidden = np.zeros(model.ngeom, dtype=bool)
         if hidden_geoms is not None:
             hidden[np.asarray(hidden_geoms, dtype=np.int64)] = True
@@ -239,11 +251,19 @@ class Renderer:
 
     # ------------------------------------------------------------------ passes
 
-    def _update(self, data: mujoco.MjData, camera: str | None, keep: NDArray[np.bool_] | None) -> None:
+    def _update(
+        self, data: mujoco.MjData, camera: str | None, keep: NDArray[np.bool_] | None
+    ) -> None:
         cid = self._view_cam_id if camera is None else self.model.camera(camera).id
         self._camera.fixedcamid = cid
         mujoco.mjv_updateScene(
-            self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+            self.model,
+            data,
+            self._option,
+            None,
+            self._camera,
+            mujoco.mjtCatBit.mjCAT_ALL,
+            self._scene,
         )
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
@@ -301,8 +321,10 @@ class Renderer:
         img = (self._rgb if img is None else img)[::-1]
         segid: NDArray[np.integer] = img[..., 0]
         if self._scene.ngeom >= 255:
-            segid = img[..., 0].astype(np.int64) | (img[..., 1].astype(np.int64) << 8) | (
-                img[..., 2].astype(np.int64) << 16
+            segid = (
+                img[..., 0].astype(np.int64)
+                | (img[..., 1].astype(np.int64) << 8)
+                | (img[..., 2].astype(np.int64) << 16)
             )
         lut = self._segment_lut()
         return lut[np.minimum(segid, len(lut) - 1)]
@@ -354,7 +376,9 @@ class Renderer:
             out[row] = self._render_crop_segmentation(box) == inst
         return out
 
-    def render_amodal_full_frame(self, data: mujoco.MjData, camera: str | None = None) -> NDArray[np.bool_]:
+    def render_amodal_full_frame(
+        self, data: mujoco.MjData, camera: str | None = None
+    ) -> NDArray[np.bool_]:
         """Reference implementation of :meth:`render_amodal`: one full-frame pass per object."""
         out = np.zeros((len(self.instance_ids), self.height, self.width), dtype=bool)
         for row, inst in enumerate(self.instance_ids):
@@ -368,7 +392,9 @@ class Renderer:
     ) -> tuple[int, int, int, int] | None:
         """Pixel box (u0, v0, u1, v1) covering the geoms' bounding boxes, or None if off-image."""
         aabb = self.model.geom_aabb[geoms]  # local centre (3) and half sizes (3)
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+        signs = np.array(
+            [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64
+        )
         local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
         xmat = data.geom_xmat[geoms].reshape(-1, 3, 3)
         world = np.einsum("gij,gkj->gki", xmat, local) + data.geom_xpos[geoms][:, None, :]
@@ -445,7 +471,9 @@ class Renderer:
 
 
 def viewpoint_pose(
-    world_T_turntable: NDArray[np.float64], viewpoint: geo.Viewpoint, radius_m: float = geo.VIEW_RADIUS_M
+    world_T_turntable: NDArray[np.float64],
+    viewpoint: geo.Viewpoint,
+    radius_m: float = geo.VIEW_RADIUS_M,
 ) -> NDArray[np.float64]:
     """``world_T_cam`` of a hemisphere viewpoint around the turntable top.
 

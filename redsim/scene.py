@@ -122,7 +122,9 @@ class Scene:
                 pos = tuple(float(x) for x in entry["pos"])
                 quat = tuple(float(x) for x in entry["quat"])
                 if len(pos) != 3 or len(quat) != 4 or not all(map(math.isfinite, pos + quat)):
-                    raise InvalidValueError(f"{source}: object {name!r} needs a finite pos[3] and quat[4]")
+                    raise InvalidValueError(
+                        f"{source}: object {name!r} needs a finite pos[3] and quat[4]"
+                    )
                 if int(entry.get("class_id", spec.class_id)) != spec.class_id:
                     raise InvalidValueError(
                         f"{source}: object {name!r} has class_id {entry['class_id']}, expected {spec.class_id}"
@@ -131,11 +133,15 @@ class Scene:
                     PlacedObject(int(entry["instance_id"]), name, spec.class_id, pos, quat)  # type: ignore[arg-type]
                 )
             seed = data.get("seed")
-            return cls(tuple(objects), None if seed is None else int(seed), dict(data.get("info", {})))
+            return cls(
+                tuple(objects), None if seed is None else int(seed), dict(data.get("info", {}))
+            )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, UnknownNameError | InvalidValueError):
                 raise
-            raise InvalidValueError(f"{source}: not a valid scene description ({type(exc).__name__}: {exc})") from exc
+            raise InvalidValueError(
+                f"{source}: not a valid scene description ({type(exc).__name__}: {exc})"
+            ) from exc
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=False) + "\n"
@@ -207,9 +213,13 @@ def build_spec(scene: Scene | None, *, with_robot: bool = True) -> mujoco.MjSpec
             child = _object_spec(obj.name)
             body = child.body(obj.name)
             if body is None:
-                raise SceneError(f"{catalog.object_xml_path(obj.name)} has no body named {obj.name!r}")
+                raise SceneError(
+                    f"{catalog.object_xml_path(obj.name)} has no body named {obj.name!r}"
+                )
             pose = world_T_tt @ geo.make_transform(geo.quat_to_matrix(obj.quat), obj.pos)
-            frame = world.worldbody.add_frame(pos=pose[:3, 3], quat=geo.matrix_to_quat(pose[:3, :3]))
+            frame = world.worldbody.add_frame(
+                pos=pose[:3, 3], quat=geo.matrix_to_quat(pose[:3, :3])
+            )
             frame.attach_body(body, obj.prefix, "")
     return world
 
@@ -351,7 +361,13 @@ def _drop_orientation(rng: np.random.Generator, cfg: SettleConfig) -> NDArray[np
     tilt_axis[2] = 0.0
     tilt_axis /= max(float(np.linalg.norm(tilt_axis)), 1e-12)
     angle = math.radians(cfg.max_tilt_deg) * rng.random()
-    k = np.array([[0, -tilt_axis[2], tilt_axis[1]], [tilt_axis[2], 0, -tilt_axis[0]], [-tilt_axis[1], tilt_axis[0], 0]])
+    k = np.array(
+        [
+            [0, -tilt_axis[2], tilt_axis[1]],
+            [tilt_axis[2], 0, -tilt_axis[0]],
+            [-tilt_axis[1], tilt_axis[0], 0],
+        ]
+    )
     tilt = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
     return tilt @ geo.rotation_z(rng.uniform(-math.pi, math.pi)) @ face
 
@@ -365,9 +381,14 @@ def _convex_hull_2d(points: NDArray[np.float64]) -> NDArray[np.float64]:
     def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
         out: list[tuple[float, float]] = []
         for p in seq:
-            while len(out) >= 2 and (
-                (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
-            ) <= 0:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                )
+                <= 0
+            ):
                 out.pop()
             out.append(p)
         return out
@@ -387,12 +408,18 @@ def _polygons_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
     return True
 
 
-def _footprint(entry: catalog.CatalogEntry, rot: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, float]:
+def _footprint(
+    entry: catalog.CatalogEntry, rot: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float, float]:
     """(convex footprint seen from above, depth below the origin, height) of a rotated object."""
     signs = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
     lo, hi = np.asarray(entry.aabb_min_m), np.asarray(entry.aabb_max_m)
     corners = (lo + signs * (hi - lo)) @ rot.T
-    return _convex_hull_2d(corners[:, :2]), -float(corners[:, 2].min()), float(np.ptp(corners[:, 2]))
+    return (
+        _convex_hull_2d(corners[:, :2]),
+        -float(corners[:, 2].min()),
+        float(np.ptp(corners[:, 2])),
+    )
 
 
 def _drop_pose(
@@ -420,7 +447,9 @@ def _drop_pose(
         o_hull, o_bottom, o_height = _footprint(other_entry, o_rot)
         others.append((o_hull + np.asarray(obj.pos[:2]), obj.pos[2] - o_bottom + o_height))
     reach = float(np.linalg.norm(hull, axis=1).max())
-    max_r = spread * max(0.0, min(cfg.placement_radius_m, PLATTER_RADIUS_M - cfg.edge_margin_m - reach))
+    max_r = spread * max(
+        0.0, min(cfg.placement_radius_m, PLATTER_RADIUS_M - cfg.edge_margin_m - reach)
+    )
     best: tuple[float, NDArray[np.float64]] | None = None
     for _ in range(cfg.placement_tries):
         r = max_r * math.sqrt(rng.random())
@@ -555,7 +584,10 @@ def sample_scene(
             raise InvalidValueError(
                 f"num_objects={num_objects} is out of range; valid: 1..{len(all_names)} (RED: 3..8)"
             )
-        chosen = [all_names[i] for i in sorted(rng.choice(len(all_names), size=num_objects, replace=False))]
+        chosen = [
+            all_names[i]
+            for i in sorted(rng.choice(len(all_names), size=num_objects, replace=False))
+        ]
     if not chosen:
         raise InvalidValueError("a scene needs at least one object")
 
@@ -566,7 +598,9 @@ def sample_scene(
     for k, name in enumerate(chosen, start=1):
         for attempt in range(1, cfg.max_attempts + 1):
             spread = 1.0 - (attempt - 1) / cfg.max_attempts  # later tries drop nearer the centre
-            pos, quat = _drop_pose(entries[name], [(entries[o.name], o) for o in objects], rng, cfg, spread)
+            pos, quat = _drop_pose(
+                entries[name], [(entries[o.name], o) for o in objects], rng, cfg, spread
+            )
             new = PlacedObject(k, name, catalog.spec(name).class_id, _tuple3(pos), _tuple4(quat))
             sm = build_model(Scene((*objects, new), seed=int(seed)), with_robot=False)
             data = sm.make_data()
@@ -576,10 +610,14 @@ def sample_scene(
                 tt_T_world = geo.invert_transform(sm.turntable_pose(data))
                 objects = [
                     dataclasses.replace(
-                        obj, pos=_tuple3(pose[:3, 3]), quat=_tuple4(geo.matrix_to_quat(pose[:3, :3]))
+                        obj,
+                        pos=_tuple3(pose[:3, 3]),
+                        quat=_tuple4(geo.matrix_to_quat(pose[:3, :3])),
                     )
                     for obj, pose in zip(
-                        (*objects, new), (tt_T_world @ p for p in sm.object_poses_world(data)), strict=True
+                        (*objects, new),
+                        (tt_T_world @ p for p in sm.object_poses_world(data)),
+                        strict=True,
                     )
                 ]
                 break
@@ -589,7 +627,11 @@ def sample_scene(
                 f"could not place {name!r} after {cfg.max_attempts} tries (seed {seed}, objects {chosen}); "
                 f"last: {failures[-1]}"
             )
-    info = {"drops": len(chosen) + len(failures), "settle_sim_s": round(sim_total, 4), "rejected": failures}
+    info = {
+        "drops": len(chosen) + len(failures),
+        "settle_sim_s": round(sim_total, 4),
+        "rejected": failures,
+    }
     return Scene(tuple(objects), seed=int(seed), info=info)
 
 

@@ -40,7 +40,9 @@ def colorize_depth(depth_m: NDArray[np.floating], max_m: float | None = None) ->
 def view_panels(view: View, labels: dict[int, str] | None = None) -> NDArray[np.uint8]:
     """One RGB image: colour | depth | modal instance mask | amodal outlines with psi."""
     if view.rgb is None or view.depth_m is None or view.modal is None or view.amodal is None:
-        raise InvalidValueError("view_panels needs a view rendered with rgb, depth, modal and amodal")
+        raise InvalidValueError(
+            "view_panels needs a view rendered with rgb, depth, modal and amodal"
+        )
     n = max(view.instance_ids, default=0)
     palette = instance_palette(n)
     modal_img = palette[view.modal]
@@ -58,7 +60,9 @@ def view_panels(view: View, labels: dict[int, str] | None = None) -> NDArray[np.
         name = (labels or {}).get(inst, str(inst))
         text = f"{name} {psi[row]:.2f}"
         org = (int(xs.min()), max(int(ys.min()) - 4, 10))
-        cv2.putText(amodal_img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, colour, 1, cv2.LINE_AA)
+        cv2.putText(
+            amodal_img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, colour, 1, cv2.LINE_AA
+        )
     panels = [view.rgb, colorize_depth(view.depth_m), modal_img, amodal_img]
     return np.concatenate(panels, axis=1)
 

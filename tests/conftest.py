@@ -17,7 +17,9 @@ SMALL = (120, 160)  # rows x columns used by most rendering tests
 
 def assert_no_warnings(data: mujoco.MjData) -> None:
     """Fail if MuJoCo raised any warning (instability, contact buffer, ...)."""
-    raised = {mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number}
+    raised = {
+        mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number
+    }
     assert not raised, f"MuJoCo warnings: {raised}"
 
 

@@ -15,7 +15,12 @@ import pytest
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     return subprocess.run(
-        [sys.executable, "-m", "redsim.cli", *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=300
+        [sys.executable, "-m", "redsim.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=300,
     )
 
 
@@ -36,8 +41,17 @@ def test_scene_sample_then_render(tmp_path: Path) -> None:
     assert 3 <= len(data["objects"]) <= 8
     png = tmp_path / "view.png"
     out = run_cli(
-        "render", "--scene", str(scene_path), "--elevation", "40", "--azimuth", "120",
-        "--resolution", "120x160", "--out", str(png),
+        "render",
+        "--scene",
+        str(scene_path),
+        "--elevation",
+        "40",
+        "--azimuth",
+        "120",
+        "--resolution",
+        "120x160",
+        "--out",
+        str(png),
     )
     assert out.returncode == 0, out.stderr
     img = cv2.imread(str(png))
@@ -56,9 +70,13 @@ def test_scene_sample_then_render(tmp_path: Path) -> None:
 )
 def test_bad_input_is_one_clear_line(args: tuple[str, ...], message: str, tmp_path: Path) -> None:
     """Bad input exits with status 2 and one 'redsim: error:' line that says what is wrong."""
-    out = run_cli(*args, "--out", str(tmp_path / "x.png")) if args[0] == "render" else run_cli(
-        *args, "--out", str(tmp_path / "x.json")
+    out = (
+        run_cli(*args, "--out", str(tmp_path / "x.png"))
+        if args[0] == "render"
+        else run_cli(*args, "--out", str(tmp_path / "x.json"))
     )
     assert out.returncode == 2
     lines = [ln for ln in out.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("redsim: error:") and message in lines[0], out.stderr
+    assert len(lines) == 1 and lines[0].startswith("redsim: error:") and message in lines[0], (
+        out.stderr
+    )

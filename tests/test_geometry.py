@@ -29,7 +29,9 @@ def test_azimuth_wraps_and_snaps() -> None:
     assert geo.snap_to_grid(88.0, 124.0) == geo.Viewpoint(70.0, 120.0)
 
 
-@pytest.mark.parametrize("bad", [(90.0, 0.0), (-5.0, 0.0), (float("nan"), 0.0), (40.0, float("inf"))])
+@pytest.mark.parametrize(
+    "bad", [(90.0, 0.0), (-5.0, 0.0), (float("nan"), 0.0), (40.0, float("inf"))]
+)
 def test_invalid_viewpoint_raises_with_range(bad: tuple[float, float]) -> None:
     """An invalid viewpoint raises a RedsimError that states the valid range."""
     with pytest.raises(RedsimError, match="valid"):

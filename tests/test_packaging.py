@@ -20,8 +20,21 @@ def test_wheel_carries_assets_and_finds_them(tmp_path: Path) -> None:
     """`pip wheel .` packs assets/ and tasks/ under redsim/_data; an unpacked wheel resolves paths there."""
     assert ROOT is not None
     build = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(ROOT)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert build.returncode == 0, build.stderr
     (wheel,) = tmp_path.glob("redsim-*.whl")
@@ -43,7 +56,9 @@ def test_wheel_carries_assets_and_finds_them(tmp_path: Path) -> None:
         "import redsim.paths as p, redsim.assets.catalog as c; "
         "print(p.assets_dir()); print(p.tasks_dir()); print(len(c.load_catalog()))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
     assert out.returncode == 0, out.stderr
     assets, tasks, count = out.stdout.split()
     assert Path(assets) == site / "redsim" / "_data" / "assets"

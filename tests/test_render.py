@@ -16,7 +16,9 @@ from redsim.scene import build_model
 def _world_with(bodies: list[tuple[str, dict]]) -> mujoco.MjModel:
     spec = robot.world_spec()
     for name, geom in bodies:
-        body = spec.worldbody.add_body(name=name, pos=geom.pop("pos"), quat=geom.pop("quat", [1, 0, 0, 0]))
+        body = spec.worldbody.add_body(
+            name=name, pos=geom.pop("pos"), quat=geom.pop("quat", [1, 0, 0, 0])
+        )
         body.add_geom(name=name, **geom)
     return robot.compile_spec(spec)
 
@@ -25,7 +27,16 @@ def _world_with(bodies: list[tuple[str, dict]]) -> mujoco.MjModel:
 def test_projection_matches_pinhole_d435(size: tuple[int, int]) -> None:
     """A small sphere renders where the D435 pinhole model projects its centre, within 0.5 px."""
     model = _world_with(
-        [("ball", {"type": mujoco.mjtGeom.mjGEOM_SPHERE, "size": [0.006, 0, 0], "pos": [0.06, -0.04, 0.80]})]
+        [
+            (
+                "ball",
+                {
+                    "type": mujoco.mjtGeom.mjGEOM_SPHERE,
+                    "size": [0.006, 0, 0],
+                    "pos": [0.06, -0.04, 0.80],
+                },
+            )
+        ]
     )
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -39,10 +50,15 @@ def test_projection_matches_pinhole_d435(size: tuple[int, int]) -> None:
             view = r.render_view(data, world_T_cam, rgb=False, depth=False, amodal=False)
             rows, cols = np.nonzero(view.modal == 1)
             assert len(rows) > 0
-            centre = geo.transform_points(geo.invert_transform(world_T_cam), data.geom("ball").xpos[None])
+            centre = geo.transform_points(
+                geo.invert_transform(world_T_cam), data.geom("ball").xpos[None]
+            )
             u, v = r.intrinsics.project(centre)[0]
             # the centroid of a sphere's image is the projection of its centre up to O((r/z)^2)
-            assert abs(cols.mean() - u) < 0.5 and abs(rows.mean() - v) < 0.5, (cols.mean() - u, rows.mean() - v)
+            assert abs(cols.mean() - u) < 0.5 and abs(rows.mean() - v) < 0.5, (
+                cols.mean() - u,
+                rows.mean() - v,
+            )
 
 
 def test_depth_equals_distance_to_plane() -> None:
@@ -51,14 +67,32 @@ def test_depth_equals_distance_to_plane() -> None:
     normal /= np.linalg.norm(normal)
     quat = geo.matrix_to_quat(geo.look_at([0, 0, 0], -normal)[:3, :3] @ np.diag([1.0, -1.0, -1.0]))
     point = np.array([0.0, 0.0, 1.3])
-    model = _world_with([("wall", {"type": mujoco.mjtGeom.mjGEOM_BOX, "size": [2, 2, 0.001], "pos": point, "quat": quat})])
+    model = _world_with(
+        [
+            (
+                "wall",
+                {
+                    "type": mujoco.mjtGeom.mjGEOM_BOX,
+                    "size": [2, 2, 0.001],
+                    "pos": point,
+                    "quat": quat,
+                },
+            )
+        ]
+    )
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     wall_normal = data.geom("wall").xmat.reshape(3, 3)[:, 2]
-    surface = point + 0.001 * wall_normal * np.sign(wall_normal @ (np.array([0.1, 0.05, 1.75]) - point))
+    surface = point + 0.001 * wall_normal * np.sign(
+        wall_normal @ (np.array([0.1, 0.05, 1.75]) - point)
+    )
     world_T_cam = geo.look_at([0.1, 0.05, 1.75], [0.0, 0.0, 1.3])
     with render.Renderer(model, 120, 160) as r:
-        depth = r.render_depth(data) if False else r.render_view(data, world_T_cam, rgb=False, modal=False, amodal=False).depth_m
+        depth = (
+            r.render_depth(data)
+            if False
+            else r.render_view(data, world_T_cam, rgb=False, modal=False, amodal=False).depth_m
+        )
         k = r.intrinsics
     cam_T_world = geo.invert_transform(world_T_cam)
     n_cam = cam_T_world[:3, :3] @ wall_normal
@@ -84,15 +118,42 @@ def test_background_depth_is_zero() -> None:
 def _occlusion_scene() -> tuple[mujoco.MjModel, np.ndarray, np.ndarray]:
     model = _world_with(
         [
-            ("front", {"type": mujoco.mjtGeom.mjGEOM_BOX, "size": [0.03, 0.03, 0.05], "pos": [-0.06, 0.0, 0.80]}),
-            ("back", {"type": mujoco.mjtGeom.mjGEOM_CYLINDER, "size": [0.04, 0.06, 0], "pos": [0.05, 0.02, 0.81]}),
-            ("side", {"type": mujoco.mjtGeom.mjGEOM_SPHERE, "size": [0.03, 0, 0], "pos": [0.0, -0.12, 0.78]}),
+            (
+                "front",
+                {
+                    "type": mujoco.mjtGeom.mjGEOM_BOX,
+                    "size": [0.03, 0.03, 0.05],
+                    "pos": [-0.06, 0.0, 0.80],
+                },
+            ),
+            (
+                "back",
+                {
+                    "type": mujoco.mjtGeom.mjGEOM_CYLINDER,
+                    "size": [0.04, 0.06, 0],
+                    "pos": [0.05, 0.02, 0.81],
+                },
+            ),
+            (
+                "side",
+                {
+                    "type": mujoco.mjtGeom.mjGEOM_SPHERE,
+                    "size": [0.03, 0, 0],
+                    "pos": [0.0, -0.12, 0.78],
+                },
+            ),
         ]
     )
     inst = np.zeros(model.ngeom, dtype=np.int64)
     for i, name in enumerate(("front", "back", "side"), start=1):
         inst[model.geom(name).id] = i
-    return model, inst, geo.hemisphere_pose(geo.Viewpoint(30, 180), 0.5, geo.make_transform(np.eye(3), [0, 0, 0.75]))
+    return (
+        model,
+        inst,
+        geo.hemisphere_pose(
+            geo.Viewpoint(30, 180), 0.5, geo.make_transform(np.eye(3), [0, 0, 0.75])
+        ),
+    )
 
 
 def test_amodal_is_the_object_rendered_alone() -> None:
@@ -107,9 +168,7 @@ def test_amodal_is_the_object_rendered_alone() -> None:
     assert np.all((psi >= 0) & (psi <= 1))
     assert psi[1] < 0.9, "the cylinder is partly behind the box from this viewpoint"
     for row, name in enumerate(("front", "back", "side")):
-        alone = _world_with(
-            [(name, {k: v for k, v in _spec_of(model, name).items()})]
-        )
+        alone = _world_with([(name, {k: v for k, v in _spec_of(model, name).items()})])
         d2 = mujoco.MjData(alone)
         mujoco.mj_forward(alone, d2)
         inst2 = np.zeros(alone.ngeom, dtype=np.int64)
@@ -147,7 +206,9 @@ def test_robot_is_hidden_in_dataset_views() -> None:
     without = build_model(None, with_robot=False)
     d1, d2 = with_robot.make_data(), without.make_data()
     tcp = d1.site("tcp").xpos
-    pose = geo.look_at(tcp + np.array([0.0, -0.6, 0.3]), tcp)  # the gripper is in the middle of this view
+    pose = geo.look_at(
+        tcp + np.array([0.0, -0.6, 0.3]), tcp
+    )  # the gripper is in the middle of this view
     with render.SceneRenderer(with_robot, 120, 160, hide_robot=True) as r1:
         hidden = r1.render_view(d1, pose, modal=False, amodal=False)
     with render.SceneRenderer(with_robot, 120, 160, hide_robot=False) as r1:
@@ -175,6 +236,8 @@ def test_cropped_amodal_equals_full_frame_amodal() -> None:
     for size in ((120, 160), (480, 640)):
         with render.Renderer(model, *size, instance_of_geom=inst) as r:
             for vp in (geo.Viewpoint(30, 180), geo.Viewpoint(70, 30), geo.Viewpoint(45, 300)):
-                r.set_view_pose(data, geo.hemisphere_pose(vp, 0.5, geo.make_transform(np.eye(3), [0, 0, 0.75])))
+                r.set_view_pose(
+                    data, geo.hemisphere_pose(vp, 0.5, geo.make_transform(np.eye(3), [0, 0, 0.75]))
+                )
                 fast, ref = r.render_amodal(data), r.render_amodal_full_frame(data)
                 assert np.array_equal(fast, ref), (size, vp, int((fast != ref).sum()))

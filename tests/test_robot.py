@@ -31,7 +31,14 @@ def dh_forward(q: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     for (d, a, alpha), theta in zip(UR5E_DH, q, strict=True):
         ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
-        t = t @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+        t = t @ np.array(
+            [
+                [ct, -st * ca, st * sa, a * ct],
+                [st, ct * ca, -ct * sa, a * st],
+                [0, sa, ca, d],
+                [0, 0, 0, 1],
+            ]
+        )
     return t
 
 
@@ -72,7 +79,9 @@ def test_composed_world_steps_and_exposes_design_names() -> None:
     assert np.abs(data.qpos[arm_q] - q_home).max() < 0.02
     # the arm at home touches nothing
     assert not any(
-        c.dist < 0 for c in data.contact[: data.ncon] if c.geom1 in sm.robot_geoms or c.geom2 in sm.robot_geoms
+        c.dist < 0
+        for c in data.contact[: data.ncon]
+        if c.geom1 in sm.robot_geoms or c.geom2 in sm.robot_geoms
     )
 
 
@@ -93,13 +102,24 @@ def test_forward_kinematics_match_dh(rng: np.random.Generator) -> None:
 def test_link_masses_limits_and_torques() -> None:
     """Link masses, joint limits and torque limits are the published UR5e values."""
     model = robot.compile_spec(robot.arm_spec())
-    masses = [model.body(b).mass[0] for b in ("shoulder_link", "upper_arm_link", "forearm_link",
-                                              "wrist_1_link", "wrist_2_link", "wrist_3_link")]
+    masses = [
+        model.body(b).mass[0]
+        for b in (
+            "shoulder_link",
+            "upper_arm_link",
+            "forearm_link",
+            "wrist_1_link",
+            "wrist_2_link",
+            "wrist_3_link",
+        )
+    ]
     np.testing.assert_allclose(masses, UR5E_LINK_MASSES)
     for j in robot.ARM_JOINTS:
         lim = model.joint(j).range
         expected = math.pi if j == "elbow_joint" else 2 * math.pi
-        assert lim[1] == pytest.approx(expected, abs=1e-4) and lim[0] == pytest.approx(-expected, abs=1e-4)
+        assert lim[1] == pytest.approx(expected, abs=1e-4) and lim[0] == pytest.approx(
+            -expected, abs=1e-4
+        )
     torque = [model.actuator(a).ctrlrange[1] for a in robot.ARM_ACTUATORS]
     assert torque == [150, 150, 150, 28, 28, 28]
 
@@ -157,13 +177,17 @@ class _IK:
         self.limits = [mink.ConfigurationLimit(self.model)]
         self.arm = np.array([self.model.joint(j).dofadr[0] for j in robot.ARM_JOINTS])
 
-    def solve(self, world_T_tcp: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, bool]:
+    def solve(
+        self, world_T_tcp: np.ndarray, q0: np.ndarray
+    ) -> tuple[np.ndarray, float, float, bool]:
         self.cfg.update(q0)
         self.task.set_target(mink.SE3.from_matrix(world_T_tcp))
         mask = np.zeros(self.model.nv, dtype=bool)
         mask[self.arm] = True
         for _ in range(400):
-            v = mink.solve_ik(self.cfg, [self.task, self.posture], 0.05, "daqp", damping=1e-3, limits=self.limits)
+            v = mink.solve_ik(
+                self.cfg, [self.task, self.posture], 0.05, "daqp", damping=1e-3, limits=self.limits
+            )
             v[~mask] = 0.0
             self.cfg.integrate_inplace(v, 0.05)
             err = self.task.compute_error(self.cfg)
@@ -173,7 +197,12 @@ class _IK:
         self.data.qpos[:] = self.cfg.q
         mujoco.mj_forward(self.model, self.data)
         collides = any(c.dist < 0 for c in self.data.contact[: self.data.ncon])
-        return self.cfg.q.copy(), float(np.linalg.norm(err[:3])), math.degrees(np.linalg.norm(err[3:])), collides
+        return (
+            self.cfg.q.copy(),
+            float(np.linalg.norm(err[:3])),
+            math.degrees(np.linalg.norm(err[3:])),
+            collides,
+        )
 
 
 @pytest.fixture(scope="module")

@@ -54,7 +54,9 @@ def test_settled_scene_stays_at_rest_on_the_turntable(sampled: scene.Scene) -> N
     act = np.array([m.actuator(a).id for a in robot.ARM_ACTUATORS])
     q_home = data.qpos[arm_q].copy()
     for _ in range(round(1.0 / m.opt.timestep)):
-        data.ctrl[act] = data.qfrc_bias[arm_v] + 400 * (q_home - data.qpos[arm_q]) - 40 * data.qvel[arm_v]
+        data.ctrl[act] = (
+            data.qfrc_bias[arm_v] + 400 * (q_home - data.qpos[arm_q]) - 40 * data.qvel[arm_v]
+        )
         mujoco.mj_step(m, data)
     assert_no_warnings(data)
     end = sm.object_poses_world(data)
@@ -94,7 +96,9 @@ def test_unknown_object_name_lists_valid_names() -> None:
         scene.sample_scene(0, names=["cola", "teapot"])
 
 
-@pytest.mark.parametrize("kwargs", [{"num_objects": 0}, {"num_objects": 18}, {"names": ["cola", "cola"]}])
+@pytest.mark.parametrize(
+    "kwargs", [{"num_objects": 0}, {"num_objects": 18}, {"names": ["cola", "cola"]}]
+)
 def test_bad_sampling_arguments_raise(kwargs: dict) -> None:
     """Out-of-range object counts and duplicate names raise InvalidValueError."""
     with pytest.raises(InvalidValueError):
