@@ -118,3 +118,25 @@ def test_corrupt_scene_file_names_the_file(tmp_path) -> None:  # type: ignore[no
     wrong.write_text(json.dumps({"format_version": 1, "objects": [{"name": "cola"}]}))
     with pytest.raises(InvalidValueError, match=r"wrong\.json"):
         scene.Scene.load(wrong)
+
+
+def test_masks_of_a_sampled_scene(sampled: scene.Scene) -> None:
+    """Rendered views of a real scene: every amodal mask contains its modal mask, psi is in [0, 1],
+    the cropped amodal passes equal full-frame ones, and every object appears in some view."""
+    from redsim import render
+
+    sm = scene.build_model(sampled, with_robot=True)
+    data = sm.make_data()
+    seen = np.zeros(len(sampled.objects), dtype=bool)
+    with render.SceneRenderer(sm, 120, 160) as r:
+        assert r.instance_ids == tuple(range(1, len(sampled.objects) + 1))
+        for index in (0, 40, 75, 110, 150, 179):
+            view = r.render_viewpoint(data, geo.viewpoint_from_index(index), rgb=False)
+            assert view.modal is not None and view.amodal is not None
+            for row, iid in enumerate(view.instance_ids):
+                assert not np.any((view.modal == iid) & ~view.amodal[row]), (index, iid)
+            psi = view.visibility
+            assert np.all((psi >= 0) & (psi <= 1))
+            seen |= view.amodal.any(axis=(1, 2))
+            assert np.array_equal(view.amodal, r.render_amodal_full_frame(data)), index
+    assert seen.all()
