@@ -125,13 +125,13 @@ def main() -> None:
     steps = 2500
 
     def physics() -> None:
+        sm.reset(data)
         for _ in range(steps):
             data.ctrl[act] = (
                 data.qfrc_bias[arm_v] + 400 * (q_home - data.qpos[arm_q]) - 40 * data.qvel[arm_v]
             )
             mujoco.mj_step(m, data)
 
-    sm.reset(data)
     phys = timeit(physics, 3, warmup=1)
     rtf = steps * m.opt.timestep / phys["median_s"]
     drift = float(

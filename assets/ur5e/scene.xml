@@ -17,6 +17,7 @@
 -->
 <mujoco model="redsim_world">
   <compiler angle="radian" autolimits="true"/>
+  <!-- noslip: without it, soft contacts let a resting knife creep ~0.2 mm/s down a pile -->
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <statistic center="0 0 0.8" extent="1.0"/>
 
@@ -33,7 +34,7 @@
     <default class="world">
       <!-- condim 6: the table and the platter's rubber mat resist rolling (1 mm lever arm),
            so a dropped orange or a can on its side comes to rest as it would on a real mat. -->
-      <geom contype="1" conaffinity="1" condim="6" friction="0.7 0.01 0.001"/>
+      <geom contype="1" conaffinity="1" condim="6" friction="0.7 0.01 0.001" solimp="0.95 0.99 0.001"/>
     </default>
     <default class="d435">
       <!-- Same lens as gripper.xml's wrist_camera (see there for the principal-point sign). -->

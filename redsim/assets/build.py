@@ -88,6 +88,12 @@ class BuiltObject:
 # --------------------------------------------------------------------------------------
 
 
+# Stiffer-than-default contact impedance (MuJoCo: 0.9 0.95 0.001): resting objects creep
+# about 5x less down a pile (benchmarks: 3.9 -> 0.9 mm in 15 s) and the solver converges
+# faster; scene.xml's table and platter use the same.
+CONTACT_SOLIMP = "0.95 0.99 0.001"
+
+
 def _round(x: np.ndarray) -> np.ndarray:
     out = np.round(np.asarray(x, dtype=np.float64), COORD_DECIMALS)
     return out + 0.0  # adding 0.0 turns -0.0 into 0.0
@@ -344,7 +350,7 @@ def object_xml(s: ObjectSpec, com: np.ndarray, inertia: np.ndarray, n_parts: int
         "    </default>",
         f'    <default class="{n}_collision">',
         f'      <geom type="mesh" group="3" condim="4" friction="{_num(s.friction, 4)} 0.01 0.0001"'
-        ' density="0"/>',
+        f' solimp="{CONTACT_SOLIMP}" density="0"/>',
         "    </default>",
         "  </default>",
         "  <asset>",

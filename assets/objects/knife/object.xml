@@ -7,7 +7,7 @@
       <geom type="mesh" contype="0" conaffinity="0" group="2" density="0"/>
     </default>
     <default class="knife_collision">
-      <geom type="mesh" group="3" condim="4" friction="0.4 0.01 0.0001" density="0"/>
+      <geom type="mesh" group="3" condim="4" friction="0.4 0.01 0.0001" solimp="0.95 0.99 0.001" density="0"/>
     </default>
   </default>
   <asset>
