@@ -1,0 +1,119 @@
+"""The grasp type shared by planners and the executor, and the planner interface.
+
+Frames: a grasp is the world pose of the gripper's ``tcp`` site (gripper.xml):
++z is the approach direction (from the hand towards the object), +y the closing
+axis (fingers move along +-y), +x completes the frame. ``width_m`` is the opening
+between the finger pads to use before closing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.util
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim.errors import InvalidValueError
+from redsim.registry import Registry
+
+# Modules that register the built-in planners when imported.
+_BUILTIN_PLANNER_MODULES: tuple[str, ...] = (
+    "redsim.grasping.oracle",  # reference grasps from known object pose and geometry
+    "redsim.grasping.gpd",  # GPD: candidates, descriptors, LeNet
+    "redsim.grasping.baseline",  # geometric baseline, no learning
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Grasp:
+    """A parallel-jaw grasp: the ``tcp`` pose in the world frame, an opening and a score."""
+
+    world_T_tcp: NDArray[np.float64]
+    """4x4 pose of the tcp site [m]; z = approach, y = closing axis."""
+    width_m: float
+    """Opening between the pads before closing [m], at most the gripper's 0.085."""
+    score: float = 1.0
+    """Planner confidence in [0, 1] (higher is better)."""
+    info: dict[str, Any] = dataclasses.field(default_factory=dict, compare=False)
+    """Planner-specific details (e.g. the object it targets); JSON-serialisable."""
+
+    def __post_init__(self) -> None:
+        pose = np.asarray(self.world_T_tcp, dtype=np.float64)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise InvalidValueError("Grasp.world_T_tcp must be a finite 4x4 transform")
+        rot = pose[:3, :3]
+        if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
+            raise InvalidValueError("Grasp.world_T_tcp must have a proper rotation")
+        if not (np.isfinite(self.width_m) and 0.0 <= self.width_m <= 0.2):
+            raise InvalidValueError(f"Grasp.width_m {self.width_m!r} must be in [0, 0.2] m")
+        if not np.isfinite(self.score):
+            raise InvalidValueError("Grasp.score must be finite")
+        object.__setattr__(self, "world_T_tcp", pose)
+
+    @property
+    def approach(self) -> NDArray[np.float64]:
+        """Unit approach direction in the world frame."""
+        return self.world_T_tcp[:3, 2]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "world_T_tcp": self.world_T_tcp.tolist(),
+            "width_m": float(self.width_m),
+            "score": float(self.score),
+            "info": self.info,
+        }
+
+
+@dataclasses.dataclass
+class PlanRequest:
+    """What a planner sees: one view's cloud, its pose and the target's points.
+
+    ``scene_model``/``data``/``target_instance`` give privileged access to the
+    simulation for reference planners such as ``oracle``; learned planners must
+    not use them.
+    """
+
+    points_cam: NDArray[np.float64]
+    """(N, 3) points in the camera's optical frame [m]; rows with NaN are dropped."""
+    world_T_cam: NDArray[np.float64]
+    """4x4 camera pose (optical frame)."""
+    roi: NDArray[np.bool_]
+    """(N,) True for points of the target."""
+    scene_model: Any = None
+    data: Any = None
+    target_instance: int | None = None
+    seed: int = 0
+    """Seed of any randomness in the planner (candidate sampling, ...)."""
+
+
+@dataclasses.dataclass
+class PlanResult:
+    """Grasps sorted by score, best first; ``reason`` says why there are none."""
+
+    grasps: list[Grasp]
+    reason: str | None = None
+    seconds: float = 0.0
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@runtime_checkable
+class GraspPlanner(Protocol):
+    """The planner interface."""
+
+    name: str
+
+    def plan(self, request: PlanRequest) -> PlanResult: ...
+
+
+PLANNERS: Registry[GraspPlanner] = Registry("planner")
+
+
+def make_planner(name: str, **kwargs: Any) -> GraspPlanner:
+    """Build a registered planner (``oracle``, ``gpd``, ...) by name."""
+    for module in _BUILTIN_PLANNER_MODULES:
+        if importlib.util.find_spec(module) is not None:
+            importlib.import_module(module)
+    return PLANNERS.make(name, **kwargs)
