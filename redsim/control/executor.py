@@ -1,0 +1,529 @@
+"""Physical grasp execution: turntable, pre-grasp, straight approach, close, lift, hold.
+
+``execute(physics, grasp) -> GraspOutcome`` runs one grasp in the MuJoCo scene of
+a :class:`~redsim.control.physics.ScenePhysics`:
+
+1. *plan*: IK for every pose before anything moves (a hover pose above the
+   pre-grasp, the pre-grasp ``pregrasp_distance_m`` back along the approach axis,
+   1 cm waypoints of the straight approach and of the 15 cm lift). The grasp and
+   its 180 degree turn about the approach axis are the same grasp for the
+   symmetric 2F-85 hand; the one with less joint motion is used. An unreachable
+   pose (reach, joint limits, the robot hitting itself, the table or the turntable)
+   ends here with ``ik_unreachable``;
+2. *turntable*: if ``turntable_angle_rad`` is given, the table turns there (the
+   grasp turns with it: it is attached to the objects);
+3. *pre-grasp*: joint move to the hover pose, opening the gripper to the grasp
+   width plus a margin, then down to the pre-grasp;
+4. *approach*: straight Cartesian line to the grasp pose;
+5. *close*: squeeze with the force limit until the fingers stop;
+6. *lift*: straight up by ``lift_height_m``;
+7. *hold*: ``hold_s`` in the air, optionally shaking the wrist.
+
+Success, judged at the end of the hold: the target's centre of mass is at least
+``success_height_m`` above its start, it touches both fingers, and no other
+object was lifted with it. Otherwise :class:`GraspOutcome` names one reason of
+:class:`FailureReason`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim.control import trajectory as tr
+from redsim.control.ik import IKResult, IKSolver
+from redsim.control.physics import ScenePhysics
+from redsim.errors import InvalidValueError
+from redsim.grasping.base import Grasp
+
+FloatArray = NDArray[np.float64]
+_FLIP = np.diag([-1.0, -1.0, 1.0, 1.0])  # 180 deg about the approach axis
+
+
+class FailureReason(str, enum.Enum):
+    """Why a grasp failed (a fixed set)."""
+
+    IK_UNREACHABLE = "ik_unreachable"
+    """A pose of the plan has no collision-free IK solution."""
+    COLLISION_BEFORE_GRASP = "collision_before_grasp"
+    """The robot hit the table, the turntable or another object before closing."""
+    EMPTY_GRASP = "empty_grasp"
+    """The fingers closed on nothing."""
+    SLIPPED_DURING_LIFT = "slipped_during_lift"
+    """The target was between the fingers at closing but did not come up."""
+    DROPPED_DURING_HOLD = "dropped_during_hold"
+    """The target came up but was lost during the hold."""
+    WRONG_OBJECT = "wrong_object"
+    """Another object was grasped or lifted (instead of or with the target)."""
+    SIM_UNSTABLE = "sim_unstable"
+    """The simulation diverged (NaN or MuJoCo instability warning)."""
+
+
+FAILURE_REASONS: tuple[str, ...] = tuple(r.value for r in FailureReason)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExecutionSettings:
+    """Motions, timings and success thresholds of :func:`execute`."""
+
+    pregrasp_distance_m: float = 0.10
+    """Pre-grasp distance back along the approach axis [m]."""
+    hover_height_m: float = 0.30
+    """The pre-grasp is reached from above: the hover pose is raised to at least this
+    height above the turntable top [m]."""
+    lift_height_m: float = 0.15
+    """How far the tcp goes up after closing [m]."""
+    hold_s: float = 2.0
+    """Time in the air before judging [s]."""
+    shake: bool = False
+    """Shake the wrist during the hold."""
+    shake_amplitude_rad: float = 0.2
+    """Shake amplitude on wrist 1 and wrist 3 [rad]."""
+    shake_frequency_hz: float = 1.5
+    """Shake frequency [Hz]."""
+    max_joint_speed_rad_s: float = 1.5
+    """Peak joint speed of free moves [rad/s] (the UR5e allows 3.14)."""
+    approach_speed_m_s: float = 0.15
+    """Peak tcp speed along the approach and the lift [m/s]."""
+    waypoint_spacing_m: float = 0.01
+    """IK waypoint spacing on straight lines [m]."""
+    max_waypoint_jump_rad: float = 0.25
+    """Largest joint change between neighbouring waypoints; more means the IK jumped to
+    another branch [rad]."""
+    turntable_speed_rad_s: float = 1.0
+    """Peak turntable speed [rad/s] (RED spins at 0.25 pi)."""
+    settle_s: float = 0.15
+    """Pause after each move so the PID settles [s]."""
+    close_s: float = 1.0
+    """Longest closing time [s]."""
+    close_min_s: float = 0.25
+    """Shortest closing time before the fingers may be judged at rest [s]."""
+    grasp_force_n: float | None = None
+    """Squeeze force [N]; the physics' gripper settings when None."""
+    success_height_m: float = 0.10
+    """The target must end at least this far above its start [m]."""
+    other_lift_m: float = 0.03
+    """Another object raised more than this counts as lifted with it [m]."""
+    collision_force_n: float = 1.0
+    """Before closing, a robot contact with the world or another object above this
+    normal force is a collision [N]."""
+    abort_on_collision: bool = True
+    """Stop at the first collision before the grasp (a protective stop)."""
+    allow_flip: bool = True
+    """Use the grasp turned 180 deg about its approach axis when that moves less."""
+    monitor_every: int = 10
+    """Check contacts and stability every this many physics steps."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspOutcome:
+    """What happened when a grasp was executed."""
+
+    success: bool
+    reason: str | None
+    """One of :data:`FAILURE_REASONS`, None on success."""
+    target_instance: int | None
+    """The object the grasp was for (1..N)."""
+    lift_height_m: float
+    """Rise of the target's centre of mass at the end [m] (0 when nothing moved)."""
+    contacts: dict[str, list[int]]
+    """Objects touching the ``left``/``right`` finger at the end and ``*_at_close``."""
+    sim_seconds: float
+    """Simulated time of the execution [s]."""
+    wall_seconds: float
+    """Wall time of the execution, planning included [s]."""
+    phases: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Simulated seconds per phase."""
+    detail: str = ""
+    """A human-readable note on the reason (e.g. which geoms collided)."""
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspPlan:
+    """The joint-space plan of one grasp (all IK done)."""
+
+    world_T_tcp: FloatArray
+    """The grasp pose actually used (after the turntable turn and the flip)."""
+    turntable_angle_rad: float | None
+    width_m: float
+    hover_q: FloatArray
+    """(6,) hover configuration."""
+    descent: FloatArray
+    """(P, 6) hover -> pre-grasp waypoints (just the hover when they coincide)."""
+    approach: FloatArray
+    """(A, 6) pre-grasp -> grasp waypoints."""
+    lift: FloatArray
+    """(L, 6) grasp -> lifted waypoints."""
+    flipped: bool
+    ik_seconds: float
+    ik_solves: int
+
+
+def validate_grasp(grasp: Grasp, max_width_m: float = 0.085) -> FloatArray:
+    """The grasp pose as a checked 4x4 (raises :class:`InvalidValueError`)."""
+    if not isinstance(grasp, Grasp):
+        raise InvalidValueError(f"expected a redsim.grasping.Grasp, got {type(grasp).__name__}")
+    pose = np.asarray(grasp.world_T_tcp, dtype=np.float64)
+    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+        raise InvalidValueError("grasp pose world_T_tcp must be a finite 4x4 transform")
+    rot = pose[:3, :3]
+    if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
+        raise InvalidValueError("grasp pose world_T_tcp must have a proper rotation")
+    if np.abs(pose[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-9:
+        raise InvalidValueError("grasp pose world_T_tcp must have a last row 0 0 0 1")
+    if not (math.isfinite(grasp.width_m) and 0.0 <= grasp.width_m <= max_width_m):
+        raise InvalidValueError(
+            f"grasp width {grasp.width_m!r} m is out of range; valid: 0..{max_width_m} m"
+        )
+    return pose.copy()
+
+
+def _turn_about_turntable(physics: ScenePhysics, pose: FloatArray, delta_rad: float) -> FloatArray:
+    """``pose`` carried along by a turn of the turntable by ``delta_rad``."""
+    centre = physics.turntable_pose()[:3, 3]
+    turn = geo.make_transform(
+        geo.rotation_z(delta_rad), centre - geo.rotation_z(delta_rad) @ centre
+    )
+    return turn @ pose
+
+
+def _line_ik(
+    ik: IKSolver,
+    start_q: FloatArray,
+    start_T: FloatArray,
+    end_T: FloatArray,
+    settings: ExecutionSettings,
+    width_m: float,
+) -> tuple[FloatArray | None, str, int]:
+    """IK along a straight line: ((P, 6) path incl. ``start_q``, reason, solves)."""
+    path = [start_q]
+    q = start_q
+    solves = 0
+    for pose in tr.cartesian_line(start_T, end_T, settings.waypoint_spacing_m):
+        res = ik.solve(pose, q, gripper_width_m=width_m)
+        solves += 1
+        if not res.success:
+            return None, f"waypoint: {res.reason}", solves
+        if np.abs(res.q - q).max() > settings.max_waypoint_jump_rad:
+            return None, "waypoint: IK jumped to another branch", solves
+        q = res.q
+        path.append(q)
+    return np.asarray(path), "", solves
+
+
+def plan(
+    physics: ScenePhysics,
+    grasp: Grasp,
+    *,
+    turntable_angle_rad: float | None = None,
+    settings: ExecutionSettings | None = None,
+    ik: IKSolver | None = None,
+) -> GraspPlan | str:
+    """IK for the whole grasp from the current state; a :class:`GraspPlan` or the reason it
+    is unreachable. Raises :class:`InvalidValueError` for a malformed grasp."""
+    s = settings or ExecutionSettings()
+    ik = ik or IKSolver()
+    pose = validate_grasp(grasp, physics.gripper.max_width_m)
+    if turntable_angle_rad is not None:
+        target_angle = physics.turntable_target(float(turntable_angle_rad))
+        pose = _turn_about_turntable(physics, pose, target_angle - physics.turntable_angle())
+    open_width = min(
+        grasp.width_m + physics.gripper.settings.open_margin_m, physics.gripper.max_width_m
+    )
+    top_z = float(physics.turntable_pose()[2, 3])
+    q_now = physics.arm_qpos()
+    candidates = [(pose, False)]
+    if s.allow_flip:
+        candidates.append((pose @ _FLIP, True))
+    best: tuple[float, GraspPlan] | None = None
+    reasons = []
+    t0 = time.perf_counter()
+    solves = 0
+    for cand, flipped in candidates:
+        pre = cand.copy()
+        pre[:3, 3] -= s.pregrasp_distance_m * cand[:3, 2]
+        hover = pre.copy()
+        hover[2, 3] = max(pre[2, 3], top_z + s.hover_height_m)
+        seeds = [ik.ready_seed(cand[:3, 3]), q_now]
+        sols: list[IKResult] = []
+        for seed in seeds:
+            res = ik.solve(hover, seed, gripper_width_m=open_width)
+            solves += 1
+            if res.success:
+                sols.append(res)
+        if not sols:
+            reasons.append(f"hover: {res.reason}")
+            continue
+        hover_q = min(sols, key=lambda r: float(np.abs(r.q - q_now).max())).q
+        descent, why, n = _line_ik(ik, hover_q, hover, pre, s, open_width)
+        solves += n
+        if descent is None:
+            reasons.append(f"descent {why}")
+            continue
+        approach, why, n = _line_ik(ik, descent[-1], pre, cand, s, open_width)
+        solves += n
+        if approach is None:
+            reasons.append(f"approach {why}")
+            continue
+        lifted = cand.copy()
+        lifted[2, 3] += s.lift_height_m
+        lift, why, n = _line_ik(ik, approach[-1], cand, lifted, s, 0.0)
+        solves += n
+        if lift is None:
+            reasons.append(f"lift {why}")
+            continue
+        cost = float(np.abs(hover_q - q_now).max())
+        p = GraspPlan(
+            world_T_tcp=cand,
+            turntable_angle_rad=turntable_angle_rad,
+            width_m=float(grasp.width_m),
+            hover_q=hover_q,
+            descent=descent,
+            approach=approach,
+            lift=lift,
+            flipped=flipped,
+            ik_seconds=0.0,
+            ik_solves=0,
+        )
+        if best is None or cost < best[0]:
+            best = (cost, p)
+    if best is None:
+        return "; ".join(dict.fromkeys(reasons))
+    return dataclasses.replace(best[1], ik_seconds=time.perf_counter() - t0, ik_solves=solves)
+
+
+def _infer_target(physics: ScenePhysics, grasp: Grasp, target: int | None) -> int | None:
+    if target is not None:
+        physics._body(target)  # validates
+        return int(target)
+    inst = grasp.info.get("instance") if isinstance(grasp.info, dict) else None
+    if isinstance(inst, int | np.integer) and 1 <= inst <= physics.num_objects:
+        return int(inst)
+    if physics.num_objects == 0:
+        return None
+    centres = physics.data.xipos[physics.scene_model.object_body_ids]
+    dist = np.linalg.norm(centres - grasp.world_T_tcp[:3, 3], axis=1)
+    return int(np.argmin(dist)) + 1
+
+
+def execute(
+    physics: ScenePhysics,
+    grasp: Grasp,
+    *,
+    target: int | None = None,
+    turntable_angle_rad: float | None = None,
+    settings: ExecutionSettings | None = None,
+    ik: IKSolver | None = None,
+) -> GraspOutcome:
+    """Execute ``grasp`` physically and judge it (see the module docstring).
+
+    Args:
+      physics: the scene; it is stepped from its current state and left where the
+        execution ended.
+      grasp: the tcp pose in the world frame (at the current turntable angle), width, score.
+      target: instance id (1..N) of the object to grasp; else ``grasp.info["instance"]``,
+        else the object whose centre of mass is nearest the grasp point.
+      turntable_angle_rad: turn the table to this angle first [rad] (the grasp turns with it).
+      settings: motion and success settings.
+      ik: a solver to reuse (one is built when None).
+
+    Raises:
+      InvalidValueError: a malformed grasp (non-finite pose, bad rotation, width out of
+        range), an unknown target or a turntable angle out of range, before anything moves.
+    """
+    wall0 = time.perf_counter()
+    s = settings or ExecutionSettings()
+    validate_grasp(grasp, physics.gripper.max_width_m)
+    tgt = _infer_target(physics, grasp, target)
+    dt = physics.timestep_s
+    sim0 = physics.time_s
+    phases: dict[str, float] = {}
+    heights0 = physics.object_heights()
+    contacts: dict[str, list[int]] = {
+        "left": [],
+        "right": [],
+        "left_at_close": [],
+        "right_at_close": [],
+    }
+    info: dict[str, Any] = {"settings": s.to_dict()}
+
+    def outcome(reason: FailureReason | None, detail: str = "") -> GraspOutcome:
+        lift = 0.0
+        if tgt is not None and physics.is_stable():
+            lift = float(physics.object_height(tgt) - heights0[tgt - 1])
+        if physics.is_stable():
+            left, right = physics.finger_contacts()
+            contacts["left"], contacts["right"] = sorted(left), sorted(right)
+        return GraspOutcome(
+            success=reason is None,
+            reason=None if reason is None else reason.value,
+            target_instance=tgt,
+            lift_height_m=lift,
+            contacts=dict(contacts),
+            sim_seconds=physics.time_s - sim0,
+            wall_seconds=time.perf_counter() - wall0,
+            phases=phases,
+            detail=detail,
+            info=info,
+        )
+
+    # ---- 1. plan everything before anything moves
+    ik = ik or IKSolver()
+    gp = plan(physics, grasp, turntable_angle_rad=turntable_angle_rad, settings=s, ik=ik)
+    if isinstance(gp, str):
+        return outcome(FailureReason.IK_UNREACHABLE, gp)
+    info.update(flipped=gp.flipped, ik_seconds=gp.ik_seconds, ik_solves=gp.ik_solves,
+                world_T_tcp=gp.world_T_tcp.tolist())  # fmt: skip
+    if s.grasp_force_n is not None:
+        physics.gripper.settings = dataclasses.replace(
+            physics.gripper.settings, grasp_force_n=s.grasp_force_n
+        )
+
+    collisions: list[str] = []
+
+    def watch_before_grasp() -> str | None:
+        if not physics.is_stable():
+            return FailureReason.SIM_UNSTABLE.value
+        for rg, og, f in physics.robot_contacts(exclude_instance=tgt):
+            if f > s.collision_force_n:
+                collisions.append(f"{rg} / {og} ({f:.1f} N)")
+                if s.abort_on_collision:
+                    return FailureReason.COLLISION_BEFORE_GRASP.value
+        return None
+
+    def watch_stable() -> str | None:
+        return None if physics.is_stable() else FailureReason.SIM_UNSTABLE.value
+
+    def run(name: str, traj: tr.JointTrajectory | None, monitor: Any, **kw: Any) -> str | None:
+        t = physics.time_s
+        why = physics.run(traj, monitor=monitor, every=s.monitor_every, **kw)
+        phases[name] = phases.get(name, 0.0) + physics.time_s - t
+        return why
+
+    def fail(why: str) -> GraspOutcome:
+        reason = FailureReason(why)
+        return outcome(reason, "; ".join(collisions) if collisions else "")
+
+    settle = max(1, round(s.settle_s / dt))
+    # ---- 2. turntable
+    if gp.turntable_angle_rad is not None:
+        a0, a1 = physics.turntable_angle(), float(gp.turntable_angle_rad)
+        dur = tr.path_duration(np.array([[a0], [a1]]), s.turntable_speed_rad_s)
+        ref = tr.along_path(np.array([[a0], [a1]]), dur, dt).q[:, 0]
+        ref = np.concatenate([ref, np.full(settle, a1)])
+        why = run("turntable", None, watch_before_grasp, steps=len(ref), turntable=ref)
+        if why:
+            return fail(why)
+    # ---- 3. pre-grasp: hover, open, descend
+    physics.gripper.command_width(
+        min(gp.width_m + physics.gripper.settings.open_margin_m, physics.gripper.max_width_m)
+    )
+    path = np.stack([physics.arm_qpos(), gp.hover_q])
+    traj = tr.along_path(
+        path, tr.path_duration(path, s.max_joint_speed_rad_s, min_duration_s=0.6), dt
+    )
+    why = run("pregrasp", traj, watch_before_grasp)
+    if not why and len(gp.descent) > 1:
+        length = float(
+            np.linalg.norm(ik.forward(gp.descent[0])[:3, 3] - ik.forward(gp.descent[-1])[:3, 3])
+        )
+        dur = tr.path_duration(gp.descent, s.max_joint_speed_rad_s, cartesian_length_m=length,
+                               max_cartesian_speed_m_s=2 * s.approach_speed_m_s)  # fmt: skip
+        why = run("pregrasp", tr.along_path(gp.descent, dur, dt), watch_before_grasp)
+    if not why:
+        why = run("pregrasp", None, watch_before_grasp, steps=settle)
+    if why:
+        return fail(why)
+    # ---- 4. approach
+    dur = tr.path_duration(gp.approach, s.max_joint_speed_rad_s,
+                           cartesian_length_m=s.pregrasp_distance_m,
+                           max_cartesian_speed_m_s=s.approach_speed_m_s)  # fmt: skip
+    why = run("approach", tr.along_path(gp.approach, dur, dt), watch_before_grasp)
+    if not why:
+        why = run("approach", None, watch_before_grasp, steps=settle)
+    if why:
+        return fail(why)
+    # ---- 5. close
+    physics.gripper.close()
+    t_close = physics.time_s
+    min_steps = max(1, round(s.close_min_s / dt))
+    max_steps = max(min_steps, round(s.close_s / dt))
+    k = 0
+    while k < max_steps:
+        chunk = min_steps if k == 0 else s.monitor_every
+        why = run("close", None, watch_stable, steps=chunk)
+        if why:
+            return fail(why)
+        k += chunk
+        if abs(physics.gripper.finger_speed(physics.data)) < 2e-3:
+            break
+    del t_close
+    left, right = physics.finger_contacts()
+    contacts["left_at_close"], contacts["right_at_close"] = sorted(left), sorted(right)
+    info["width_at_close_m"] = physics.gripper_width()
+    if not left and not right:
+        return outcome(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
+    target_held_at_close = tgt is not None and tgt in left and tgt in right
+    # ---- 6. lift
+    length = s.lift_height_m
+    dur = tr.path_duration(gp.lift, s.max_joint_speed_rad_s, cartesian_length_m=length,
+                           max_cartesian_speed_m_s=s.approach_speed_m_s)  # fmt: skip
+    why = run("lift", tr.along_path(gp.lift, dur, dt), watch_stable)
+    if why:
+        return fail(why)
+
+    def lifted() -> tuple[bool, list[int]]:
+        rise = physics.object_heights() - heights0
+        others = [int(i) + 1 for i in np.flatnonzero(rise > s.other_lift_m) if i + 1 != tgt]
+        up = tgt is not None and rise[tgt - 1] >= s.success_height_m
+        return bool(up), others
+
+    up_after_lift, _ = lifted()
+    info["lift_after_lift_m"] = (
+        float(physics.object_height(tgt) - heights0[tgt - 1]) if tgt is not None else 0.0
+    )
+    # ---- 7. hold (or shake)
+    q_hold = gp.lift[-1]
+    hold_steps = max(1, round(s.hold_s / dt))
+    if s.shake:
+        amp = np.zeros(6)
+        amp[3] = amp[5] = s.shake_amplitude_rad
+        traj = tr.shake(q_hold, s.hold_s, dt, amp, s.shake_frequency_hz)
+    else:
+        traj = tr.hold(q_hold, hold_steps * dt, dt)
+    why = run("hold", traj, watch_stable)
+    if why:
+        return fail(why)
+    # ---- judge
+    up, others = lifted()
+    left, right = physics.finger_contacts()
+    in_hand = tgt is not None and tgt in left and tgt in right
+    info["others_lifted"] = others
+    if up and in_hand and not others:
+        return outcome(None)
+    if others:
+        return outcome(FailureReason.WRONG_OBJECT, f"objects {others} were lifted")
+    if up_after_lift:
+        return outcome(FailureReason.DROPPED_DURING_HOLD)
+    if target_held_at_close:
+        return outcome(FailureReason.SLIPPED_DURING_LIFT)
+    if contacts["left_at_close"] or contacts["right_at_close"]:
+        return outcome(
+            FailureReason.WRONG_OBJECT,
+            f"closed on {sorted(set(contacts['left_at_close']) | set(contacts['right_at_close']))}",
+        )
+    return outcome(FailureReason.EMPTY_GRASP)
