@@ -37,3 +37,7 @@ class RenderError(RedsimError):
 
 class SceneError(RedsimError):
     """A scene could not be sampled, settled or rebuilt."""
+
+
+class DatasetError(RedsimError):
+    """A dataset folder, file or record that is missing, incomplete or corrupt."""

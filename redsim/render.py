@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from redsim import _gl
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError, RenderError
+from redsim.occlusion import Occlusion, occlusion_from_depth
 from redsim.scene import SceneModel
 
 _R = TypeVar("_R", bound="Renderer")
@@ -53,6 +54,8 @@ class View:
     """(N, H, W) full mask of instance ``i + 1`` rendered alone."""
     instance_ids: tuple[int, ...] = ()
     """Instance id of each row of ``amodal`` / entry of ``visibility``."""
+    occlusion: Occlusion | None = None
+    """Pairwise occlusions and the back-to-front order, when rendered with ``occlusion``."""
 
     @property
     def visibility(self) -> NDArray[np.float64]:
@@ -292,13 +295,14 @@ class Renderer:
         if rgb and not segment:
             self._rgb[self._depth <= 0.0] = self._background
 
-    def _linear_depth(self) -> NDArray[np.float32]:
-        """Convert the reversed-Z depth buffer to metric z-depth; 0 where empty.
+    def _linear_depth(self, buffer: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """Convert a reversed-Z depth buffer (bottom-up rows; default: the last pass) to
+        metric z-depth, top-down; 0 where empty.
 
         With reversed Z the buffer holds ``(d / z - c)`` for z-depth z; float32 keeps
         about 7 significant digits of z (sub-micrometre at 0.5 m).
         """
-        raw = self._depth[::-1]
+        raw = (self._depth if buffer is None else buffer)[::-1]
         zn, zf = self._znear, self._zfar
         c = np.float32(-0.5) * (-(zf + zn) / (zf - zn)) - np.float32(0.5)
         d = np.float32(-0.5) * (-(np.float32(2) * zf * zn) / (zf - zn))
@@ -364,17 +368,36 @@ class Renderer:
         costs what the object covers rather than the whole image; the pixels equal
         those of a full-frame pass (tests/test_render.py checks it).
         """
-        out = np.zeros((len(self.instance_ids), self.height, self.width), dtype=bool)
-        pose = self.camera_pose(data, camera)
-        cam_T_world = geo.invert_transform(pose)
+        return self._amodal_passes(data, camera, with_depth=False)[0]
+
+    def render_amodal_with_depth(
+        self, data: mujoco.MjData, camera: str | None = None
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float32]]:
+        """Amodal masks and each object's own z-depth [m] (0 outside its mask), (N, H, W)."""
+        masks, depths = self._amodal_passes(data, camera, with_depth=True)
+        assert depths is not None
+        return masks, depths
+
+    def _amodal_passes(
+        self, data: mujoco.MjData, camera: str | None, with_depth: bool
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float32] | None]:
+        n = len(self.instance_ids)
+        masks = np.zeros((n, self.height, self.width), dtype=bool)
+        depths = np.zeros((n, self.height, self.width), dtype=np.float32) if with_depth else None
+        cam_T_world = geo.invert_transform(self.camera_pose(data, camera))
         for row, inst in enumerate(self.instance_ids):
             keep = self.instance_of_geom == inst
             box = self._projected_box(data, np.flatnonzero(keep), cam_T_world)
             if box is None:
                 continue  # entirely outside the image
             self._update(data, camera, keep)
-            out[row] = self._render_crop_segmentation(box) == inst
-        return out
+            ids, depth = self._render_crop(box, with_depth)
+            u0, v0, u1, v1 = box
+            mask = ids == inst
+            masks[row, v0:v1, u0:u1] = mask
+            if depths is not None and depth is not None:
+                depths[row, v0:v1, u0:u1] = np.where(mask, depth, 0.0)
+        return masks, depths
 
     def render_amodal_full_frame(
         self, data: mujoco.MjData, camera: str | None = None
@@ -410,8 +433,10 @@ class Renderer:
             return None
         return u0, v0, u1, v1
 
-    def _render_crop_segmentation(self, box: tuple[int, int, int, int]) -> NDArray[np.uint8]:
-        """Segmentation of the pixel box only, returned in a full-size id image."""
+    def _render_crop(
+        self, box: tuple[int, int, int, int], with_depth: bool
+    ) -> tuple[NDArray[np.uint8], NDArray[np.float32] | None]:
+        """Instance ids (and z-depth) of the pixel box only, as (rows, cols) crops."""
         u0, v0, u1, v1 = box
         cw, ch = u1 - u0, v1 - v0
         for cam in self._scene.camera:  # cut the frustum to the box (both eyes; no stereo)
@@ -429,11 +454,10 @@ class Renderer:
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         rect = mujoco.MjrRect(0, 0, cw, ch)
         crop = np.empty((ch, cw, 3), dtype=np.uint8)
+        raw = np.empty((ch, cw), dtype=np.float32) if with_depth else None
         mujoco.mjr_render(rect, self._scene, self._con)
-        mujoco.mjr_readPixels(crop, None, rect, self._con)
-        full = np.zeros((self.height, self.width), dtype=np.uint8)
-        full[v0:v1, u0:u1] = self._decode_segmentation(crop)
-        return full
+        mujoco.mjr_readPixels(crop, raw, rect, self._con)
+        return self._decode_segmentation(crop), (None if raw is None else self._linear_depth(raw))
 
     def render_view(
         self,
@@ -445,8 +469,15 @@ class Renderer:
         depth: bool = True,
         modal: bool = True,
         amodal: bool = True,
+        occlusion: bool = False,
     ) -> View:
-        """Render a full view from ``world_T_cam`` (moves the view camera) or a named camera."""
+        """Render a full view from ``world_T_cam`` (moves the view camera) or a named camera.
+
+        ``occlusion`` also renders each object's own depth with its amodal mask and
+        derives the occlusion order from it (needs ``amodal``).
+        """
+        if occlusion and not amodal:
+            raise InvalidValueError("occlusion needs the amodal masks (amodal=True)")
         if world_T_cam is not None:
             if camera is not None:
                 raise InvalidValueError("give either world_T_cam or camera, not both")
@@ -459,14 +490,21 @@ class Renderer:
             rgb_img = self.render_rgb(data, camera)
         elif depth:
             depth_img = self.render_depth(data, camera)
+        amodal_masks = occ = None
+        if occlusion:
+            amodal_masks, amodal_depth = self.render_amodal_with_depth(data, camera)
+            occ = occlusion_from_depth(amodal_masks, amodal_depth, self.instance_ids)
+        elif amodal:
+            amodal_masks = self.render_amodal(data, camera)
         return View(
             world_T_cam=pose,
             intrinsics=self.intrinsics,
             rgb=rgb_img,
             depth_m=depth_img,
             modal=self.render_modal(data, camera) if modal else None,
-            amodal=self.render_amodal(data, camera) if amodal else None,
+            amodal=amodal_masks,
             instance_ids=self.instance_ids,
+            occlusion=occ,
         )
 
 
@@ -513,7 +551,10 @@ class SceneRenderer(Renderer):
         depth: bool = True,
         modal: bool = True,
         amodal: bool = True,
+        occlusion: bool = False,
     ) -> View:
         """Render the hemisphere viewpoint (elevation, azimuth) [deg] of the scene."""
         pose = viewpoint_pose(self.scene_model.turntable_pose(data), viewpoint, radius_m)
-        return self.render_view(data, pose, rgb=rgb, depth=depth, modal=modal, amodal=amodal)
+        return self.render_view(
+            data, pose, rgb=rgb, depth=depth, modal=modal, amodal=amodal, occlusion=occlusion
+        )

@@ -21,7 +21,6 @@ import functools
 import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.assets import catalog, robot
 from redsim.errors import InvalidValueError, SceneError, UnknownNameError
+from redsim.io import atomic_write_text
 
 SCENE_FORMAT_VERSION = 1
 MIN_OBJECTS, MAX_OBJECTS = 3, 8  # RED: 3 to 8 objects per scene
@@ -160,22 +160,6 @@ class Scene:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise SceneError(f"scene file {path} is not valid JSON: {exc}") from exc
         return cls.from_dict(data, source=str(path))
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temp file in the same folder."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 # --------------------------------------------------------------------------- composition

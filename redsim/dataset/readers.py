@@ -1,0 +1,488 @@
+"""One reader interface, two layouts: redsim's RED format and the original RED release.
+
+:func:`open_dataset` picks the reader from what the folder holds. Both give the
+same records (:class:`ViewRecord`): depth, the visible-instance mask, visibility of
+every object, and the camera pose, so the Real Embodied Simulator runs on either.
+
+Original RED layout (PAPER_FACTS): per scene folder ``RGB/{elev}_RGB_{azim}.jpg``,
+``depth/{elev}_depth_{azim}.npy`` (uint16 mm), ``RGB/{elev}_RGB_{azim}/direct_mask.png``
+(class-id mask of the visible objects) and ``RGB/{elev}_RGB_{azim}/vis_demo.json``
+(object name -> visibility), ``elev`` in 30..70 and ``azim`` an index 0..35; scene
+folders are ``Group_{k}_a`` (directly under the root, or one level below it). Each
+class appears at most once per RED scene, so its class id is its instance id. RED
+releases neither amodal masks nor camera poses: the reader gives the nominal grid
+pose around the turntable centre.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import functools
+import json
+import re
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim.assets import catalog
+from redsim.dataset import format as fmt
+from redsim.errors import DatasetError, InvalidValueError, RedsimError, UnknownNameError
+from redsim.occlusion import Occlusion
+
+
+@dataclasses.dataclass
+class ViewRecord:
+    """One view of one scene, as stored (arrays decoded on request)."""
+
+    scene_id: str
+    index: int
+    viewpoint: geo.Viewpoint
+    world_T_cam: NDArray[np.float64]
+    """Camera pose (optical frame) [m]."""
+    intrinsics: geo.Intrinsics
+    instance_ids: tuple[int, ...]
+    visibility: NDArray[np.float64]
+    """psi of each instance (in ``instance_ids`` order)."""
+    rgb: NDArray[np.uint8] | None = None
+    depth_m: NDArray[np.float32] | None = None
+    """z-depth [m], 0 = no return."""
+    modal: NDArray[np.uint8] | None = None
+    """Visible instance id per pixel, 0 = background."""
+    amodal: NDArray[np.bool_] | None = None
+    """(N, H, W) amodal masks (redsim layout only)."""
+    occlusion: Occlusion | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneInfo:
+    """The objects of a scene."""
+
+    scene_id: str
+    instance_ids: tuple[int, ...]
+    names: tuple[str, ...]
+    class_ids: tuple[int, ...]
+    scene: Any = None
+    """The :class:`redsim.scene.Scene` when the scene can be rebuilt in MuJoCo."""
+
+
+class DatasetReader(abc.ABC):
+    """Read-only access to a dataset of 180-view scenes."""
+
+    layout: ClassVar[str]
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(f"dataset folder {self.root} does not exist")
+
+    @property
+    @abc.abstractmethod
+    def scene_ids(self) -> tuple[str, ...]: ...
+
+    @property
+    @abc.abstractmethod
+    def intrinsics(self) -> geo.Intrinsics: ...
+
+    @abc.abstractmethod
+    def splits(self) -> dict[str, tuple[str, ...]]: ...
+
+    @property
+    def world_T_center(self) -> NDArray[np.float64]:
+        """Pose of the viewing hemisphere's centre (the turntable top) in the world frame."""
+        return np.eye(4)
+
+    @abc.abstractmethod
+    def scene_info(self, scene_id: str) -> SceneInfo: ...
+
+    @abc.abstractmethod
+    def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
+        """(180, N) psi of every object at every view (0 where a view is missing)."""
+
+    @abc.abstractmethod
+    def view(
+        self,
+        scene_id: str,
+        index: int,
+        *,
+        rgb: bool = False,
+        depth: bool = True,
+        modal: bool = True,
+        amodal: bool = False,
+    ) -> ViewRecord: ...
+
+    def split(self, name: str) -> tuple[str, ...]:
+        """Scene ids of ``train``, ``val``, ``test`` or ``all``."""
+        if name == "all":
+            return self.scene_ids
+        splits = self.splits()
+        if name not in splits:
+            raise UnknownNameError("split", name, [*splits, "all"])
+        return splits[name]
+
+    def check_scene(self, scene_id: str) -> None:
+        if scene_id not in self.scene_ids:
+            shown = ", ".join(self.scene_ids[:5]) + (", ..." if len(self.scene_ids) > 5 else "")
+            raise DatasetError(
+                f"{self.root} has no scene {scene_id!r}; it has {len(self.scene_ids)}: {shown}"
+            )
+
+    @staticmethod
+    def check_index(index: int) -> None:
+        if not (isinstance(index, int | np.integer) and 0 <= index < geo.NUM_VIEWPOINTS):
+            raise InvalidValueError(
+                f"view index {index!r} is out of range; valid: 0..{geo.NUM_VIEWPOINTS - 1}"
+            )
+
+
+def _read_bytes(path: Path, what: str) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(f"{what} is missing: {path}") from None
+    except OSError as exc:
+        raise DatasetError(f"cannot read {what} {path}: {exc}") from exc
+
+
+def _read_json(path: Path, what: str) -> Any:
+    try:
+        return json.loads(_read_bytes(path, what))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{what} {path} is not valid JSON: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- redsim layout
+
+
+class RedsimReader(DatasetReader):
+    """Datasets written by :func:`redsim.dataset.generate.generate`."""
+
+    layout = "redsim"
+
+    def __init__(self, root: str | Path) -> None:
+        super().__init__(root)
+        self.manifest = _read_json(self.root / "dataset.json", "dataset manifest")
+        if self.manifest.get("format") != fmt.FORMAT_NAME:
+            raise DatasetError(f"{self.root / 'dataset.json'} is not a {fmt.FORMAT_NAME} manifest")
+        version = self.manifest.get("format_version")
+        if version != fmt.FORMAT_VERSION:
+            raise DatasetError(
+                f"{self.root}: format_version {version!r} is not supported; valid: {fmt.FORMAT_VERSION}"
+            )
+        self._intrinsics = geo.Intrinsics(**self.manifest["intrinsics"])
+        self._scene_ids = tuple(self.manifest["scenes"])
+
+    @property
+    def scene_ids(self) -> tuple[str, ...]:
+        return self._scene_ids
+
+    @property
+    def intrinsics(self) -> geo.Intrinsics:
+        return self._intrinsics
+
+    @property
+    def world_T_center(self) -> NDArray[np.float64]:
+        return np.asarray(self.manifest["viewpoint_grid"]["world_T_center"], dtype=np.float64)
+
+    def splits(self) -> dict[str, tuple[str, ...]]:
+        return {k: tuple(v) for k, v in self.manifest["splits"].items()}
+
+    @functools.lru_cache(maxsize=512)  # noqa: B019 (readers live as long as their caches)
+    def scene_info(self, scene_id: str) -> SceneInfo:
+        from redsim.scene import Scene
+
+        self.check_scene(scene_id)
+        path = fmt.scene_dir(self.root, scene_id) / "scene.json"
+        try:
+            sc = Scene.load(path)
+        except RedsimError as exc:
+            raise DatasetError(f"scene {scene_id}: {exc}") from exc
+        return SceneInfo(
+            scene_id,
+            tuple(o.instance_id for o in sc.objects),
+            sc.names,
+            tuple(o.class_id for o in sc.objects),
+            sc,
+        )
+
+    def record(self, scene_id: str, index: int) -> dict[str, Any]:
+        """The stored NNN.json record of a view."""
+        self.check_scene(scene_id)
+        self.check_index(index)
+        return _read_json(
+            fmt.view_file(self.root, scene_id, int(index), "json"), f"view record {index:03d}"
+        )
+
+    def is_complete(self, scene_id: str) -> bool:
+        return (fmt.scene_dir(self.root, scene_id) / "complete.json").is_file()
+
+    @functools.lru_cache(maxsize=512)  # noqa: B019
+    def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
+        self.check_scene(scene_id)
+        n = len(self.scene_info(scene_id).instance_ids)
+        complete = fmt.scene_dir(self.root, scene_id) / "complete.json"
+        if complete.is_file():
+            table = np.asarray(_read_json(complete, "scene index")["visibility"], dtype=np.float64)
+            if table.shape != (geo.NUM_VIEWPOINTS, n):
+                raise DatasetError(f"{complete}: visibility table has shape {table.shape}")
+            return table
+        table = np.zeros((geo.NUM_VIEWPOINTS, n))
+        for v in range(geo.NUM_VIEWPOINTS):
+            path = fmt.view_file(self.root, scene_id, v, "json")
+            if path.is_file():
+                table[v] = _read_json(path, "view record")["visibility"]
+        return table
+
+    def view(
+        self,
+        scene_id: str,
+        index: int,
+        *,
+        rgb: bool = False,
+        depth: bool = True,
+        modal: bool = True,
+        amodal: bool = False,
+    ) -> ViewRecord:
+        rec = self.record(scene_id, index)
+        ids = tuple(int(i) for i in rec["instance_ids"])
+        folder = fmt.scene_dir(self.root, scene_id) / "views"
+        k = self._intrinsics
+
+        def payload(kind: str) -> bytes:
+            meta = rec["files"][kind]
+            path = folder / meta["name"]
+            data = _read_bytes(path, f"view {index:03d} {kind}")
+            if len(data) != meta["bytes"]:
+                raise DatasetError(
+                    f"{path} has {len(data)} bytes, its record says {meta['bytes']}: corrupt"
+                )
+            return data
+
+        def decoded(kind: str, fn: Any, *args: Any) -> Any:
+            try:
+                out = fn(payload(kind), *args)
+            except InvalidValueError as exc:
+                raise DatasetError(f"{folder / rec['files'][kind]['name']}: {exc}") from exc
+            if kind != "amodal" and out.shape[:2] != (k.height, k.width):
+                raise DatasetError(
+                    f"{folder / rec['files'][kind]['name']}: image is {out.shape[:2]}"
+                )
+            return out
+
+        return ViewRecord(
+            scene_id=scene_id,
+            index=int(index),
+            viewpoint=geo.viewpoint_from_index(int(index)),
+            world_T_cam=np.asarray(rec["world_T_cam"], dtype=np.float64),
+            intrinsics=k,
+            instance_ids=ids,
+            visibility=np.asarray(rec["visibility"], dtype=np.float64),
+            rgb=decoded("rgb", fmt.decode_rgb) if rgb else None,
+            depth_m=decoded("depth", fmt.decode_depth) if depth else None,
+            modal=decoded("modal", fmt.decode_modal) if modal else None,
+            amodal=decoded("amodal", fmt.decode_amodal, len(ids), k.height, k.width)
+            if amodal
+            else None,
+            occlusion=Occlusion.from_dict(rec["occlusion"]),
+        )
+
+
+# --------------------------------------------------------------------------- original RED layout
+
+_RGB_NAME = re.compile(r"^(\d+)_RGB_(\d+)\.jpg$")
+
+
+def red_view_paths(scene_dir: Path, index: int) -> dict[str, Path]:
+    """The four files of a view in the original RED layout."""
+    vp = geo.viewpoint_from_index(index)
+    e, a = int(vp.elevation_deg), int(vp.azimuth_deg) // 10
+    stem = scene_dir / "RGB" / f"{e}_RGB_{a}"
+    return {
+        "rgb": scene_dir / "RGB" / f"{e}_RGB_{a}.jpg",
+        "depth": scene_dir / "depth" / f"{e}_depth_{a}.npy",
+        "modal": stem / "direct_mask.png",
+        "visibility": stem / "vis_demo.json",
+    }
+
+
+def _is_red_scene(folder: Path) -> bool:
+    return (folder / "RGB").is_dir() and (folder / "depth").is_dir()
+
+
+class RedOriginalReader(DatasetReader):
+    """The released RED layout (see the module docstring)."""
+
+    layout = "red-original"
+
+    def __init__(self, root: str | Path, split_seed: int = 0) -> None:
+        super().__init__(root)
+        scenes: dict[str, Path] = {}
+        for child in sorted(p for p in self.root.iterdir() if p.is_dir()):
+            if _is_red_scene(child):
+                scenes[child.name] = child
+            else:
+                for sub in sorted(p for p in child.iterdir() if p.is_dir() and _is_red_scene(p)):
+                    scenes[f"{child.name}/{sub.name}"] = sub
+        if not scenes:
+            raise DatasetError(f"{self.root} holds no RED scene folders (with RGB/ and depth/)")
+        self._dirs = scenes
+        self._scene_ids = tuple(scenes)
+        self._split_seed = split_seed
+        self._names_by_class = {s.class_id: s.name for s in catalog.OBJECT_SPECS}
+        first = self._first_depth()
+        self._intrinsics = geo.D435.scaled(*first.shape)
+
+    def _first_depth(self) -> NDArray[np.uint16]:
+        for folder in self._dirs.values():
+            for path in sorted((folder / "depth").glob("*_depth_*.npy")):
+                return self._load_depth_mm(path)
+        raise DatasetError(f"{self.root}: no depth/*.npy file in any scene")
+
+    @staticmethod
+    def _load_depth_mm(path: Path) -> NDArray[np.uint16]:
+        try:
+            depth = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise DatasetError(f"depth file is missing: {path}") from None
+        except (OSError, ValueError) as exc:
+            raise DatasetError(f"depth file {path} is corrupt: {exc}") from exc
+        if depth.ndim != 2:
+            raise DatasetError(f"depth file {path} has shape {depth.shape}, expected 2-D")
+        return depth.astype(np.uint16, copy=False)
+
+    @property
+    def scene_ids(self) -> tuple[str, ...]:
+        return self._scene_ids
+
+    @property
+    def intrinsics(self) -> geo.Intrinsics:
+        return self._intrinsics
+
+    def scene_dir(self, scene_id: str) -> Path:
+        self.check_scene(scene_id)
+        return self._dirs[scene_id]
+
+    def splits(self) -> dict[str, tuple[str, ...]]:
+        from redsim.dataset.generate import make_splits
+
+        return {
+            k: tuple(v)
+            for k, v in make_splits(
+                list(self._scene_ids), self._split_seed, (0.7, 0.15, 0.15)
+            ).items()
+        }
+
+    def _visibility_json(self, scene_id: str, index: int) -> dict[str, float]:
+        path = red_view_paths(self._dirs[scene_id], index)["visibility"]
+        data = _read_json(path, "RED visibility file")
+        if not isinstance(data, dict):
+            raise DatasetError(f"{path} must map object names to visibility")
+        valid = set(catalog.OBJECT_NAMES)
+        for name in data:
+            if name not in valid:
+                raise DatasetError(
+                    f"{path}: unknown object {name!r}; valid: {', '.join(sorted(valid))}"
+                )
+        return {str(k): float(v) for k, v in data.items()}
+
+    @functools.lru_cache(maxsize=512)  # noqa: B019
+    def scene_info(self, scene_id: str) -> SceneInfo:
+        self.check_scene(scene_id)
+        names: set[str] = set()
+        for v in range(geo.NUM_VIEWPOINTS):
+            if red_view_paths(self._dirs[scene_id], v)["visibility"].is_file():
+                names.update(self._visibility_json(scene_id, v))
+        if not names:
+            raise DatasetError(f"scene {scene_id}: no vis_demo.json in any view")
+        class_ids = sorted(catalog.spec(n).class_id for n in names)
+        return SceneInfo(
+            scene_id,
+            tuple(class_ids),
+            tuple(self._names_by_class[c] for c in class_ids),
+            tuple(class_ids),
+            None,
+        )
+
+    @functools.lru_cache(maxsize=512)  # noqa: B019
+    def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
+        info = self.scene_info(scene_id)
+        table = np.zeros((geo.NUM_VIEWPOINTS, len(info.names)))
+        for v in range(geo.NUM_VIEWPOINTS):
+            if red_view_paths(self._dirs[scene_id], v)["visibility"].is_file():
+                vis = self._visibility_json(scene_id, v)
+                table[v] = [vis.get(n, 0.0) for n in info.names]
+        return table
+
+    def view(
+        self,
+        scene_id: str,
+        index: int,
+        *,
+        rgb: bool = False,
+        depth: bool = True,
+        modal: bool = True,
+        amodal: bool = False,
+    ) -> ViewRecord:
+        self.check_scene(scene_id)
+        self.check_index(index)
+        if amodal:
+            raise DatasetError("the original RED layout has no amodal masks")
+        import cv2
+
+        info = self.scene_info(scene_id)
+        paths = red_view_paths(self._dirs[scene_id], int(index))
+        vis = self._visibility_json(scene_id, int(index))
+        k = self._intrinsics
+        rgb_img = depth_img = modal_img = None
+        if rgb:
+            img = cv2.imread(str(paths["rgb"]), cv2.IMREAD_COLOR)
+            if img is None:
+                raise DatasetError(f"RED RGB image is missing or corrupt: {paths['rgb']}")
+            rgb_img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        if depth:
+            depth_img = self._load_depth_mm(paths["depth"]).astype(np.float32) / np.float32(
+                geo.DEPTH_SCALE
+            )
+        if modal:
+            mask = cv2.imread(str(paths["modal"]), cv2.IMREAD_UNCHANGED)
+            if mask is None:
+                raise DatasetError(f"RED mask is missing or corrupt: {paths['modal']}")
+            if mask.ndim == 3:
+                mask = mask[..., 0]
+            modal_img = mask.astype(np.uint8)
+        for name, img in (("depth", depth_img), ("mask", modal_img), ("RGB", rgb_img)):
+            if img is not None and img.shape[:2] != (k.height, k.width):
+                raise DatasetError(
+                    f"scene {scene_id} view {index}: {name} is {img.shape[:2]}, expected {(k.height, k.width)}"
+                )
+        vp = geo.viewpoint_from_index(int(index))
+        return ViewRecord(
+            scene_id=scene_id,
+            index=int(index),
+            viewpoint=vp,
+            world_T_cam=geo.hemisphere_pose(vp),  # nominal: RED releases no poses
+            intrinsics=k,
+            instance_ids=info.instance_ids,
+            visibility=np.asarray([vis.get(n, 0.0) for n in info.names], dtype=np.float64),
+            rgb=rgb_img,
+            depth_m=depth_img,
+            modal=modal_img,
+        )
+
+
+def open_dataset(root: str | Path) -> DatasetReader:
+    """The right reader for a folder: redsim's format (dataset.json) or the original RED layout."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"dataset folder {root} does not exist")
+    if (root / "dataset.json").is_file():
+        return RedsimReader(root)
+    try:
+        return RedOriginalReader(root)
+    except DatasetError as exc:
+        raise DatasetError(
+            f"{root} is not a dataset: no dataset.json (redsim layout) and no RED scene folders ({exc})"
+        ) from None

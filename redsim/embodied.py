@@ -1,0 +1,478 @@
+"""The Real Embodied Simulator: a viewpoint's observation looked up from a dataset.
+
+Given a scene and a viewpoint (a grid index, or any camera pose snapped to the
+nearest grid viewpoint), it answers with that view's observation, as the released
+code does: the depth image unprojected with the intrinsics at a pixel stride
+(every 3rd pixel), invalid depth dropped, ``N`` points sampled (1024 by default on
+CPU, 3000 as in the paper), each with camera-frame xyz (optionally normalised) and
+the target flag, +1 for the target and -1 for everything else.
+
+Nothing is decoded per step. On first use the simulator builds a cache of
+memory-mapped arrays for the whole dataset (decoding every view's depth and
+mask once): the depth and instance images on the stride grid, and for every view
+a seeded random permutation of its valid grid pixels. An observation is then a
+window of that permutation (a uniform sample without replacement), gathered and
+unprojected with numpy, for one view or a batch of views at once.
+
+Optional seeded noise: depth noise growing with z^2 (stereo sensors), erosion or
+dilation of the target mask, and jitter of the returned camera pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim import io
+from redsim.dataset.readers import DatasetReader, open_dataset
+from redsim.errors import DatasetError, InvalidValueError
+
+CACHE_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationConfig:
+    """How a view becomes a point-cloud observation."""
+
+    num_points: int = 1024
+    """Points per observation (paper and released code: 3000)."""
+    stride: int = 3
+    """Pixel stride of the unprojection (released code: 3)."""
+    normalize: bool = False
+    """Centre the xyz on their mean and scale them by the largest norm (PointNet style)."""
+    cache_points: int = 4096
+    """Valid pixels kept per view in the cache's random permutation (>= num_points)."""
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1 or self.stride < 1:
+            raise InvalidValueError("num_points and stride must be >= 1")
+        if self.cache_points < self.num_points:
+            raise InvalidValueError(
+                f"cache_points ({self.cache_points}) must be >= num_points ({self.num_points})"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseConfig:
+    """Seeded sensor noise (all off by default)."""
+
+    depth_sigma_at_1m: float = 0.0
+    """Gaussian depth noise std at 1 m [m]; it grows with z^2 (sigma = this * z^2)."""
+    mask_morph_px: int = 0
+    """Erode (> 0) or dilate (< 0) the target mask by this many grid pixels."""
+    pose_jitter_m: float = 0.0
+    """Std of the translation jitter of the returned world_T_cam [m]."""
+    pose_jitter_deg: float = 0.0
+    """Std of the rotation jitter of the returned world_T_cam [deg]."""
+
+    @property
+    def enabled(self) -> bool:
+        return bool(
+            self.depth_sigma_at_1m
+            or self.mask_morph_px
+            or self.pose_jitter_m
+            or self.pose_jitter_deg
+        )
+
+
+@dataclasses.dataclass
+class Observation:
+    """One view's observation for one target."""
+
+    points: NDArray[np.float32]
+    """(N, 4): camera-frame x, y, z [m] (or normalised) and the target flag +1 / -1."""
+    psi: float
+    """The target's visibility at this view."""
+    view: int
+    """Grid index of the view."""
+    world_T_cam: NDArray[np.float64]
+    depth_m: NDArray[np.float32] | None = None
+    """Depth on the stride grid (h, w) [m], when images were asked for."""
+    target_mask: NDArray[np.bool_] | None = None
+    """Target mask on the stride grid (h, w), noise applied, when images were asked for."""
+
+
+def grid_shape(height: int, width: int, stride: int) -> tuple[int, int]:
+    return (height + stride - 1) // stride, (width + stride - 1) // stride
+
+
+class EmbodiedSimulator:
+    """Observations of a dataset's views, from a memory-mapped cache.
+
+    Args:
+      dataset: a dataset folder or an open :class:`DatasetReader` (either layout).
+      observation: point-cloud settings.
+      noise: sensor noise settings.
+      cache_dir: where to keep the cache; default ``<dataset>/cache`` (or, if that is
+        not writable, under ``redsim.paths.data_dir()``).
+      progress: show a progress bar while the cache is built.
+    """
+
+    def __init__(
+        self,
+        dataset: str | os.PathLike[str] | DatasetReader,
+        observation: ObservationConfig | None = None,
+        noise: NoiseConfig | None = None,
+        *,
+        cache_dir: str | os.PathLike[str] | None = None,
+        progress: bool = False,
+    ) -> None:
+        self.reader = dataset if isinstance(dataset, DatasetReader) else open_dataset(dataset)
+        self.obs_config = observation or ObservationConfig()
+        self.noise = noise or NoiseConfig()
+        k = self.reader.intrinsics
+        s = self.obs_config.stride
+        self.grid_hw = grid_shape(k.height, k.width, s)
+        rows = np.arange(0, k.height, s, dtype=np.float32)
+        cols = np.arange(0, k.width, s, dtype=np.float32)
+        vv, uu = np.meshgrid(rows, cols, indexing="ij")
+        # (h*w, 2): (x / z, y / z) of each grid pixel's ray
+        self._rays = (
+            np.stack([(uu - k.cx) / k.fx, (vv - k.cy) / k.fy], -1).reshape(-1, 2).astype(np.float32)
+        )
+        self.scene_ids: tuple[str, ...] = tuple(self.reader.scene_ids)
+        self._row_of_scene = {sid: i for i, sid in enumerate(self.scene_ids)}
+        folder = self._cache_folder(cache_dir)
+        if not (folder / "meta.json").is_file():
+            self._build_cache(folder, progress)
+        self._load_cache(folder)
+
+    # ------------------------------------------------------------------ cache
+
+    def _cache_key(self) -> str:
+        r = self.reader
+        ident = {
+            "version": CACHE_VERSION,
+            "layout": r.layout,
+            "scenes": list(self.scene_ids),
+            "stride": self.obs_config.stride,
+            "cache_points": self.obs_config.cache_points,
+            "resolution": [r.intrinsics.height, r.intrinsics.width],
+        }
+        manifest = r.root / "dataset.json"
+        if manifest.is_file():
+            ident["manifest_sha256"] = io.sha256(manifest.read_bytes())
+        return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+    def _cache_folder(self, cache_dir: str | os.PathLike[str] | None) -> Path:
+        name = (
+            f"views_s{self.obs_config.stride}_k{self.obs_config.cache_points}_{self._cache_key()}"
+        )
+        if cache_dir is not None:
+            return Path(cache_dir) / name
+        default = self.reader.root / "cache"
+        if os.access(self.reader.root, os.W_OK):
+            return default / name
+        from redsim import paths
+
+        return (
+            paths.data_dir()
+            / "cache"
+            / hashlib.sha256(str(self.reader.root.resolve()).encode()).hexdigest()[:12]
+            / name
+        )
+
+    def _build_cache(self, folder: Path, progress: bool) -> None:
+        r = self.reader
+        s = self.obs_config.stride
+        h, w = self.grid_hw
+        n_scenes, n_views = len(self.scene_ids), geo.NUM_VIEWPOINTS
+        n_inst = max((len(r.scene_info(sid).instance_ids) for sid in self.scene_ids), default=0)
+        k_keep = self.obs_config.cache_points
+        tmp = folder.parent / f".building-{folder.name}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        mm = np.lib.format.open_memmap
+        depth = mm(
+            tmp / "depth_mm.npy", mode="w+", dtype=np.uint16, shape=(n_scenes, n_views, h, w)
+        )
+        modal = mm(tmp / "modal.npy", mode="w+", dtype=np.uint8, shape=(n_scenes, n_views, h, w))
+        samples = mm(
+            tmp / "samples.npy", mode="w+", dtype=np.uint32, shape=(n_scenes, n_views, k_keep)
+        )
+        n_valid = np.zeros((n_scenes, n_views), dtype=np.int32)
+        vis = np.zeros((n_scenes, n_views, n_inst), dtype=np.float32)
+        inst = np.zeros((n_scenes, n_inst), dtype=np.uint8)
+        poses = np.zeros((n_scenes, n_views, 4, 4), dtype=np.float64)
+        present = np.zeros((n_scenes, n_views), dtype=bool)
+        iterator: Any = enumerate(self.scene_ids)
+        if progress:
+            from tqdm import tqdm
+
+            iterator = tqdm(iterator, total=n_scenes, unit="scene", desc="simulator cache")
+        t0 = time.perf_counter()
+        for si, sid in iterator:
+            info = r.scene_info(sid)
+            inst[si, : len(info.instance_ids)] = info.instance_ids
+            table = r.visibility_table(sid)
+            vis[si, :, : table.shape[1]] = table
+            for v in range(n_views):
+                try:
+                    rec = r.view(sid, v, depth=True, modal=True)
+                except DatasetError:
+                    continue  # a missing view: the environment never starts or moves there
+                assert rec.depth_m is not None and rec.modal is not None
+                present[si, v] = True
+                d_mm = np.rint(rec.depth_m[::s, ::s] * geo.DEPTH_SCALE).astype(np.uint16)
+                depth[si, v] = d_mm
+                modal[si, v] = rec.modal[::s, ::s]
+                poses[si, v] = rec.world_T_cam
+                valid = np.flatnonzero(d_mm.ravel() > 0).astype(np.uint32)
+                rng = np.random.default_rng(_view_seed(sid, v))
+                perm = rng.permutation(valid)[:k_keep]
+                n_valid[si, v] = len(perm)
+                if len(perm):
+                    samples[si, v, : len(perm)] = perm
+                    samples[si, v, len(perm) :] = perm[np.arange(k_keep - len(perm)) % len(perm)]
+        for arr in (depth, modal, samples):
+            arr.flush()
+        del depth, modal, samples
+        for name, arr in (
+            ("n_valid", n_valid),
+            ("visibility", vis),
+            ("instance_ids", inst),
+            ("world_T_cam", poses),
+            ("present", present),
+        ):
+            np.save(tmp / f"{name}.npy", arr, allow_pickle=False)
+        meta = {
+            "version": CACHE_VERSION,
+            "scenes": list(self.scene_ids),
+            "grid": [h, w],
+            "stride": s,
+            "cache_points": k_keep,
+            "dataset": str(r.root),
+            "layout": r.layout,
+            "build_seconds": round(time.perf_counter() - t0, 2),
+        }
+        io.atomic_write_json(tmp / "meta.json", meta)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.replace(tmp, folder)  # atomic: readers see a whole cache or none
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)  # another process finished first
+            if not (folder / "meta.json").is_file():
+                raise
+
+    def _load_cache(self, folder: Path) -> None:
+        try:
+            meta = json.loads((folder / "meta.json").read_text())
+            self._depth = np.load(folder / "depth_mm.npy", mmap_mode="r")
+            self._modal = np.load(folder / "modal.npy", mmap_mode="r")
+            self._samples = np.load(folder / "samples.npy", mmap_mode="r")
+            self.n_valid = np.load(folder / "n_valid.npy")
+            self.visibility = np.load(folder / "visibility.npy")
+            self.instance_ids = np.load(folder / "instance_ids.npy")
+            self.poses = np.load(folder / "world_T_cam.npy")
+            self.present = np.load(folder / "present.npy")
+        except (OSError, ValueError) as exc:
+            raise DatasetError(
+                f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
+            ) from exc
+        if meta["scenes"] != list(self.scene_ids):
+            raise DatasetError(
+                f"simulator cache {folder} was built for other scenes; delete it to rebuild"
+            )
+        self.cache_dir = folder
+        # plain ndarray views of the memory maps (no memmap subclass overhead per gather)
+        self._depth_flat = np.asarray(self._depth).reshape(-1)
+        self._modal_flat = np.asarray(self._modal).reshape(-1)
+        self._samples_flat = np.asarray(self._samples).reshape(-1)
+        self.num_instances = (self.instance_ids > 0).sum(axis=1)
+        self._arange_n = np.arange(self.obs_config.num_points, dtype=np.int64)
+
+    # ------------------------------------------------------------------ lookups
+
+    def scene_index(self, scene_id: str) -> int:
+        try:
+            return self._row_of_scene[scene_id]
+        except KeyError:
+            self.reader.check_scene(scene_id)
+            raise
+
+    def instance_column(self, scene: int, instance_id: int) -> int:
+        """Column of ``instance_id`` in the scene's visibility table."""
+        cols = np.flatnonzero(self.instance_ids[scene] == instance_id)
+        if not len(cols) or instance_id == 0:
+            valid = self.instance_ids[scene][self.instance_ids[scene] > 0].tolist()
+            raise InvalidValueError(
+                f"scene {self.scene_ids[scene]} has no instance {instance_id}; valid: {valid}"
+            )
+        return int(cols[0])
+
+    def psi(self, scene: int, view: int, instance_id: int) -> float:
+        """True visibility of an instance at a grid view."""
+        return float(self.visibility[scene, view, self.instance_column(scene, instance_id)])
+
+    def snap(self, world_T_cam: NDArray[np.float64]) -> int:
+        """Grid index of the viewpoint nearest a camera pose (by its position on the hemisphere)."""
+        pose = np.asarray(world_T_cam, dtype=np.float64)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise InvalidValueError("world_T_cam must be a finite 4x4 transform")
+        local = geo.transform_points(
+            geo.invert_transform(self.reader.world_T_center), pose[:3, 3][None]
+        )[0]
+        el = math.degrees(math.atan2(local[2], math.hypot(local[0], local[1])))
+        az = math.degrees(math.atan2(local[1], local[0]))
+        return geo.snap_to_grid(el, az).index
+
+    # ------------------------------------------------------------------ observations
+
+    def observe(
+        self,
+        scene_id: str,
+        view: int | NDArray[np.float64],
+        target_instance: int,
+        rng: np.random.Generator,
+        *,
+        images: bool = False,
+    ) -> Observation:
+        """The observation of one view (grid index or camera pose) for one target."""
+        s = self.scene_index(scene_id)
+        v = self.snap(view) if isinstance(view, np.ndarray) else int(view)
+        DatasetReader.check_index(v)
+        if not self.present[s, v]:
+            raise DatasetError(f"scene {scene_id} has no view {v} in its dataset")
+        col = self.instance_column(s, target_instance)
+        batch = self.observe_batch(
+            np.array([s]), np.array([v]), np.array([target_instance]), rng, images=images
+        )
+        return Observation(
+            points=batch["points"][0],
+            psi=float(self.visibility[s, v, col]),
+            view=v,
+            world_T_cam=batch["world_T_cam"][0],
+            depth_m=batch["depth"][0] if images else None,
+            target_mask=batch["target_mask"][0] if images else None,
+        )
+
+    def observe_batch(
+        self,
+        scenes: NDArray[np.integer],
+        views: NDArray[np.integer],
+        targets: NDArray[np.integer],
+        rng: np.random.Generator,
+        *,
+        images: bool = False,
+    ) -> dict[str, NDArray[Any]]:
+        """Observations of B (scene row, view, target instance) triples at once.
+
+        Returns ``points`` (B, N, 4) float32 and ``world_T_cam`` (B, 4, 4); with
+        ``images`` also ``depth`` (B, h, w) float32 [m] and ``target_mask`` (B, h, w).
+        """
+        cfg, noise = self.obs_config, self.noise
+        h, w = self.grid_hw
+        hw = h * w
+        n = cfg.num_points
+        base = np.asarray(scenes, dtype=np.int64) * geo.NUM_VIEWPOINTS + np.asarray(
+            views, dtype=np.int64
+        )
+        b = len(base)
+        # Any N consecutive entries of a view's random permutation are a uniform sample
+        # without replacement; the window starts anywhere it fits (the cache repeats the
+        # permutation cyclically past a view's last valid pixel when it has fewer than K).
+        nv = np.minimum(self.n_valid.reshape(-1)[base], cfg.cache_points)
+        room = np.maximum(nv - n, 0) + 1
+        start = (rng.random(b) * room).astype(np.int64) + base * cfg.cache_points
+        pix = self._samples_flat[start[:, None] + self._arange_n[None, :]].astype(
+            np.int64
+        )  # (B, N)
+        flat = base[:, None] * hw + pix
+        z = self._depth_flat[flat].astype(np.float32) * np.float32(1.0 / geo.DEPTH_SCALE)
+        targets = np.asarray(targets, dtype=np.int64)
+        if noise.mask_morph_px:
+            masks = self._target_masks(base, targets)
+            flag_on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
+        else:
+            masks = None
+            flag_on = self._modal_flat[flat] == targets[:, None]
+        if noise.depth_sigma_at_1m:
+            z = (
+                z
+                + (
+                    rng.standard_normal(z.shape).astype(np.float32)
+                    * np.float32(noise.depth_sigma_at_1m)
+                )
+                * z
+                * z
+            )
+            z = np.maximum(z, np.float32(1e-3))
+        rays = self._rays[pix]  # (B, N, 2)
+        points = np.empty((b, n, 4), dtype=np.float32)
+        points[..., :2] = rays * z[..., None]
+        points[..., 2] = z
+        points[..., 3] = np.where(flag_on, np.float32(1.0), np.float32(-1.0))
+        empty = self.n_valid.reshape(-1)[base] == 0
+        if empty.any():
+            points[empty] = 0.0
+            points[empty, :, 3] = -1.0
+        if cfg.normalize:
+            xyz = points[..., :3]
+            xyz -= xyz.mean(axis=1, keepdims=True)
+            scale = np.linalg.norm(xyz, axis=-1).max(axis=1)
+            xyz /= np.maximum(scale, 1e-6)[:, None, None]
+        out: dict[str, NDArray[Any]] = {"points": points, "world_T_cam": self._poses(base, rng)}
+        if images:
+            depth = self._depth.reshape(-1, h, w)[base].astype(np.float32) / np.float32(
+                geo.DEPTH_SCALE
+            )
+            out["depth"] = depth
+            out["target_mask"] = masks if masks is not None else self._target_masks(base, targets)
+        return out
+
+    def _target_masks(
+        self, base: NDArray[np.int64], targets: NDArray[np.int64]
+    ) -> NDArray[np.bool_]:
+        h, w = self.grid_hw
+        masks = self._modal.reshape(-1, h, w)[base] == targets[:, None, None]
+        k = self.noise.mask_morph_px
+        for _ in range(abs(k)):
+            masks = _morph(masks, erode=k > 0)
+        return masks
+
+    def _poses(self, base: NDArray[np.int64], rng: np.random.Generator) -> NDArray[np.float64]:
+        poses = self.poses.reshape(-1, 4, 4)[base].copy()
+        noise = self.noise
+        if noise.pose_jitter_m:
+            poses[:, :3, 3] += rng.normal(scale=noise.pose_jitter_m, size=(len(base), 3))
+        if noise.pose_jitter_deg:
+            for i, vec in enumerate(
+                rng.normal(scale=math.radians(noise.pose_jitter_deg), size=(len(base), 3))
+            ):
+                poses[i, :3, :3] = _rotvec_matrix(vec) @ poses[i, :3, :3]
+        return poses
+
+
+def _morph(masks: NDArray[np.bool_], erode: bool) -> NDArray[np.bool_]:
+    """One step of 4-neighbour binary erosion or dilation of (B, h, w) masks."""
+    # beyond the image border counts as "inside" for erosion, "outside" for dilation
+    pad = np.pad(masks, ((0, 0), (1, 1), (1, 1)), constant_values=erode)
+    if erode:
+        return masks & pad[:, :-2, 1:-1] & pad[:, 2:, 1:-1] & pad[:, 1:-1, :-2] & pad[:, 1:-1, 2:]
+    return masks | pad[:, :-2, 1:-1] | pad[:, 2:, 1:-1] | pad[:, 1:-1, :-2] | pad[:, 1:-1, 2:]
+
+
+def _rotvec_matrix(vec: NDArray[np.float64]) -> NDArray[np.float64]:
+    angle = float(np.linalg.norm(vec))
+    if angle < 1e-12:
+        return np.eye(3)
+    x, y, z = vec / angle
+    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+def _view_seed(scene_id: str, view: int) -> int:
+    """A seed per (scene, view) that does not depend on the order caches are built in."""
+    digest = hashlib.sha256(f"{scene_id}/{view}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")

@@ -1,0 +1,96 @@
+"""Actions and the mask-guided reward of the viewpoint MDP (PAPER_FACTS).
+
+Actions A = {L, R, U, D, grasp}: move 10 degrees along the parallel (L: azimuth
+-10, R: azimuth +10; azimuth wraps around) or along the meridian (U: elevation
++10, D: -10, clamped to 30..70 — an invalid move is penalised and does not move),
+or stop and grasp. L and R are the camera's left and right as it looks at the
+turntable (increasing azimuth moves it to its right).
+
+redsim's indices follow the paper's order; the released code's encoding is
+available through :data:`RELEASED_TO_REDSIM` / :data:`REDSIM_TO_RELEASED`:
+
+    action   redsim  released
+    L        0       3
+    R        1       4
+    U        2       1
+    D        3       2
+    grasp    4       0
+
+Reward = tendency + grasping, with psi the target's visibility:
+tendency = psi(s_{t+1}) - psi(s_t); grasping = 0.25 if a = grasp and psi > delta,
+psi - 1.5 if a = grasp and psi <= delta, 0 otherwise. delta = 0.9 (paper; the
+released code uses 0.85). An invalid move earns the released code's -1 instead
+(the viewpoint, hence psi, does not change).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+
+
+class Action(enum.IntEnum):
+    LEFT = 0
+    RIGHT = 1
+    UP = 2
+    DOWN = 3
+    GRASP = 4
+
+
+NUM_ACTIONS = len(Action)
+ACTION_NAMES = tuple(a.name for a in Action)
+REDSIM_TO_RELEASED = np.array([3, 4, 1, 2, 0], dtype=np.int64)
+RELEASED_TO_REDSIM = np.argsort(REDSIM_TO_RELEASED).astype(np.int64)
+
+DEFAULT_DELTA = 0.9
+GRASP_SUCCESS_REWARD = 0.25
+GRASP_FAILURE_OFFSET = -1.5
+INVALID_MOVE_PENALTY = -1.0
+
+# Grid steps of each action: (d elevation index, d azimuth index).
+_D_ELEV = np.array([0, 0, 1, -1, 0], dtype=np.int64)
+_D_AZIM = np.array([-1, 1, 0, 0, 0], dtype=np.int64)
+N_ELEV, N_AZIM = len(geo.ELEVATIONS_DEG), len(geo.AZIMUTHS_DEG)
+
+
+def move(
+    views: NDArray[np.integer], actions: NDArray[np.integer]
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Apply actions to grid view indices; returns (new views, valid). Grasp stays put."""
+    views = np.asarray(views, dtype=np.int64)
+    actions = np.asarray(actions, dtype=np.int64)
+    e, a = np.divmod(views, N_AZIM)
+    e2 = e + _D_ELEV[actions]
+    valid = (e2 >= 0) & (e2 < N_ELEV)
+    a2 = (a + _D_AZIM[actions]) % N_AZIM
+    new = np.where(valid, e2 * N_AZIM + a2, views)
+    return new, valid
+
+
+def grasp_reward(
+    psi: NDArray[np.floating] | float, delta: float = DEFAULT_DELTA
+) -> NDArray[np.float64]:
+    """0.25 if psi > delta, else psi - 1.5."""
+    psi = np.asarray(psi, dtype=np.float64)
+    return np.where(psi > delta, GRASP_SUCCESS_REWARD, psi + GRASP_FAILURE_OFFSET)
+
+
+def reward(
+    psi_before: NDArray[np.floating] | float,
+    psi_after: NDArray[np.floating] | float,
+    actions: NDArray[np.integer] | int,
+    valid: NDArray[np.bool_] | bool,
+    delta: float = DEFAULT_DELTA,
+    invalid_penalty: float = INVALID_MOVE_PENALTY,
+) -> NDArray[np.float64]:
+    """Tendency + grasping reward; the penalty for an invalid move."""
+    before = np.asarray(psi_before, dtype=np.float64)
+    after = np.asarray(psi_after, dtype=np.float64)
+    actions = np.asarray(actions)
+    tendency = after - before
+    grasping = np.where(actions == Action.GRASP, grasp_reward(before, delta), 0.0)
+    return np.where(np.asarray(valid), tendency + grasping, invalid_penalty)
