@@ -7,6 +7,7 @@ bad input (a :class:`~redsim.errors.RedsimError`).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -120,6 +121,51 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dataset_generate(args: argparse.Namespace) -> int:
+    from redsim import geometry
+    from redsim.dataset import generate as gen
+
+    height, width = geometry.parse_resolution(args.resolution)
+    config = gen.GenerateConfig(scenes=args.scenes, seed=args.seed, height=height, width=width)
+    report = gen.generate(args.out, config, workers=args.workers, progress=not args.quiet)
+    print(
+        f"{report.root}: {report.scenes_total} scenes ({report.scenes_written} written now, "
+        f"{report.views_written} views) in {report.seconds:.1f} s"
+    )
+    return 0
+
+
+def _cmd_dataset_verify(args: argparse.Namespace) -> int:
+    from redsim.dataset import inspect
+
+    report = inspect.verify(args.dir, decode=not args.fast, progress=not args.quiet)
+    for line in report.problems[: args.max_problems]:
+        print(line)
+    if len(report.problems) > args.max_problems:
+        print(f"... and {len(report.problems) - args.max_problems} more problems")
+    status = "OK" if report.ok else f"{len(report.problems)} problem(s)"
+    print(f"{report.root}: {report.scenes} scenes, {report.views_checked} views checked: {status}")
+    return 0 if report.ok else 1
+
+
+def _cmd_dataset_info(args: argparse.Namespace) -> int:
+    import json
+
+    from redsim.dataset import inspect
+
+    data = inspect.info(args.dir)
+    print(json.dumps(data, indent=2) if args.json else inspect.format_info(data))
+    return 0
+
+
+def _cmd_dataset_export(args: argparse.Namespace) -> int:
+    from redsim.dataset import export
+
+    groups = export.export(args.dir, args.out, layout=args.layout, progress=not args.quiet)
+    print(f"exported {len(groups)} scenes in the {args.layout} layout to {args.out}")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -167,6 +213,34 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("view.png"), help="PNG file, or a folder for several views"
     )
     p.set_defaults(func=_cmd_render)
+
+    dataset = sub.add_parser("dataset", help="RED-format datasets").add_subparsers(
+        dest="dataset_command", required=True, metavar="SUBCOMMAND"
+    )
+    p = dataset.add_parser("generate", help="render a RED-format dataset (resumable, parallel)")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder (resumes if it exists)")
+    p.add_argument("--scenes", type=int, default=173, help="number of scenes (RED: 173)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes")
+    p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_dataset_generate)
+    p = dataset.add_parser("verify", help="check completeness, checksums and mask consistency")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--fast", action="store_true", help="checksums only; do not decode the masks")
+    p.add_argument("--max-problems", type=int, default=50)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_dataset_verify)
+    p = dataset.add_parser("info", help="scenes, objects, visibility histogram, size on disk")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=_cmd_dataset_info)
+    p = dataset.add_parser("export", help="write a dataset in another layout")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--layout", default="red-original", help="target layout (red-original)")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_dataset_export)
 
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
     p.add_argument("--seed", type=int, default=0)

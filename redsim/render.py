@@ -56,6 +56,8 @@ class View:
     """Instance id of each row of ``amodal`` / entry of ``visibility``."""
     occlusion: Occlusion | None = None
     """Pairwise occlusions and the back-to-front order, when rendered with ``occlusion``."""
+    amodal_fixup_pixels: int = 0
+    """Visible pixels added to amodal masks that the cropped pass rounded away."""
 
     @property
     def visibility(self) -> NDArray[np.float64]:
@@ -490,21 +492,37 @@ class Renderer:
             rgb_img = self.render_rgb(data, camera)
         elif depth:
             depth_img = self.render_depth(data, camera)
+        modal_img = self.render_modal(data, camera) if modal else None
         amodal_masks = occ = None
+        amodal_depth = None
         if occlusion:
             amodal_masks, amodal_depth = self.render_amodal_with_depth(data, camera)
-            occ = occlusion_from_depth(amodal_masks, amodal_depth, self.instance_ids)
         elif amodal:
             amodal_masks = self.render_amodal(data, camera)
+        fixups = 0
+        if amodal_masks is not None and modal_img is not None:
+            # A cropped pass may round a pixel whose centre lies exactly on a triangle
+            # edge differently from the full-frame pass (about 1 pixel in 100 views);
+            # a visible pixel of an object belongs to its amodal mask by definition.
+            for row, iid in enumerate(self.instance_ids):
+                missing = (modal_img == iid) & ~amodal_masks[row]
+                if missing.any():
+                    fixups += int(missing.sum())
+                    amodal_masks[row] |= missing
+                    if amodal_depth is not None and depth_img is not None:
+                        amodal_depth[row][missing] = depth_img[missing]
+        if amodal_depth is not None and amodal_masks is not None:
+            occ = occlusion_from_depth(amodal_masks, amodal_depth, self.instance_ids)
         return View(
             world_T_cam=pose,
             intrinsics=self.intrinsics,
             rgb=rgb_img,
             depth_m=depth_img,
-            modal=self.render_modal(data, camera) if modal else None,
+            modal=modal_img,
             amodal=amodal_masks,
             instance_ids=self.instance_ids,
             occlusion=occ,
+            amodal_fixup_pixels=fixups,
         )
 
 

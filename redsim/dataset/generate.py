@@ -154,6 +154,7 @@ def view_record(
         "modal_pixels": [int(x) for x in view.modal_counts],
         "amodal_pixels": [int(x) for x in view.amodal.reshape(len(instance_ids), -1).sum(axis=1)],
         "occlusion": view.occlusion.to_dict(),
+        "amodal_fixup_pixels": int(view.amodal_fixup_pixels),
         "files": {
             kind: {"name": fmt.view_filename(index, kind), "bytes": len(b), "sha256": io.sha256(b)}
             for kind, b in files.items()
