@@ -241,9 +241,7 @@ def plan(
     if turntable_angle_rad is not None:
         target_angle = physics.turntable_target(float(turntable_angle_rad))
         pose = _turn_about_turntable(physics, pose, target_angle - physics.turntable_angle())
-    open_width = min(
-        grasp.width_m + physics.gripper.settings.open_margin_m, physics.gripper.max_width_m
-    )
+    open_width = min(grasp.width_m, physics.gripper.max_width_m)
     top_z = float(physics.turntable_pose()[2, 3])
     q_now = physics.arm_qpos()
     candidates = [(pose, False)]
@@ -328,6 +326,7 @@ def execute(
     turntable_angle_rad: float | None = None,
     settings: ExecutionSettings | None = None,
     ik: IKSolver | None = None,
+    grasp_plan: GraspPlan | None = None,
 ) -> GraspOutcome:
     """Execute ``grasp`` physically and judge it (see the module docstring).
 
@@ -340,6 +339,7 @@ def execute(
       turntable_angle_rad: turn the table to this angle first [rad] (the grasp turns with it).
       settings: motion and success settings.
       ik: a solver to reuse (one is built when None).
+      grasp_plan: the result of :func:`plan` for this grasp and state, to skip planning.
 
     Raises:
       InvalidValueError: a malformed grasp (non-finite pose, bad rotation, width out of
@@ -383,11 +383,19 @@ def execute(
 
     # ---- 1. plan everything before anything moves
     ik = ik or IKSolver()
-    gp = plan(physics, grasp, turntable_angle_rad=turntable_angle_rad, settings=s, ik=ik)
+    gp: GraspPlan | str
+    if grasp_plan is not None:
+        gp = grasp_plan
+    else:
+        gp = plan(physics, grasp, turntable_angle_rad=turntable_angle_rad, settings=s, ik=ik)
     if isinstance(gp, str):
         return outcome(FailureReason.IK_UNREACHABLE, gp)
-    info.update(flipped=gp.flipped, ik_seconds=gp.ik_seconds, ik_solves=gp.ik_solves,
-                world_T_tcp=gp.world_T_tcp.tolist())  # fmt: skip
+    info.update(
+        flipped=gp.flipped,
+        ik_seconds=gp.ik_seconds,
+        ik_solves=gp.ik_solves,
+        world_T_tcp=gp.world_T_tcp.tolist(),
+    )
     if s.grasp_force_n is not None:
         physics.gripper.settings = dataclasses.replace(
             physics.gripper.settings, grasp_force_n=s.grasp_force_n
@@ -429,9 +437,7 @@ def execute(
         if why:
             return fail(why)
     # ---- 3. pre-grasp: hover, open, descend
-    physics.gripper.command_width(
-        min(gp.width_m + physics.gripper.settings.open_margin_m, physics.gripper.max_width_m)
-    )
+    physics.gripper.open(gp.width_m)
     path = np.stack([physics.arm_qpos(), gp.hover_q])
     traj = tr.along_path(
         path, tr.path_duration(path, s.max_joint_speed_rad_s, min_duration_s=0.6), dt
@@ -441,17 +447,24 @@ def execute(
         length = float(
             np.linalg.norm(ik.forward(gp.descent[0])[:3, 3] - ik.forward(gp.descent[-1])[:3, 3])
         )
-        dur = tr.path_duration(gp.descent, s.max_joint_speed_rad_s, cartesian_length_m=length,
-                               max_cartesian_speed_m_s=2 * s.approach_speed_m_s)  # fmt: skip
+        dur = tr.path_duration(
+            gp.descent,
+            s.max_joint_speed_rad_s,
+            cartesian_length_m=length,
+            max_cartesian_speed_m_s=2 * s.approach_speed_m_s,
+        )
         why = run("pregrasp", tr.along_path(gp.descent, dur, dt), watch_before_grasp)
     if not why:
         why = run("pregrasp", None, watch_before_grasp, steps=settle)
     if why:
         return fail(why)
     # ---- 4. approach
-    dur = tr.path_duration(gp.approach, s.max_joint_speed_rad_s,
-                           cartesian_length_m=s.pregrasp_distance_m,
-                           max_cartesian_speed_m_s=s.approach_speed_m_s)  # fmt: skip
+    dur = tr.path_duration(
+        gp.approach,
+        s.max_joint_speed_rad_s,
+        cartesian_length_m=s.pregrasp_distance_m,
+        max_cartesian_speed_m_s=s.approach_speed_m_s,
+    )
     why = run("approach", tr.along_path(gp.approach, dur, dt), watch_before_grasp)
     if not why:
         why = run("approach", None, watch_before_grasp, steps=settle)
@@ -480,8 +493,12 @@ def execute(
     target_held_at_close = tgt is not None and tgt in left and tgt in right
     # ---- 6. lift
     length = s.lift_height_m
-    dur = tr.path_duration(gp.lift, s.max_joint_speed_rad_s, cartesian_length_m=length,
-                           max_cartesian_speed_m_s=s.approach_speed_m_s)  # fmt: skip
+    dur = tr.path_duration(
+        gp.lift,
+        s.max_joint_speed_rad_s,
+        cartesian_length_m=length,
+        max_cartesian_speed_m_s=s.approach_speed_m_s,
+    )
     why = run("lift", tr.along_path(gp.lift, dur, dt), watch_stable)
     if why:
         return fail(why)
@@ -527,3 +544,48 @@ def execute(
             f"closed on {sorted(set(contacts['left_at_close']) | set(contacts['right_at_close']))}",
         )
     return outcome(FailureReason.EMPTY_GRASP)
+
+
+def execute_first_reachable(
+    physics: ScenePhysics,
+    grasps: list[Grasp],
+    *,
+    target: int | None = None,
+    settings: ExecutionSettings | None = None,
+    ik: IKSolver | None = None,
+    max_tries: int | None = None,
+) -> tuple[int | None, GraspOutcome]:
+    """Plan the grasps in order and execute the first reachable one (one execution).
+
+    Returns ``(index of the executed grasp or None, outcome)``; when none is
+    reachable the outcome is ``ik_unreachable`` and nothing moved.
+    """
+    wall0 = time.perf_counter()
+    s = settings or ExecutionSettings()
+    ik = ik or IKSolver()
+    reasons = []
+    for i, g in enumerate(grasps[:max_tries] if max_tries is not None else grasps):
+        gp = plan(physics, g, settings=s, ik=ik)
+        if isinstance(gp, GraspPlan):
+            out = execute(physics, g, target=target, settings=s, ik=ik, grasp_plan=gp)
+            out.info["tried"] = i + 1
+            return i, dataclasses.replace(out, wall_seconds=time.perf_counter() - wall0)
+        reasons.append(gp)
+    tgt = None
+    if target is not None:
+        physics._body(target)
+        tgt = int(target)
+    detail = f"none of {len(reasons)} grasps is reachable" + (
+        f"; first: {reasons[0]}" if reasons else ""
+    )
+    return None, GraspOutcome(
+        success=False,
+        reason=FailureReason.IK_UNREACHABLE.value,
+        target_instance=tgt,
+        lift_height_m=0.0,
+        contacts={"left": [], "right": [], "left_at_close": [], "right_at_close": []},
+        sim_seconds=0.0,
+        wall_seconds=time.perf_counter() - wall0,
+        detail=detail,
+        info={"tried": len(reasons)},
+    )

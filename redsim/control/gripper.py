@@ -27,14 +27,10 @@ class GripperSettings:
 
     grasp_force_n: float = 60.0
     """Squeeze force limit when closing [N] (the actuator's own limit is 100 N)."""
-    open_margin_m: float = 0.02
-    """Opening beyond the grasp width before closing [m] (capped at the maximum)."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.grasp_force_n) and self.grasp_force_n > 0):
             raise InvalidValueError(f"grasp force {self.grasp_force_n!r} N must be positive")
-        if not (np.isfinite(self.open_margin_m) and self.open_margin_m >= 0):
-            raise InvalidValueError(f"open margin {self.open_margin_m!r} m must be >= 0")
 
 
 class Gripper:
@@ -71,11 +67,8 @@ class Gripper:
         self._width = float(np.clip(width_m, self.min_width_m, self.max_width_m))
 
     def open(self, width_m: float | None = None) -> None:
-        """Open to ``width_m`` [m] plus the margin (fully when None)."""
-        if width_m is None:
-            self.command_width(self.max_width_m)
-        else:
-            self.command_width(width_m + self.settings.open_margin_m)
+        """Open to ``width_m`` [m] (fully when None)."""
+        self.command_width(self.max_width_m if width_m is None else width_m)
 
     def close(self, force_n: float | None = None) -> None:
         """Close until the squeeze reaches ``force_n`` [N] (default: the settings')."""

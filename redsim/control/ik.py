@@ -70,8 +70,14 @@ class IKSettings:
     """A solution is in collision when a robot contact is deeper than this [m]."""
 
     def __post_init__(self) -> None:
-        for name in ("position_tolerance_m", "orientation_tolerance_rad", "dt_s",
-                     "max_joint_speed_rad_s", "position_cost", "orientation_cost"):  # fmt: skip
+        for name in (
+            "position_tolerance_m",
+            "orientation_tolerance_rad",
+            "dt_s",
+            "max_joint_speed_rad_s",
+            "position_cost",
+            "orientation_cost",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidValueError(f"IKSettings.{name} must be positive, got {v!r}")
@@ -200,12 +206,14 @@ class IKSolver:
             raise InvalidValueError(f"IK seed must be 6 finite joint angles, got {seed}")
         seed = np.clip(seed, self.lower, self.upper)
         if target.shape != (4, 4) or not np.all(np.isfinite(target)):
-            return IKResult(False, seed, math.inf, math.inf, 0, time.perf_counter() - t0,
-                            "invalid target")  # fmt: skip
+            return IKResult(
+                False, seed, math.inf, math.inf, 0, time.perf_counter() - t0, "invalid target"
+            )
         rot = target[:3, :3]
         if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
-            return IKResult(False, seed, math.inf, math.inf, 0, time.perf_counter() - t0,
-                            "invalid target")  # fmt: skip
+            return IKResult(
+                False, seed, math.inf, math.inf, 0, time.perf_counter() - t0, "invalid target"
+            )
         cfg = self.configuration
         cfg.update(seed)
         self.frame_task.set_target(mink.SE3.from_matrix(target))

@@ -1,0 +1,413 @@
+"""The ``oracle`` reference planner: grasps from the known pose and shape of the target.
+
+It reads the simulation (privileged fields of :class:`PlanRequest`): the target's
+collision meshes at their current world pose (exactly what the physics touches),
+its centre of mass, the other objects and the turntable. For many hand poses,
+top-down (approach straight down, the closing axis at 12 yaws) and from the side
+(approach horizontal from the robot's side, closing axis horizontal), it checks
+the hand geometry of ``gripper.xml``
+(:func:`redsim.assets.robot.gripper_geometry`):
+
+* the *closing region* (between the pads: pad length along the approach, hand
+  height across) holds target points only, whose extent along the closing axis
+  fits the opening with a margin; the grasp is centred on that extent;
+* the two extreme contacts are antipodal: the mean outward surface normal there is
+  within ``friction_cone_deg`` of the closing axis on both sides;
+* the open fingers, swept along the approach, and the hand housing behind them
+  touch no object point, and the fingertips stay above the turntable.
+
+Feasible grasps are scored by normal alignment, by the lever arm of the centre of
+mass about the closing axis (gravity torque), and by how much of the pads the
+contact covers, and returned best first. ``Grasp.width_m`` is the opening before
+closing (object width plus the margin); ``info`` names the object.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import time
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim.assets import catalog, robot
+from redsim.errors import InvalidValueError
+from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
+from redsim.scene import TURNTABLE_GEOM, TURNTABLE_SITE
+
+FloatArray = NDArray[np.float64]
+
+# robot base position is looked up by name; side grasps approach from its side
+_ROBOT_BASE_BODY = robot.ROBOT_ROOT_BODY
+
+
+@dataclasses.dataclass(frozen=True)
+class OracleSettings:
+    """Search and scoring settings of the oracle planner."""
+
+    point_spacing_m: float = 0.003
+    """Mean spacing of the surface samples on the collision meshes [m]."""
+    top_yaws: int = 12
+    """Closing-axis yaws tried for top-down grasps (over 180 deg)."""
+    side_angles_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0)
+    """Side approaches, relative to the direction from the robot base to the object [deg]."""
+    grid_step_m: float = 0.01
+    """Spacing of the hand positions tried across and along the approach [m]."""
+    clearance_m: float = 0.01
+    """Free space between each open pad and the object [m]; the opening is width + 2x."""
+    min_clearance_m: float = 0.004
+    """Smallest clearance accepted when the object is close to the maximum opening [m]."""
+    friction_cone_deg: float = 35.0
+    """Largest angle between a contact's mean normal and the closing axis [deg]."""
+    fingertip_clearance_m: float = 0.0015
+    """Lowest point of the fingers above the turntable top [m]."""
+    max_grasps: int = 20
+    """Grasps returned at most."""
+    side_bonus: float = 0.0
+    """Score added to side grasps (negative prefers top-down)."""
+
+    def __post_init__(self) -> None:
+        if not (self.point_spacing_m > 0 and self.grid_step_m > 0 and self.clearance_m >= 0):
+            raise InvalidValueError("OracleSettings: spacings must be positive")
+        if self.top_yaws < 1 or self.max_grasps < 1:
+            raise InvalidValueError("OracleSettings: top_yaws and max_grasps must be >= 1")
+
+
+@dataclasses.dataclass
+class _Cloud:
+    points: FloatArray  # (N, 3) world
+    normals: FloatArray  # (N, 3) outward unit normals (face normals; 0 at mesh vertices)
+    owner: NDArray[np.int64]  # (N,) instance id
+
+
+def _sample_geom(
+    model: mujoco.MjModel, data: mujoco.MjData, geom: int, spacing: float, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """Area-uniform samples (and outward normals) on a convex mesh geom, in the world."""
+    mid = int(model.geom_dataid[geom])
+    v0, nv = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
+    f0, nf = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
+    verts = np.asarray(model.mesh_vert[v0 : v0 + nv], dtype=np.float64)
+    faces = np.asarray(model.mesh_face[f0 : f0 + nf], dtype=np.int64)
+    tri = verts[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    normals = cross / np.maximum(2 * area, 1e-15)[:, None]
+    centre = verts.mean(axis=0)
+    flip = np.einsum("ij,ij->i", normals, tri.mean(axis=1) - centre) < 0  # convex: outward
+    normals[flip] *= -1
+    count = max(1, round(float(area.sum()) / spacing**2))
+    pick = rng.choice(len(faces), size=count, p=area / area.sum())
+    u, v = rng.random(count), rng.random(count)
+    swap = u + v > 1
+    u[swap], v[swap] = 1 - u[swap], 1 - v[swap]
+    t = tri[pick]
+    local = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    local = np.concatenate([local, verts])
+    # the vertices (corners and edges) bound the extents but have no normal
+    nrm = np.concatenate([normals[pick], np.zeros_like(verts)])
+    rot = data.geom_xmat[geom].reshape(3, 3)
+    return local @ rot.T + data.geom_xpos[geom], nrm @ rot.T
+
+
+def object_cloud(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    instance_of_geom: NDArray[np.int64],
+    spacing_m: float,
+    seed: int,
+) -> _Cloud:
+    """Surface samples of every object's collision meshes at the current poses."""
+    rng = np.random.default_rng(seed)
+    pts, nrms, owners = [], [], []
+    for g in np.flatnonzero(instance_of_geom > 0):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue  # visual geom
+        if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:
+            continue
+        p, n = _sample_geom(model, data, int(g), spacing_m, rng)
+        pts.append(p)
+        nrms.append(n)
+        owners.append(np.full(len(p), instance_of_geom[g], dtype=np.int64))
+    if not pts:
+        return _Cloud(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
+    return _Cloud(np.concatenate(pts), np.concatenate(nrms), np.concatenate(owners))
+
+
+class OraclePlanner:
+    """Reference grasps from privileged object pose and geometry (see module docstring)."""
+
+    name = "oracle"
+
+    def __init__(self, settings: OracleSettings | None = None, **kwargs: Any) -> None:
+        if kwargs:
+            settings = dataclasses.replace(settings or OracleSettings(), **kwargs)
+        self.settings = settings or OracleSettings()
+        g = robot.gripper_geometry()
+        self.hand = g
+        # the pads are centred on the tcp along the approach, tcp_to_fingertip either side
+        self.pad_half_m = g.tcp_to_fingertip_m
+        self.finger_root_m = g.hand_depth_m - g.tcp_to_fingertip_m  # behind the tcp
+        self.half_height_m = g.hand_height_m / 2
+        # housing behind the finger roots (gripper.xml housing_collision: 33 x 45 mm half sizes)
+        self.housing_half_x_m, self.housing_half_y_m = 0.033, 0.045
+
+    # ------------------------------------------------------------------ public
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        t0 = time.perf_counter()
+        sm, data, target = request.scene_model, request.data, request.target_instance
+        if sm is None or data is None or target is None:
+            raise InvalidValueError(
+                "the oracle planner needs the privileged scene_model, data and target_instance"
+            )
+        n = len(sm.object_body_ids)
+        if not (isinstance(target, int | np.integer) and 1 <= target <= n):
+            raise InvalidValueError(f"target instance {target!r} does not exist; valid: 1..{n}")
+        s = self.settings
+        model = sm.model
+        cloud = object_cloud(model, data, sm.instance_of_geom, s.point_spacing_m, request.seed)
+        mine = cloud.owner == target
+        if not np.any(mine):
+            return PlanResult([], reason="the target has no collision mesh", seconds=0.0)
+        name = sm.scene.objects[target - 1].name if sm.scene is not None else f"instance {target}"
+        com = data.xipos[sm.object_body_ids[target - 1]].copy()
+        top_z = float(data.site(TURNTABLE_SITE).xpos[2])
+        tt_centre = data.site(TURNTABLE_SITE).xpos[:2].copy()
+        tt_radius = float(model.geom(TURNTABLE_GEOM).size[0])
+        base = data.xpos[model.body(_ROBOT_BASE_BODY).id].copy()
+
+        frames: list[tuple[str, FloatArray]] = []
+        for k in range(s.top_yaws):
+            psi = math.pi * k / s.top_yaws
+            y = np.array([math.cos(psi), math.sin(psi), 0.0])
+            z = np.array([0.0, 0.0, -1.0])
+            frames.append(("top", np.stack([np.cross(y, z), y, z], axis=1)))
+        toward = com[:2] - base[:2]
+        alpha0 = math.atan2(toward[1], toward[0])
+        for d in s.side_angles_deg:
+            a = alpha0 + math.radians(d)
+            z = np.array([math.cos(a), math.sin(a), 0.0])
+            y = np.array([-math.sin(a), math.cos(a), 0.0])
+            frames.append(("side", np.stack([np.cross(y, z), y, z], axis=1)))
+
+        found: list[tuple[float, Grasp]] = []
+        why: collections.Counter[str] = collections.Counter()
+        for kind, rot in frames:
+            found.extend(
+                self._search(kind, rot, cloud, mine, target, com, top_z, tt_centre, tt_radius, why)
+            )
+        found.sort(key=lambda sg: -sg[0])
+        grasps = _dedupe([g for _, g in found], s.max_grasps)
+        entry = catalog.load_catalog().get(name) if name in catalog.OBJECT_NAMES else None
+        for g in grasps:
+            g.info.update(object=name)
+            if entry is not None:
+                g.info.update(catalog_graspable_width_m=entry.graspable_width_m)
+        reason = None if grasps else f"no feasible grasp of {name} from above or the side"
+        return PlanResult(
+            grasps,
+            reason=reason,
+            seconds=time.perf_counter() - t0,
+            info={
+                "planner": "oracle",
+                "object": name,
+                "instance": int(target),
+                "points": int(mine.sum()),
+                "candidates": len(found),
+                "rejected": dict(sorted(why.items())),
+            },
+        )
+
+    # ------------------------------------------------------------------ search
+
+    def _search(
+        self,
+        kind: str,
+        rot: FloatArray,
+        cloud: _Cloud,
+        mine: NDArray[np.bool_],
+        target: int,
+        com: FloatArray,
+        top_z: float,
+        tt_centre: FloatArray,
+        tt_radius: float,
+        why: collections.Counter[str],
+    ) -> list[tuple[float, Grasp]]:
+        s = self.settings
+        max_open = self.hand.max_aperture_m
+        fw = self.hand.finger_width_m
+        p = (cloud.points - com) @ rot  # frame axes at the COM: x across, y closing, z approach
+        nrm = cloud.normals @ rot
+        pt = p[mine]
+        out: list[tuple[float, Grasp]] = []
+        xs = _grid(pt[:, 0].min(), pt[:, 0].max(), s.grid_step_m)
+        z_first = pt[:, 2].min() - self.pad_half_m + 0.002  # pads overlap the object by 2 mm
+        zs = _grid(z_first, pt[:, 2].max(), s.grid_step_m)
+        if kind == "top":
+            # also the deepest top-down grasp: fingertips just above the turntable
+            deepest = com[2] - top_z - s.fingertip_clearance_m - self.pad_half_m - 5e-4
+            if deepest >= z_first:
+                zs = np.append(zs[zs < deepest], deepest)
+        cos_cone = math.cos(math.radians(s.friction_cone_deg))
+        hh, pad = self.half_height_m, self.pad_half_m
+        for xc in xs:
+            in_slab = np.abs(p[:, 0] - xc) <= hh
+            in_housing_x = np.abs(p[:, 0] - xc) <= self.housing_half_x_m
+            for zc in zs:
+                dz = p[:, 2] - zc
+                region = in_slab & (np.abs(dz) <= pad)
+                # candidate centre: the target's points in the region, near the COM line
+                reg_t = region & mine
+                if not np.any(reg_t):
+                    continue
+                ys = p[reg_t, 1]
+                # the part of the object the open hand can enclose around y = 0 (COM line)
+                for yc in _centres(ys, max_open):
+                    sel = reg_t & (np.abs(p[:, 1] - yc) <= max_open / 2)
+                    if not np.any(sel):
+                        continue
+                    y_lo, y_hi = float(p[sel, 1].min()), float(p[sel, 1].max())
+                    width = y_hi - y_lo
+                    if width > max_open - 2 * s.min_clearance_m:
+                        why["too_wide"] += 1
+                        continue
+                    yc2 = 0.5 * (y_lo + y_hi)
+                    clear = min(s.clearance_m, (max_open - width) / 2)
+                    half_open = width / 2 + clear
+                    rel_y = p[:, 1] - yc2
+                    # nothing but target points between the pads
+                    between = region & (np.abs(rel_y) <= half_open)
+                    if np.any(between & ~mine):
+                        why["other_object_between"] += 1
+                        continue
+                    # the open fingers, swept along the approach, hit nothing
+                    finger_y = (np.abs(rel_y) > half_open) & (np.abs(rel_y) <= half_open + fw)
+                    if np.any(in_slab & finger_y & (dz <= pad)):
+                        why["finger_collision"] += 1
+                        continue
+                    # the housing behind the fingers, swept too
+                    housing = in_housing_x & (np.abs(rel_y) <= self.housing_half_y_m)
+                    if np.any(housing & (dz <= -self.finger_root_m)):
+                        why["housing_collision"] += 1
+                        continue
+                    # antipodal contacts
+                    hi = sel & (p[:, 1] >= y_hi - 0.002)
+                    lo = sel & (p[:, 1] <= y_lo + 0.002)
+                    a_hi = _alignment(nrm[hi, 1])
+                    a_lo = _alignment(-nrm[lo, 1])
+                    if a_hi < cos_cone or a_lo < cos_cone:
+                        why["not_antipodal"] += 1
+                        continue
+                    origin = com + rot @ np.array([xc, yc2, zc])
+                    pose = geo.make_transform(rot, origin)
+                    if not self._above_turntable(pose, half_open, top_z, tt_centre, tt_radius):
+                        why["hits_turntable"] += 1
+                        continue
+                    # score: alignment, gravity lever about the closing axis, pad coverage
+                    lever = abs(float(np.dot(com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
+                    zspan = p[sel, 2] - zc
+                    cover = float(zspan.max() - zspan.min()) / (2 * pad)
+                    score = (
+                        0.35 * min(a_hi, a_lo)
+                        + 0.35 * (1.0 - min(lever / 0.06, 1.0))
+                        + 0.3 * min(cover, 1.0)
+                        + (s.side_bonus if kind == "side" else 0.0)
+                    )
+                    grasp = Grasp(
+                        pose,
+                        width_m=float(min(max_open, 2 * half_open)),
+                        score=float(np.clip(score, 0.0, 1.0)),
+                        info={
+                            "planner": "oracle",
+                            "instance": int(target),
+                            "kind": kind,
+                            "object_width_m": round(width, 5),
+                            "lever_m": round(lever, 5),
+                        },
+                    )
+                    out.append((score, grasp))
+        return out
+
+    def _above_turntable(
+        self,
+        pose: FloatArray,
+        half_open: float,
+        top_z: float,
+        tt_centre: FloatArray,
+        tt_radius: float,
+    ) -> bool:
+        """The open fingers' lowest corner stays above the turntable top (or off it)."""
+        g = self.hand
+        ys = (half_open + g.finger_width_m, -half_open - g.finger_width_m, half_open, -half_open)
+        corners = np.array(
+            [
+                [x, y, z]
+                for x in (-self.half_height_m, self.half_height_m)
+                for y in ys
+                for z in (-self.finger_root_m, self.pad_half_m)
+            ]
+        )
+        world = corners @ pose[:3, :3].T + pose[:3, 3]
+        over = np.linalg.norm(world[:, :2] - tt_centre, axis=1) <= tt_radius + 0.01
+        if not np.any(over):
+            return True
+        return bool(world[over, 2].min() >= top_z + self.settings.fingertip_clearance_m)
+
+
+def _grid(lo: float, hi: float, step: float) -> FloatArray:
+    mid = 0.5 * (lo + hi)
+    half = max(0.0, 0.5 * (hi - lo))
+    k = math.floor(half / step)
+    return np.asarray(mid + step * np.arange(-k, k + 1), dtype=np.float64)
+
+
+def _centres(ys: FloatArray, max_open: float) -> list[float]:
+    """Closing-axis centres worth trying: the COM line (0) and the two ends of the extent."""
+    lo, hi = float(ys.min()), float(ys.max())
+    if hi - lo <= max_open:
+        return [0.5 * (lo + hi)]
+    half = max_open / 2
+    return [lo + half - 0.002, 0.0, hi - half + 0.002]
+
+
+def _alignment(cos_to_axis: FloatArray) -> float:
+    """Median cosine between the contact normals and the closing axis (vertices, which
+    have no normal, are left out); -1 when there is no face sample at the contact."""
+    c = cos_to_axis[cos_to_axis != 0.0]
+    return float(np.median(c)) if len(c) else -1.0
+
+
+def _dedupe(grasps: list[Grasp], limit: int) -> list[Grasp]:
+    """Drop grasps within 8 mm and 10 deg of a better one; keep at most ``limit``."""
+    kept: list[Grasp] = []
+    for g in grasps:
+        close = False
+        for k in kept:
+            if np.linalg.norm(g.world_T_tcp[:3, 3] - k.world_T_tcp[:3, 3]) < 0.008:
+                rel = k.world_T_tcp[:3, :3].T @ g.world_T_tcp[:3, :3]
+                cos = (np.trace(rel) - 1) / 2
+                # the hand is symmetric under a half turn about the approach axis
+                rel_f = k.world_T_tcp[:3, :3].T @ (
+                    g.world_T_tcp[:3, :3] @ np.diag([-1.0, -1.0, 1.0])
+                )
+                cos_f = (np.trace(rel_f) - 1) / 2
+                if max(cos, cos_f) > math.cos(math.radians(10)):
+                    close = True
+                    break
+        if not close:
+            kept.append(g)
+            if len(kept) >= limit:
+                break
+    return kept
+
+
+@PLANNERS.register("oracle")
+def make_oracle(**kwargs: Any) -> OraclePlanner:
+    """The oracle planner; keyword arguments are :class:`OracleSettings` fields."""
+    return OraclePlanner(**kwargs)
