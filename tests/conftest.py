@@ -31,3 +31,17 @@ def rng_seed() -> int:
 @pytest.fixture()
 def rng(rng_seed: int) -> np.random.Generator:
     return np.random.default_rng(rng_seed)
+
+
+# A 3-scene, 120 x 160 dataset shared by the dataset, simulator and environment tests.
+from redsim.dataset import generate as _gen  # noqa: E402
+
+DATASET_CONFIG = _gen.GenerateConfig(scenes=3, seed=5, height=120, width=160)
+
+
+@pytest.fixture(scope="session")
+def dataset_dir(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """A generated 3-scene dataset (two workers); tests must not modify it."""
+    root = tmp_path_factory.mktemp("ds") / "par"
+    _gen.generate(root, DATASET_CONFIG, workers=2, progress=False)
+    return root

@@ -21,16 +21,7 @@ from redsim.dataset import inspect
 from redsim.dataset.export import export
 from redsim.dataset.readers import RedOriginalReader, RedsimReader, open_dataset
 from redsim.errors import DatasetError, RedsimError
-
-CONFIG = gen.GenerateConfig(scenes=3, seed=5, height=120, width=160)
-
-
-@pytest.fixture(scope="session")
-def dataset_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 3-scene, 120 x 160 dataset generated with two workers."""
-    root = tmp_path_factory.mktemp("ds") / "par"
-    gen.generate(root, CONFIG, workers=2, progress=False)
-    return root
+from tests.conftest import DATASET_CONFIG as CONFIG
 
 
 def _files(root: Path) -> dict[str, bytes]:
