@@ -10,9 +10,10 @@ the target flag, +1 for the target and -1 for everything else.
 Nothing is decoded per step. On first use the simulator builds a cache of
 memory-mapped arrays for the whole dataset (decoding every view's depth and
 mask once): the depth and instance images on the stride grid, and for every view
-a seeded random permutation of its valid grid pixels. An observation is then a
-window of that permutation (a uniform sample without replacement), gathered and
-unprojected with numpy, for one view or a batch of views at once.
+a seeded random permutation of its valid grid pixels, already unprojected (x, y,
+z and instance id). An observation is a window of that permutation (any N
+consecutive entries are a uniform sample without replacement) gathered with
+numpy, for one view or a batch of views at once.
 
 Optional seeded noise: depth noise growing with z^2 (stereo sensors), erosion or
 dilation of the target mask, and jitter of the returned camera pose.
@@ -38,7 +39,7 @@ from redsim import io
 from redsim.dataset.readers import DatasetReader, open_dataset
 from redsim.errors import DatasetError, InvalidValueError
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,12 +52,18 @@ class ObservationConfig:
     """Pixel stride of the unprojection (released code: 3)."""
     normalize: bool = False
     """Centre the xyz on their mean and scale them by the largest norm (PointNet style)."""
-    cache_points: int = 4096
-    """Valid pixels kept per view in the cache's random permutation (>= num_points)."""
+    cache_points: int | None = None
+    """Valid pixels kept per view in the cache's random permutation (>= num_points); default
+    the larger of 2048 and the power of two at or above num_points."""
 
     def __post_init__(self) -> None:
         if self.num_points < 1 or self.stride < 1:
             raise InvalidValueError("num_points and stride must be >= 1")
+        if self.cache_points is None:
+            object.__setattr__(
+                self, "cache_points", max(2048, 1 << (self.num_points - 1).bit_length())
+            )
+        assert self.cache_points is not None
         if self.cache_points < self.num_points:
             raise InvalidValueError(
                 f"cache_points ({self.cache_points}) must be >= num_points ({self.num_points})"
@@ -201,6 +208,10 @@ class EmbodiedSimulator:
         samples = mm(
             tmp / "samples.npy", mode="w+", dtype=np.uint32, shape=(n_scenes, n_views, k_keep)
         )
+        # the sampled pixels unprojected: x, y, z [m] and the instance id, one 16-byte row each
+        cloud = mm(
+            tmp / "points.npy", mode="w+", dtype=np.float32, shape=(n_scenes, n_views, k_keep, 4)
+        )
         n_valid = np.zeros((n_scenes, n_views), dtype=np.int32)
         vis = np.zeros((n_scenes, n_views, n_inst), dtype=np.float32)
         inst = np.zeros((n_scenes, n_inst), dtype=np.uint8)
@@ -233,11 +244,15 @@ class EmbodiedSimulator:
                 perm = rng.permutation(valid)[:k_keep]
                 n_valid[si, v] = len(perm)
                 if len(perm):
-                    samples[si, v, : len(perm)] = perm
-                    samples[si, v, len(perm) :] = perm[np.arange(k_keep - len(perm)) % len(perm)]
-        for arr in (depth, modal, samples):
+                    full = perm[np.arange(k_keep) % len(perm)]  # cyclic past the last valid pixel
+                    samples[si, v] = full
+                    z = d_mm.ravel()[full].astype(np.float32) / np.float32(geo.DEPTH_SCALE)
+                    cloud[si, v, :, :2] = self._rays[full] * z[:, None]
+                    cloud[si, v, :, 2] = z
+                    cloud[si, v, :, 3] = rec.modal[::s, ::s].ravel()[full]
+        for arr in (depth, modal, samples, cloud):
             arr.flush()
-        del depth, modal, samples
+        del depth, modal, samples, cloud
         for name, arr in (
             ("n_valid", n_valid),
             ("visibility", vis),
@@ -271,6 +286,7 @@ class EmbodiedSimulator:
             self._depth = np.load(folder / "depth_mm.npy", mmap_mode="r")
             self._modal = np.load(folder / "modal.npy", mmap_mode="r")
             self._samples = np.load(folder / "samples.npy", mmap_mode="r")
+            self._cloud = np.load(folder / "points.npy", mmap_mode="r")
             self.n_valid = np.load(folder / "n_valid.npy")
             self.visibility = np.load(folder / "visibility.npy")
             self.instance_ids = np.load(folder / "instance_ids.npy")
@@ -286,9 +302,8 @@ class EmbodiedSimulator:
             )
         self.cache_dir = folder
         # plain ndarray views of the memory maps (no memmap subclass overhead per gather)
-        self._depth_flat = np.asarray(self._depth).reshape(-1)
-        self._modal_flat = np.asarray(self._modal).reshape(-1)
         self._samples_flat = np.asarray(self._samples).reshape(-1)
+        self._cloud_rows = np.asarray(self._cloud).reshape(-1, 4)
         self.num_instances = (self.instance_ids > 0).sum(axis=1)
         self._arange_n = np.arange(self.obs_config.num_points, dtype=np.int64)
 
@@ -373,7 +388,6 @@ class EmbodiedSimulator:
         """
         cfg, noise = self.obs_config, self.noise
         h, w = self.grid_hw
-        hw = h * w
         n = cfg.num_points
         base = np.asarray(scenes, dtype=np.int64) * geo.NUM_VIEWPOINTS + np.asarray(
             views, dtype=np.int64
@@ -382,37 +396,33 @@ class EmbodiedSimulator:
         # Any N consecutive entries of a view's random permutation are a uniform sample
         # without replacement; the window starts anywhere it fits (the cache repeats the
         # permutation cyclically past a view's last valid pixel when it has fewer than K).
-        nv = np.minimum(self.n_valid.reshape(-1)[base], cfg.cache_points)
+        k_keep = int(cfg.cache_points or 0)
+        nv = np.minimum(self.n_valid.reshape(-1)[base], k_keep)
         room = np.maximum(nv - n, 0) + 1
-        start = (rng.random(b) * room).astype(np.int64) + base * cfg.cache_points
-        pix = self._samples_flat[start[:, None] + self._arange_n[None, :]].astype(
-            np.int64
-        )  # (B, N)
-        flat = base[:, None] * hw + pix
-        z = self._depth_flat[flat].astype(np.float32) * np.float32(1.0 / geo.DEPTH_SCALE)
+        start = (rng.random(b) * room).astype(np.int64) + base * k_keep
+        rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
+        points = self._cloud_rows[rows]  # (B, N, 4): x, y, z, instance id
         targets = np.asarray(targets, dtype=np.int64)
+        masks = None
         if noise.mask_morph_px:
+            pix = self._samples_flat[rows].astype(np.int64)
             masks = self._target_masks(base, targets)
-            flag_on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
+            on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
-            masks = None
-            flag_on = self._modal_flat[flat] == targets[:, None]
+            on = points[..., 3] == targets[:, None].astype(np.float32)
+        points[..., 3] = np.where(on, np.float32(1.0), np.float32(-1.0))
         if noise.depth_sigma_at_1m:
-            z = (
+            z = points[..., 2]
+            noisy = (
                 z
-                + (
-                    rng.standard_normal(z.shape).astype(np.float32)
-                    * np.float32(noise.depth_sigma_at_1m)
-                )
+                + rng.standard_normal(z.shape).astype(np.float32)
+                * np.float32(noise.depth_sigma_at_1m)
                 * z
                 * z
             )
-            z = np.maximum(z, np.float32(1e-3))
-        rays = self._rays[pix]  # (B, N, 2)
-        points = np.empty((b, n, 4), dtype=np.float32)
-        points[..., :2] = rays * z[..., None]
-        points[..., 2] = z
-        points[..., 3] = np.where(flag_on, np.float32(1.0), np.float32(-1.0))
+            points[..., :3] *= (
+                np.maximum(noisy, np.float32(1e-3)) / np.maximum(z, np.float32(1e-6))
+            )[..., None]
         empty = self.n_valid.reshape(-1)[base] == 0
         if empty.any():
             points[empty] = 0.0

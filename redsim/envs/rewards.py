@@ -42,6 +42,7 @@ class Action(enum.IntEnum):
 
 
 NUM_ACTIONS = len(Action)
+GRASP = int(Action.GRASP)
 ACTION_NAMES = tuple(a.name for a in Action)
 REDSIM_TO_RELEASED = np.array([3, 4, 1, 2, 0], dtype=np.int64)
 RELEASED_TO_REDSIM = np.argsort(REDSIM_TO_RELEASED).astype(np.int64)
@@ -92,5 +93,5 @@ def reward(
     after = np.asarray(psi_after, dtype=np.float64)
     actions = np.asarray(actions)
     tendency = after - before
-    grasping = np.where(actions == Action.GRASP, grasp_reward(before, delta), 0.0)
+    grasping = np.where(actions == GRASP, grasp_reward(before, delta), 0.0)
     return np.where(np.asarray(valid), tendency + grasping, invalid_penalty)

@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.embodied import EmbodiedSimulator, NoiseConfig, ObservationConfig
 from redsim.envs import rewards
-from redsim.envs.rewards import Action
 from redsim.errors import InvalidValueError, UnknownNameError
 
 TARGET_RULES = ("least_visible", "uniform", "fixed")
@@ -210,7 +209,7 @@ class BatchedViewpointEnv:
         new_view = np.where(valid, new_view, self.view)
         after = self._vis[self.scene, new_view, self.target_col].astype(np.float64)
         r = rewards.reward(before, after, a, valid, cfg.delta, cfg.invalid_move_penalty)
-        grasp = a == Action.GRASP
+        grasp = a == rewards.GRASP
         self.view = new_view
         self.psi = after
         self.steps += 1

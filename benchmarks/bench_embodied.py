@@ -1,0 +1,158 @@
+"""Throughput of the Real Embodied Simulator and the viewpoint MDP on a generated dataset.
+
+Usage: python benchmarks/bench_embodied.py [--data DIR] [--scenes 4] [--workers 2]
+
+Generates (or reuses) a 480 x 640 dataset, then measures, in one process:
+environment steps per second of the dm_env ``ViewpointEnv`` and of the
+``BatchedViewpointEnv`` at several batch sizes, with 1024-point observations (and
+the paper's 3000); and a baseline doing what the released code does on every
+step: read the view's files from disk, unproject every 3rd pixel in a Python
+loop, drop zero depth, sample the points. Goal: >= 20,000 steps/s in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--data", type=Path, default=None, help="dataset folder (generated if missing)"
+    )
+    parser.add_argument("--scenes", type=int, default=4)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import cv2
+    import numpy as np
+    from _common import git_commit, machine, write_section
+
+    from redsim import geometry as geo
+    from redsim import paths
+    from redsim.dataset import format as fmt
+    from redsim.dataset import generate as gen
+    from redsim.dataset.readers import RedsimReader
+    from redsim.embodied import EmbodiedSimulator, ObservationConfig
+    from redsim.envs import BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig
+
+    root = args.data or paths.data_dir() / "bench" / f"red_{args.scenes}x480x640"
+    config = gen.GenerateConfig(scenes=args.scenes, seed=2020, height=480, width=640)
+    t0 = time.perf_counter()
+    report = gen.generate(root, config, workers=args.workers, progress=True)
+    gen_s = time.perf_counter() - t0
+    size = sum(p.stat().st_size for p in (root / "scenes").rglob("*") if p.is_file())
+    rng = np.random.default_rng(0)
+
+    def rate(fn, unit_count: int) -> float:  # type: ignore[no-untyped-def]
+        fn()
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < args.seconds:
+            fn()
+            n += 1
+        return n * unit_count / (time.perf_counter() - t0)
+
+    results: dict[str, float] = {}
+    t0 = time.perf_counter()
+    sim = EmbodiedSimulator(root, ObservationConfig(num_points=1024))
+    cache_s = time.perf_counter() - t0
+    task = ViewpointTaskConfig(split="all")
+    single = ViewpointEnv(sim, task, seed=0)
+    single.reset()
+    results["dm_env ViewpointEnv (B = 1)"] = rate(lambda: single.step(int(rng.integers(0, 4))), 1)
+    for b in (16, 64, 256, 1024):
+        env = BatchedViewpointEnv(sim, task, batch_size=b, seed=0)
+        env.reset()
+        results[f"BatchedViewpointEnv B = {b}"] = rate(
+            lambda env=env, b=b: env.step(rng.integers(0, 5, b)), b
+        )
+    sim3000 = EmbodiedSimulator(root, ObservationConfig(num_points=3000))
+    env = BatchedViewpointEnv(sim3000, task, batch_size=256, seed=0)
+    env.reset()
+    results["BatchedViewpointEnv B = 256, 3000 points"] = rate(
+        lambda: env.step(rng.integers(0, 5, 256)), 256
+    )
+
+    # ---- baseline: the released code's per-step work
+    reader = RedsimReader(root)
+    k = reader.intrinsics
+    sid = reader.scene_ids[0]
+
+    def released_step() -> None:
+        v = int(rng.integers(0, geo.NUM_VIEWPOINTS))
+        depth = cv2.imread(str(fmt.view_file(root, sid, v, "depth")), cv2.IMREAD_UNCHANGED)
+        mask = cv2.imread(str(fmt.view_file(root, sid, v, "modal")), cv2.IMREAD_UNCHANGED)
+        pts = []
+        for r in range(0, k.height, 3):
+            for c in range(0, k.width, 3):
+                z = depth[r, c] / 1000.0
+                if z > 0:
+                    pts.append(
+                        (
+                            (c - k.cx) * z / k.fx,
+                            (r - k.cy) * z / k.fy,
+                            z,
+                            1.0 if mask[r, c] == 1 else -1.0,
+                        )
+                    )
+        cloud = np.asarray(pts, dtype=np.float32)
+        cloud[rng.choice(len(cloud), 1024, replace=False)]
+
+    baseline = rate(released_step, 1)
+    best = max(v for key, v in results.items() if "3000" not in key)
+    info = machine()
+    commit = git_commit()
+    lines = [
+        "## Real Embodied Simulator (`benchmarks/bench_embodied.py`)",
+        "",
+        f"Machine: {info['cpu']}, {info['cores']} cores, one process; commit `{commit}`, {info['date']}.",
+        f"Dataset: {args.scenes} generated scenes at 480 x 640 ({report.scenes_written} generated in this run in "
+        f"{gen_s:.0f} s with {args.workers} workers), {size / 1e6 / args.scenes:.0f} MB per scene on disk; "
+        f"simulator cache built in {cache_s:.1f} s.",
+        "",
+        "| what | environment steps/s | vs released-code baseline |",
+        "|---|---:|---:|",
+    ]
+    for key, value in results.items():
+        lines.append(f"| {key} | {value:,.0f} | {value / baseline:,.0f}x |")
+    lines.append(f"| baseline: read files + Python unprojection per step | {baseline:,.1f} | 1x |")
+    goal = "reached" if best >= 20000 else "not reached"
+    lines += [
+        "",
+        f"Goal (>= 20,000 steps/s in one process, 1024 points): **{goal}**, best {best:,.0f} steps/s.",
+        "Steps are random actions with auto-reset; each returns a fresh 1024 x 4 observation per environment.",
+    ]
+    if report.scenes_written:
+        per_view = gen_s / (report.scenes_written * geo.NUM_VIEWPOINTS)
+        lines.append(
+            f"Generation: {per_view * 1000:.0f} ms per view with {args.workers} workers (RGB, depth, modal, "
+            f"amodal + occlusion, encoding, atomic writes); the full 173-scene dataset would take about "
+            f"{173 * 180 * per_view / 3600:.1f} h and {173 * size / args.scenes / 1e9:.1f} GB."
+        )
+    markdown = "\n".join(lines)
+    print(markdown)
+    if not args.no_write:
+        write_section(
+            "embodied",
+            markdown,
+            {
+                "machine": info,
+                "commit": commit,
+                "config": {k: str(v) for k, v in vars(args).items()},
+                "steps_per_second": results,
+                "baseline_steps_per_second": baseline,
+                "generation_seconds": gen_s,
+                "bytes_per_scene": size / args.scenes,
+            },
+        )
+
+
+if __name__ == "__main__":
+    main()
