@@ -81,7 +81,12 @@ class ScenePhysics:
         self._q, self._v, self._u = _contiguous(qadr), _contiguous(vadr), _contiguous(act)
         self.arm_torque_limits_nm = m.actuator_ctrlrange[act, 1].copy()
         self.arm_joint_range = m.jnt_range[self.arm_joint_ids].copy()
-        self.pid = JointPID(gains or PIDGains(), self.arm_torque_limits_nm, self.timestep_s)
+        self.pid = JointPID(
+            gains or PIDGains(),
+            self.arm_torque_limits_nm,
+            self.timestep_s,
+            viscous_nm_s=m.dof_damping[vadr],
+        )
         # ---- gripper, tcp, camera
         self.gripper = Gripper(m, gripper or GripperSettings())
         self.tcp_site = m.site(robot.TCP_SITE).id

@@ -4,12 +4,12 @@ The arm's actuators are torque ``motor``s limited to the UR5e's 150 Nm (base,
 shoulder, elbow) and 28 Nm (wrists) (``assets/ur5e/ur5e.xml``). Each physics step
 the controller computes, per joint,
 
-    tau = g(q) + kp * (q_ref - q) + kd * (qd_ref - qd) + ki * integral(q_ref - q)
+    tau = g(q) + b * qd_ref + kp * (q_ref - q) + kd * (qd_ref - qd) + ki * integral(q_ref - q)
 
 and clips it to the torque limit. ``g(q)`` is MuJoCo's ``qfrc_bias`` (gravity plus
 Coriolis and centrifugal terms of the arm's own links): UR's controllers compensate
 gravity from the arm model, so this is the same information a real UR controller
-has. A payload (a grasped object) is *not* in ``qfrc_bias``: the integral term
+has; ``b * qd_ref`` feeds the joints' viscous damping forward. A payload (a grasped object) is *not* in ``qfrc_bias``: the integral term
 takes it up. The integral is clamped (anti-windup) and frozen while a joint is
 saturated.
 """
@@ -44,7 +44,7 @@ class PIDGains:
     """Proportional gains [Nm/rad]."""
     kd: tuple[float, ...] = (120.0, 140.0, 100.0, 9.0, 8.0, 5.0)
     """Derivative gains on the velocity error [Nm s/rad]."""
-    ki: tuple[float, ...] = (5000.0, 5000.0, 4000.0, 400.0, 400.0, 240.0)
+    ki: tuple[float, ...] = (20000.0, 20000.0, 16000.0, 1600.0, 1600.0, 960.0)
     """Integral gains [Nm/(rad s)]."""
     integral_limit_nm: tuple[float, ...] = (30.0, 30.0, 30.0, 6.0, 6.0, 6.0)
     """Bound on the integral term's torque |ki * integral| [Nm] (anti-windup)."""
@@ -67,9 +67,17 @@ class JointPID:
       gains: the gains.
       torque_limits_nm: (6,) symmetric torque limits [Nm] (the motors' ctrlrange).
       dt_s: control period [s] (the physics timestep).
+      viscous_nm_s: (6,) the joints' viscous damping [Nm s/rad]; when given, ``damping *
+        qd_ref`` is fed forward (the controller knows its own joint friction model).
     """
 
-    def __init__(self, gains: PIDGains, torque_limits_nm: ArrayLike, dt_s: float) -> None:
+    def __init__(
+        self,
+        gains: PIDGains,
+        torque_limits_nm: ArrayLike,
+        dt_s: float,
+        viscous_nm_s: ArrayLike | None = None,
+    ) -> None:
         if not (np.isfinite(dt_s) and dt_s > 0):
             raise InvalidValueError(f"PID period {dt_s!r} s must be positive")
         self.gains = gains
@@ -82,6 +90,7 @@ class JointPID:
             raise InvalidValueError(f"torque limits must be 6 positive values, got {self.limit}")
         ilim = np.asarray(gains.integral_limit_nm, dtype=np.float64)
         self._integral_max = np.divide(ilim, self.ki, out=np.zeros(6), where=self.ki > 0)
+        self.viscous = None if viscous_nm_s is None else np.asarray(viscous_nm_s, dtype=np.float64)
         self.integral = np.zeros(6)
         self._tau = np.zeros(6)
 
@@ -102,6 +111,8 @@ class JointPID:
         tau = self._tau
         np.multiply(self.kp, err, out=tau)
         tau += self.kd * (qd_ref - qd)
+        if self.viscous is not None:
+            tau += self.viscous * qd_ref
         if bias is not None and self.gains.gravity_feedforward:
             tau += bias
         # integrate only joints that are not saturated (conditional anti-windup)

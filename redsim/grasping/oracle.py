@@ -51,7 +51,9 @@ class OracleSettings:
     """Search and scoring settings of the oracle planner."""
 
     point_spacing_m: float = 0.003
-    """Mean spacing of the surface samples on the collision meshes [m]."""
+    """Mean spacing of the surface samples on the collision meshes [m] ..."""
+    min_points: int = 4000
+    """... finer on small objects, so that each has at least this many samples."""
     top_yaws: int = 12
     """Closing-axis yaws tried for top-down grasps (over 180 deg)."""
     side_angles_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0)
@@ -63,7 +65,16 @@ class OracleSettings:
     min_clearance_m: float = 0.004
     """Smallest clearance accepted when the object is close to the maximum opening [m]."""
     friction_cone_deg: float = 35.0
-    """Largest angle between a contact's mean normal and the closing axis [deg]."""
+    """Largest angle between a contact's surface normal and the closing axis [deg]."""
+    contact_band_m: float = 0.002
+    """Surface samples this close to an extreme along the closing axis form its contact [m]."""
+    min_aligned_fraction: float = 0.6
+    """Share of a contact's samples that must lie within the friction cone."""
+    min_contact_span_m: float = 0.002
+    """Both contacts must have aligned surface over at least this length along the
+    approach (a pad bearing on a sliver of a rim squeezes the object out) [m]."""
+    torque_scale_nm: float = 0.5
+    """Gravity torque about the closing axis that zeroes the torque term of the score [Nm]."""
     fingertip_clearance_m: float = 0.0015
     """Lowest point of the fingers above the turntable top [m]."""
     max_grasps: int = 20
@@ -115,25 +126,53 @@ def _sample_geom(
     return local @ rot.T + data.geom_xpos[geom], nrm @ rot.T
 
 
+def _mesh_area(model: mujoco.MjModel, geom: int) -> float:
+    mid = int(model.geom_dataid[geom])
+    v0, f0 = int(model.mesh_vertadr[mid]), int(model.mesh_faceadr[mid])
+    faces = model.mesh_face[f0 : f0 + int(model.mesh_facenum[mid])]
+    tri = np.asarray(model.mesh_vert[v0 : v0 + int(model.mesh_vertnum[mid])], dtype=np.float64)[
+        faces
+    ]
+    return float(
+        0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    )
+
+
 def object_cloud(
     model: mujoco.MjModel,
     data: mujoco.MjData,
     instance_of_geom: NDArray[np.int64],
     spacing_m: float,
     seed: int,
+    min_points: int = 0,
 ) -> _Cloud:
-    """Surface samples of every object's collision meshes at the current poses."""
+    """Surface samples of every object's collision meshes at the current poses.
+
+    The spacing is ``spacing_m``, finer for small objects so that each gets at least
+    ``min_points`` samples.
+    """
     rng = np.random.default_rng(seed)
+    geoms = [
+        int(g)
+        for g in np.flatnonzero(instance_of_geom > 0)
+        if (model.geom_contype[g] or model.geom_conaffinity[g])  # not a visual geom
+        and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+    ]
+    area: dict[int, float] = {}
+    for g in geoms:
+        area[int(instance_of_geom[g])] = area.get(int(instance_of_geom[g]), 0.0) + _mesh_area(
+            model, g
+        )
     pts, nrms, owners = [], [], []
-    for g in np.flatnonzero(instance_of_geom > 0):
-        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
-            continue  # visual geom
-        if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:
-            continue
-        p, n = _sample_geom(model, data, int(g), spacing_m, rng)
+    for g in geoms:
+        inst = int(instance_of_geom[g])
+        spacing = spacing_m
+        if min_points > 0:
+            spacing = min(spacing_m, math.sqrt(area[inst] / min_points))
+        p, n = _sample_geom(model, data, g, spacing, rng)
         pts.append(p)
         nrms.append(n)
-        owners.append(np.full(len(p), instance_of_geom[g], dtype=np.int64))
+        owners.append(np.full(len(p), inst, dtype=np.int64))
     if not pts:
         return _Cloud(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
     return _Cloud(np.concatenate(pts), np.concatenate(nrms), np.concatenate(owners))
@@ -171,12 +210,16 @@ class OraclePlanner:
             raise InvalidValueError(f"target instance {target!r} does not exist; valid: 1..{n}")
         s = self.settings
         model = sm.model
-        cloud = object_cloud(model, data, sm.instance_of_geom, s.point_spacing_m, request.seed)
+        cloud = object_cloud(
+            model, data, sm.instance_of_geom, s.point_spacing_m, request.seed, s.min_points
+        )
         mine = cloud.owner == target
         if not np.any(mine):
             return PlanResult([], reason="the target has no collision mesh", seconds=0.0)
         name = sm.scene.objects[target - 1].name if sm.scene is not None else f"instance {target}"
-        com = data.xipos[sm.object_body_ids[target - 1]].copy()
+        body = int(sm.object_body_ids[target - 1])
+        com = data.xipos[body].copy()
+        weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
         top_z = float(data.site(TURNTABLE_SITE).xpos[2])
         tt_centre = data.site(TURNTABLE_SITE).xpos[:2].copy()
         tt_radius = float(model.geom(TURNTABLE_GEOM).size[0])
@@ -200,7 +243,9 @@ class OraclePlanner:
         why: collections.Counter[str] = collections.Counter()
         for kind, rot in frames:
             found.extend(
-                self._search(kind, rot, cloud, mine, target, com, top_z, tt_centre, tt_radius, why)
+                self._search(
+                    kind, rot, cloud, mine, target, com, top_z, tt_centre, tt_radius, weight, why
+                )
             )
         found.sort(key=lambda sg: -sg[0])
         grasps = _dedupe([g for _, g in found], s.max_grasps)
@@ -237,6 +282,7 @@ class OraclePlanner:
         top_z: float,
         tt_centre: FloatArray,
         tt_radius: float,
+        weight_n: float,
         why: collections.Counter[str],
     ) -> list[tuple[float, Grasp]]:
         s = self.settings
@@ -245,6 +291,7 @@ class OraclePlanner:
         p = (cloud.points - com) @ rot  # frame axes at the COM: x across, y closing, z approach
         nrm = cloud.normals @ rot
         pt = p[mine]
+        face = np.any(cloud.normals != 0.0, axis=1)
         out: list[tuple[float, Grasp]] = []
         xs = _grid(pt[:, 0].min(), pt[:, 0].max(), s.grid_step_m)
         z_first = pt[:, 2].min() - self.pad_half_m + 0.002  # pads overlap the object by 2 mm
@@ -296,12 +343,18 @@ class OraclePlanner:
                     if np.any(housing & (dz <= -self.finger_root_m)):
                         why["housing_collision"] += 1
                         continue
-                    # antipodal contacts
-                    hi = sel & (p[:, 1] >= y_hi - 0.002)
-                    lo = sel & (p[:, 1] <= y_lo + 0.002)
-                    a_hi = _alignment(nrm[hi, 1])
-                    a_lo = _alignment(-nrm[lo, 1])
-                    if a_hi < cos_cone or a_lo < cos_cone:
+                    # antipodal contacts: the face samples near each extreme, within the cone
+                    hi = sel & face & (p[:, 1] >= y_hi - s.contact_band_m)
+                    lo = sel & face & (p[:, 1] <= y_lo + s.contact_band_m)
+                    ok_hi = hi.copy()
+                    ok_hi[hi] = nrm[hi, 1] >= cos_cone
+                    ok_lo = lo.copy()
+                    ok_lo[lo] = -nrm[lo, 1] >= cos_cone
+                    n_hi, n_lo = int(hi.sum()), int(lo.sum())
+                    f_hi = ok_hi.sum() / n_hi if n_hi else 0.0
+                    f_lo = ok_lo.sum() / n_lo if n_lo else 0.0
+                    align = float(min(f_hi, f_lo))
+                    if align < s.min_aligned_fraction:
                         why["not_antipodal"] += 1
                         continue
                     origin = com + rot @ np.array([xc, yc2, zc])
@@ -309,14 +362,19 @@ class OraclePlanner:
                     if not self._above_turntable(pose, half_open, top_z, tt_centre, tt_radius):
                         why["hits_turntable"] += 1
                         continue
-                    # score: alignment, gravity lever about the closing axis, pad coverage
+                    # score: alignment, gravity torque about the closing axis, and the length
+                    # of the well-aligned contact along the pads
                     lever = abs(float(np.dot(com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
-                    zspan = p[sel, 2] - zc
-                    cover = float(zspan.max() - zspan.min()) / (2 * pad)
+                    torque = weight_n * lever
+                    span = min(_span(p[ok_hi, 2]), _span(p[ok_lo, 2]))
+                    if span < s.min_contact_span_m:
+                        why["contact_too_short"] += 1
+                        continue
+                    cover = span / (2 * pad)
                     score = (
-                        0.35 * min(a_hi, a_lo)
-                        + 0.35 * (1.0 - min(lever / 0.06, 1.0))
-                        + 0.3 * min(cover, 1.0)
+                        0.3 * align
+                        + 0.3 * (1.0 - min(torque / s.torque_scale_nm, 1.0))
+                        + 0.4 * min(cover, 1.0)
                         + (s.side_bonus if kind == "side" else 0.0)
                     )
                     grasp = Grasp(
@@ -376,11 +434,8 @@ def _centres(ys: FloatArray, max_open: float) -> list[float]:
     return [lo + half - 0.002, 0.0, hi - half + 0.002]
 
 
-def _alignment(cos_to_axis: FloatArray) -> float:
-    """Median cosine between the contact normals and the closing axis (vertices, which
-    have no normal, are left out); -1 when there is no face sample at the contact."""
-    c = cos_to_axis[cos_to_axis != 0.0]
-    return float(np.median(c)) if len(c) else -1.0
+def _span(values: FloatArray) -> float:
+    return float(values.max() - values.min()) if len(values) else 0.0
 
 
 def _dedupe(grasps: list[Grasp], limit: int) -> list[Grasp]:
