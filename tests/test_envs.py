@@ -113,13 +113,23 @@ def test_specs_and_episode_structure(sim: EmbodiedSimulator) -> None:
 
 def test_target_and_start_rules(sim: EmbodiedSimulator) -> None:
     """least_visible picks the least visible visible object of the start view; fixed rules hold."""
-    for seed in range(10):
-        env = ViewpointEnv(sim, ViewpointTaskConfig(split="all"), seed=seed)
-        env.reset()
-        s = sim.scene_index(env.scene_id)
-        psi0 = sim.visibility[s, env.view_index, : sim.num_instances[s]]
-        visible = psi0[psi0 > 0]
-        assert env.psi == pytest.approx(visible.min() if len(visible) else psi0.min())
+    for achievable_only in (True, False):
+        for seed in range(10):
+            env = ViewpointEnv(
+                sim, ViewpointTaskConfig(split="all", achievable_only=achievable_only), seed=seed
+            )
+            env.reset()
+            s = sim.scene_index(env.scene_id)
+            n = sim.num_instances[s]
+            psi0 = sim.visibility[s, env.view_index, :n]
+            best = sim.visibility[s, :, :n].max(axis=0)
+            pool = (
+                (best > 0.9) if achievable_only and (best > 0.9).any() else np.ones(n, dtype=bool)
+            )
+            visible = psi0[pool & (psi0 > 0)]
+            assert env.psi == pytest.approx(visible.min() if len(visible) else psi0[pool].min())
+            if achievable_only:
+                assert best[sim.instance_column(s, env.target)] > 0.9 or not (best > 0.9).any()
     sid = sim.scene_ids[0]
     target = int(sim.instance_ids[0][1])
     cfg = ViewpointTaskConfig(

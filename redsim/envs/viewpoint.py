@@ -45,9 +45,13 @@ class ViewpointTaskConfig:
     """Step cap; the episode is truncated after this many actions."""
     invalid_move_penalty: float = rewards.INVALID_MOVE_PENALTY
     target_rule: str = "least_visible"
-    """``least_visible`` (at the start view, among visible objects, as released), ``uniform``
-    (among the scene's objects) or ``fixed`` (``target_instance``)."""
+    """``least_visible`` (at the start view, among visible candidates, as released),
+    ``uniform`` (among the candidates) or ``fixed`` (``target_instance``)."""
     target_instance: int | None = None
+    achievable_only: bool = True
+    """Draw targets only among objects that some viewpoint shows with psi > delta (a target
+    no viewpoint reveals cannot be grasped successfully by any policy). The released code
+    has no such filter; set False to reproduce it exactly."""
     start_rule: str = "uniform"
     """``uniform`` over the 180 viewpoints or ``fixed`` (``start_view``)."""
     start_view: int | None = None
@@ -108,6 +112,14 @@ class BatchedViewpointEnv:
         self._present = simulator.present
         self._vis = simulator.visibility  # (S, 180, I)
         self._inst = simulator.instance_ids  # (S, I)
+        exists = self._inst > 0
+        best = self._vis.max(axis=1)  # (S, I) best psi over the views
+        achievable = exists & (best > self.config.delta)
+        if self.config.achievable_only:
+            # scenes without any achievable object keep all their objects as candidates
+            self._candidates = np.where(achievable.any(axis=1, keepdims=True), achievable, exists)
+        else:
+            self._candidates = exists
         b = batch_size
         self.scene = np.zeros(b, dtype=np.int64)
         self.view = np.zeros(b, dtype=np.int64)
@@ -132,7 +144,7 @@ class BatchedViewpointEnv:
         else:
             views = self._draw_present_views(scenes)
         inst = self._inst[scenes]  # (n, I)
-        exists = inst > 0
+        candidates = self._candidates[scenes]
         if cfg.target_rule == "fixed":
             cols = np.argmax(inst == cfg.target_instance, axis=1)
             if not np.all(inst[np.arange(n), cols] == cfg.target_instance):
@@ -143,10 +155,10 @@ class BatchedViewpointEnv:
             psi0 = self._vis[scenes, views]  # (n, I)
             tie = rng.random(psi0.shape)
             if cfg.target_rule == "uniform":
-                key = np.where(exists, tie, np.inf)
+                key = np.where(candidates, tie, np.inf)
             else:  # least visible among the visible; if none is visible, among all
-                visible = exists & (psi0 > 0)
-                pool = np.where(visible.any(axis=1, keepdims=True), visible, exists)
+                visible = candidates & (psi0 > 0)
+                pool = np.where(visible.any(axis=1, keepdims=True), visible, candidates)
                 key = np.where(pool, psi0 + 1e-9 * tie, np.inf)
             cols = np.argmin(key, axis=1)
         self.scene[idx] = scenes
