@@ -166,6 +166,48 @@ def _cmd_dataset_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from redsim import geometry
+    from redsim.benchmark import report
+    from redsim.benchmark.runner import BenchConfig, run_benchmark
+
+    height, width = geometry.parse_resolution(args.resolution)
+    planner = args.planner or _default_planner()
+    config = BenchConfig(
+        task=args.task,
+        policies=_split(args.policy),
+        detectors=_split(args.detector),
+        planners=_split(planner),
+        trials=args.trials,
+        height=height,
+        width=width,
+        data=str(args.data) if args.data else None,
+    )
+    t0 = time.perf_counter()
+    summary = run_benchmark(config, args.out, workers=args.workers, progress=not args.quiet)
+    print(report.markdown_table(summary))
+    print(
+        f"done in {time.perf_counter() - t0:.0f} s; records {args.out}/trials.jsonl, summary "
+        f"{args.out}/summary.json and summary.md, chart {args.out}/success.png"
+    )
+    return 0
+
+
+def _default_planner() -> str:
+    """gpd when its trained weights are present, else the geometric baseline."""
+    try:
+        from redsim.grasping import make_planner
+
+        make_planner("gpd")
+        return "gpd"
+    except Exception:
+        return "baseline"
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -241,6 +283,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset_export)
+
+    p = sub.add_parser("bench", help="the end-to-end benchmark (with no arguments: a small default run)")
+    p.add_argument("--task", default="red_clutter", help="task name (tasks/*.toml) or a spec file")
+    p.add_argument("--policy", default="oracle-greedy,initial,random", help="comma-separated policies")
+    p.add_argument("--detector", default="oracle", help="comma-separated detectors")
+    p.add_argument("--planner", default=None, help="comma-separated planners (default: gpd, else baseline)")
+    p.add_argument("--trials", type=int, default=10, help="trials per policy x detector x planner")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)))
+    p.add_argument("--data", type=Path, default=None, help="dataset folder for the views (default: live render)")
+    p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS of live renders")
+    p.add_argument("--out", type=Path, default=Path("results/default"), help="output folder (resumes)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
     p.add_argument("--seed", type=int, default=0)

@@ -486,3 +486,48 @@ def _view_seed(scene_id: str, view: int) -> int:
     """A seed per (scene, view) that does not depend on the order caches are built in."""
     digest = hashlib.sha256(f"{scene_id}/{view}".encode()).digest()
     return int.from_bytes(digest[:8], "little")
+
+
+def cloud_observation(
+    depth_m: NDArray[np.floating],
+    target_mask: NDArray[np.bool_],
+    intrinsics: geo.Intrinsics,
+    rng: np.random.Generator,
+    observation: ObservationConfig | None = None,
+) -> NDArray[np.float32]:
+    """The released code's observation computed directly from one view's images.
+
+    Unproject every ``stride``-th pixel with valid depth, flag the target's pixels
+    +1 (others -1), and sample ``num_points`` of them uniformly without replacement
+    (with replacement when the view has fewer valid pixels). This is what
+    :class:`EmbodiedSimulator` serves from its cache; live renders and detector
+    masks (the benchmark, the dm_control suite) use this function.
+    """
+    cfg = observation or ObservationConfig()
+    s = cfg.stride
+    if depth_m.shape != target_mask.shape:
+        raise InvalidValueError(f"depth {depth_m.shape} and mask {target_mask.shape} differ in shape")
+    pts, rc = geo.unproject_depth(depth_m, intrinsics, stride=s)
+    n = cfg.num_points
+    out = np.zeros((n, 4), dtype=np.float32)
+    out[:, 3] = -1.0
+    if len(pts) == 0:
+        return out
+    pick = rng.choice(len(pts), size=n, replace=len(pts) < n)
+    out[:, :3] = pts[pick]
+    out[:, 3] = np.where(target_mask[rc[pick, 0], rc[pick, 1]], 1.0, -1.0)
+    if cfg.normalize:
+        xyz = out[:, :3]
+        xyz -= xyz.mean(axis=0)
+        xyz /= max(float(np.linalg.norm(xyz, axis=1).max()), 1e-6)
+    return out
+
+
+def grid_images(
+    depth_m: NDArray[np.floating], target_mask: NDArray[np.bool_], stride: int = 3
+) -> dict[str, NDArray[np.float32]]:
+    """The image observations on the stride grid (as ``ViewpointEnv`` gives with ``images``)."""
+    return {
+        "depth": np.asarray(depth_m[::stride, ::stride], dtype=np.float32),
+        "mask": np.asarray(target_mask[::stride, ::stride], dtype=np.float32),
+    }

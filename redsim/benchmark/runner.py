@@ -1,0 +1,253 @@
+"""The benchmark runner: trials on a backend, JSONL records, resume, summaries.
+
+``run_benchmark`` enumerates task trial x policy x detector x planner, skips the
+trials already in ``OUT/trials.jsonl``, runs the rest on a :class:`Backend` (a
+local process pool here; a cluster backend implements the same ``map``), appends
+one record per finished trial (one ``write`` + ``fsync`` of a whole line: after a
+crash at most a torn last line remains, which is dropped on resume), and writes
+``summary.json``, ``summary.md`` and ``success.png``.
+
+Records depend only on the trial spec, so the same seeds give the same records
+whatever the number of workers (wall times aside).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import json
+import multiprocessing
+import os
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from redsim import io, provenance
+from redsim.benchmark import report
+from redsim.benchmark.tasks import TaskSpec, load_task
+from redsim.benchmark.trial import TrialSpec, run_trial
+from redsim.detection import DETECTORS
+from redsim.errors import InvalidValueError, RedsimError
+from redsim.grasping import make_planner
+from redsim.grasping.base import PLANNERS
+from redsim.policies import POLICIES, policy_names
+
+RECORDS = "trials.jsonl"
+
+
+class Backend(abc.ABC):
+    """Runs a function over items, yielding results as they finish (any order)."""
+
+    @abc.abstractmethod
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]: ...
+
+
+class LocalBackend(Backend):
+    """In-process (workers = 1) or a local pool of spawned processes."""
+
+    def __init__(self, workers: int = 1) -> None:
+        if workers < 1:
+            raise InvalidValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        if self.workers == 1 or len(items) <= 1:
+            for item in items:
+                yield fn(item)
+            return
+        ctx = multiprocessing.get_context("spawn")  # GL contexts must not be forked
+        with ctx.Pool(processes=min(self.workers, len(items)), maxtasksperchild=20) as pool:
+            yield from pool.imap_unordered(fn, items, chunksize=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    """What a benchmark run is (stored in OUT/config.json and in the summary)."""
+
+    task: str
+    policies: tuple[str, ...]
+    detectors: tuple[str, ...]
+    planners: tuple[str, ...]
+    trials: int
+    height: int = 480
+    width: int = 640
+    data: str | None = None
+    num_points: int = 1024
+
+    def identity(self) -> dict[str, Any]:
+        """The part that must match to resume (the trial count may grow)."""
+        d = dataclasses.asdict(self)
+        d.pop("trials")
+        for k in ("policies", "detectors", "planners"):
+            d.pop(k)
+        return d
+
+
+def _run_one(item: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
+    spec_dict, task_source, cache = item
+    spec = TrialSpec(**spec_dict)
+    task = load_task(task_source)
+    try:
+        return run_trial(spec, task, scene_cache=Path(cache))
+    except RedsimError as exc:
+        return _error_record(spec, f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # a bug must not lose the other trials; it is recorded
+        return _error_record(spec, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}")
+
+
+def _error_record(spec: TrialSpec, message: str) -> dict[str, Any]:
+    return {
+        "key": spec.key,
+        "spec": spec.to_dict(),
+        "error": message,
+        "views": 0,
+        "psi_start": 0.0,
+        "psi_grasp": 0.0,
+        "viewpoint_success": False,
+        "physical_success": False,
+        "failure": "trial_error",
+        "timing": {},
+    }
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """Whole records of a JSONL file; a torn last line (a crash mid-write) is dropped."""
+    if not path.is_file():
+        return []
+    raw = path.read_bytes()
+    records = []
+    good = 0
+    for line in raw.split(b"\n"):
+        if not line.strip():
+            good += len(line) + 1
+            continue
+        try:
+            records.append(json.loads(line))
+        except ValueError:
+            break
+        good += len(line) + 1
+    if good < len(raw):
+        with open(path, "r+b") as fh:  # cut the torn tail so appends stay line-aligned
+            fh.truncate(min(good, len(raw)))
+    return records
+
+
+def _append(fh: Any, record: dict[str, Any]) -> None:
+    fh.write((json.dumps(record, sort_keys=True) + "\n").encode())
+    fh.flush()
+    os.fsync(fh.fileno())
+
+
+def validate_names(
+    policies: Iterable[str], detectors: Iterable[str], planners: Iterable[str]
+) -> None:
+    """Unknown names fail before any work, listing the valid ones."""
+    from redsim.errors import UnknownNameError
+
+    valid_policies = policy_names()
+    for p in policies:
+        if p not in valid_policies:
+            raise UnknownNameError("policy", p, valid_policies)
+    for d in detectors:
+        DETECTORS.factory(d)
+    for g in planners:
+        if g not in PLANNERS:
+            make_planner(g)  # imports the built-in planners, then raises with the valid names
+
+
+def run_benchmark(
+    config: BenchConfig,
+    out: str | os.PathLike[str],
+    *,
+    workers: int = 1,
+    backend: Backend | None = None,
+    progress: bool = True,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) a benchmark; returns the summary."""
+    task: TaskSpec = load_task(config.task)
+    validate_names(config.policies, config.detectors, config.planners)
+    if config.trials < 1:
+        raise InvalidValueError(f"trials must be >= 1, got {config.trials}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / "config.json"
+    identity = {**config.identity(), "task_spec": task.to_dict()}
+    if cfg_path.is_file():
+        previous = json.loads(cfg_path.read_text())
+        if previous.get("identity") != json.loads(json.dumps(identity)):
+            raise RedsimError(
+                f"{out} holds a run with other settings ({previous.get('identity')}); use another --out"
+            )
+    io.atomic_write_json(
+        cfg_path,
+        {
+            "identity": identity,
+            "config": dataclasses.asdict(config),
+            "commit": provenance.git_commit(),
+        },
+    )
+    records_path = out / RECORDS
+    done = {r["key"]: r for r in read_records(records_path)}
+    specs = [
+        TrialSpec(
+            task.name, i, p, d, g, config.height, config.width, config.data, config.num_points
+        )
+        for i in range(config.trials)
+        for p in config.policies
+        for d in config.detectors
+        for g in config.planners
+    ]
+    pending = [s for s in specs if s.key not in done]
+    cache = out / "scenes"
+    cache.mkdir(exist_ok=True)
+    items = [(s.to_dict(), task.source, str(cache)) for s in pending]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(specs), initial=len(specs) - len(pending), unit="trial", desc=task.name
+        )
+    backend = backend or LocalBackend(workers)
+    with open(records_path, "ab") as fh:
+        for record in backend.map(_run_one, items):
+            _append(fh, record)
+            done[record["key"]] = record
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(
+                    f"{record['spec']['policy']}: {'ok' if record['physical_success'] else record['failure']}"
+                )
+            if on_record is not None:
+                on_record(record)
+    if bar is not None:
+        bar.close()
+    wanted = {s.key for s in specs}
+    records = [done[k] for k in sorted(wanted)]
+    summary = report.summarize(
+        records,
+        {
+            **dataclasses.asdict(config),
+            "task_spec": task.to_dict(),
+            "views": "dataset " + config.data
+            if config.data
+            else f"live render {config.height}x{config.width}",
+            "delta": task.episode.delta,
+        },
+        provenance.git_commit(),
+    )
+    report.write_summary(out, summary)
+    return summary
+
+
+__all__ = [
+    "POLICIES",
+    "RECORDS",
+    "Backend",
+    "BenchConfig",
+    "LocalBackend",
+    "read_records",
+    "run_benchmark",
+]

@@ -1,0 +1,210 @@
+"""Benchmark task specs (``tasks/*.toml``): load, validate, list.
+
+A task names its scenes (seed and count, or a dataset split), the objects and how
+many per scene, the episode rules (target and start rules, delta, step cap) and
+the success criteria. Unknown keys and bad values are one clear error naming the
+file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from redsim import paths
+from redsim.assets import catalog
+from redsim.envs.viewpoint import START_RULES, TARGET_RULES
+from redsim.errors import RedsimError, UnknownNameError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class TaskSpecError(RedsimError, ValueError):
+    """A task spec file with an unknown key or a bad value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSpec:
+    seed: int = 0
+    """Scene i is sampled from SeedSequence([seed, i])."""
+    count: int = 100
+    """Distinct scenes; trial i uses scene i % count."""
+    split: str = "test"
+    """Dataset split used when a dataset is given."""
+    objects: tuple[str, ...] = ()
+    """Object classes to draw from (empty: all 17)."""
+    num_objects: tuple[int, int] = (3, 8)
+    """Inclusive range of objects per scene."""
+    cycle_objects: bool = False
+    """Scene i holds objects[i % len(objects)] alone (single-object tasks)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeSpec:
+    target_rule: str = "least_visible"
+    achievable_only: bool = True
+    start_rule: str = "uniform"
+    start_view: int | None = None
+    delta: float = 0.9
+    max_steps: int = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class SuccessSpec:
+    lift_height_m: float = 0.10
+    """The target must end at least this far above its start height [m]."""
+    hold_s: float = 2.0
+    """Hold time in the air before judging [s]."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSpec:
+    name: str
+    description: str
+    scenes: SceneSpec
+    episode: EpisodeSpec
+    success: SuccessSpec
+    source: str = ""
+    """The file it was loaded from."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return self.scenes.objects or catalog.OBJECT_NAMES
+
+
+_SECTIONS: dict[str, type] = {"scenes": SceneSpec, "episode": EpisodeSpec, "success": SuccessSpec}
+
+
+def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in fields:
+            raise TaskSpecError(f"{where}: unknown key {key!r}; valid: {', '.join(fields)}")
+        default = fields[key].default
+        if key == "objects":
+            if value == "all":
+                value = ()
+            elif not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+                raise TaskSpecError(f'{where}.objects: must be "all" or a list of object names')
+            else:
+                for name in value:
+                    try:
+                        catalog.spec(name)
+                    except UnknownNameError as exc:
+                        raise TaskSpecError(f"{where}.objects: {exc}") from None
+                value = tuple(value)
+        elif key == "num_objects":
+            if not (
+                isinstance(value, list)
+                and len(value) == 2
+                and all(isinstance(v, int) for v in value)
+            ):
+                raise TaskSpecError(f"{where}.num_objects: must be [min, max], got {value!r}")
+            if not 1 <= value[0] <= value[1] <= len(catalog.OBJECT_NAMES):
+                raise TaskSpecError(f"{where}.num_objects: need 1 <= min <= max <= 17, got {value}")
+            value = (value[0], value[1])
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise TaskSpecError(f"{where}.{key}: must be true or false, got {value!r}")
+        elif isinstance(default, int) or key == "start_view":
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise TaskSpecError(f"{where}.{key}: must be an integer, got {value!r}")
+        elif isinstance(default, float):
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise TaskSpecError(f"{where}.{key}: must be a number, got {value!r}")
+            value = float(value)
+        elif isinstance(default, str) and not isinstance(value, str):
+            raise TaskSpecError(f"{where}.{key}: must be a string, got {value!r}")
+        values[key] = value
+    return cls(**values)
+
+
+def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
+    """Validate a parsed TOML document."""
+    top = {"name", "description", *_SECTIONS}
+    for key in data:
+        if key not in top:
+            raise TaskSpecError(f"{source}: unknown key {key!r}; valid: {', '.join(sorted(top))}")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise TaskSpecError(f"{source}: 'name' must be a non-empty string")
+    sections = {}
+    for key, cls in _SECTIONS.items():
+        raw = data.get(key, {})
+        if not isinstance(raw, dict):
+            raise TaskSpecError(f"{source}: [{key}] must be a table")
+        sections[key] = _convert(cls, raw, f"{source}: {key}")
+    ep: EpisodeSpec = sections["episode"]
+    sc: SceneSpec = sections["scenes"]
+    su: SuccessSpec = sections["success"]
+    if ep.target_rule not in TARGET_RULES or ep.target_rule == "fixed":
+        raise TaskSpecError(
+            f"{source}: episode.target_rule {ep.target_rule!r}; valid: least_visible, uniform"
+        )
+    if ep.start_rule not in START_RULES:
+        raise TaskSpecError(
+            f"{source}: episode.start_rule {ep.start_rule!r}; valid: {', '.join(START_RULES)}"
+        )
+    if ep.start_rule == "fixed" and (ep.start_view is None or not 0 <= ep.start_view < 180):
+        raise TaskSpecError(
+            f'{source}: episode.start_view must be 0..179 with start_rule = "fixed"'
+        )
+    if not 0.0 <= ep.delta <= 1.0:
+        raise TaskSpecError(f"{source}: episode.delta must be in [0, 1], got {ep.delta}")
+    if ep.max_steps < 1:
+        raise TaskSpecError(f"{source}: episode.max_steps must be >= 1")
+    if sc.count < 1 or sc.seed < 0:
+        raise TaskSpecError(f"{source}: scenes.count must be >= 1 and scenes.seed >= 0")
+    if sc.split not in ("train", "val", "test", "all"):
+        raise TaskSpecError(f"{source}: scenes.split {sc.split!r}; valid: train, val, test, all")
+    if su.lift_height_m <= 0 or su.hold_s < 0:
+        raise TaskSpecError(f"{source}: success.lift_height_m must be > 0 and success.hold_s >= 0")
+    return TaskSpec(
+        name=name,
+        description=str(data.get("description", "")),
+        scenes=sc,
+        episode=ep,
+        success=su,
+        source=source,
+    )
+
+
+def task_names() -> tuple[str, ...]:
+    """The task specs shipped in ``tasks/``."""
+    return tuple(sorted(p.stem for p in paths.tasks_dir().glob("*.toml")))
+
+
+def load_task(name_or_path: str | Path) -> TaskSpec:
+    """A shipped task by name (``red_clutter``) or a spec file by path."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = paths.tasks_dir() / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise UnknownNameError("task", str(name_or_path), task_names())
+    if not path.is_file():
+        raise TaskSpecError(f"task spec {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise TaskSpecError(f"{path}: not valid TOML ({exc})") from exc
+    return parse_task(data, str(path))
+
+
+__all__ = [
+    "EpisodeSpec",
+    "SceneSpec",
+    "SuccessSpec",
+    "TaskSpec",
+    "TaskSpecError",
+    "load_task",
+    "task_names",
+]

@@ -1,0 +1,138 @@
+"""Where a trial's views come from: a dataset on disk, or live renders with a cache.
+
+Both give the same :class:`ViewData` for a grid viewpoint of the scene (turntable
+at angle 0, robot hidden, as in the dataset): depth, the ground-truth instance
+mask (for the oracle detector and for psi), psi of every object, and the camera
+pose; RGB when a detector needs it.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim.scene import Scene
+
+
+@dataclasses.dataclass
+class ViewData:
+    index: int
+    world_T_cam: NDArray[np.float64]
+    intrinsics: geo.Intrinsics
+    depth_m: NDArray[np.float32]
+    modal: NDArray[np.uint8]
+    instance_ids: tuple[int, ...]
+    visibility: NDArray[np.float64]
+    rgb: NDArray[np.uint8] | None = None
+
+    def psi(self, instance_id: int) -> float:
+        return float(self.visibility[self.instance_ids.index(instance_id)])
+
+
+class ViewSource(abc.ABC):
+    """Views of one scene, cached by grid index."""
+
+    kind: str = "views"
+
+    def __init__(self, scene: Scene, *, rgb: bool = False) -> None:
+        self.scene = scene
+        self.want_rgb = rgb
+        self._cache: dict[int, ViewData] = {}
+        self.seconds = 0.0
+        """Wall time spent producing views (rendering or reading)."""
+
+    def view(self, index: int) -> ViewData:
+        if index not in self._cache:
+            import time
+
+            t0 = time.perf_counter()
+            self._cache[index] = self._produce(index)
+            self.seconds += time.perf_counter() - t0
+        return self._cache[index]
+
+    def psi(self, index: int, instance_id: int) -> float:
+        return self.view(index).psi(instance_id)
+
+    @abc.abstractmethod
+    def _produce(self, index: int) -> ViewData: ...
+
+    def close(self) -> None:
+        self._cache.clear()
+
+
+class LiveViewSource(ViewSource):
+    """Renders each requested grid view of the scene once (EGL, robot hidden)."""
+
+    kind = "live"
+
+    def __init__(
+        self, scene: Scene, height: int = 480, width: int = 640, *, rgb: bool = False
+    ) -> None:
+        super().__init__(scene, rgb=rgb)
+        from redsim import render
+        from redsim.scene import build_model
+
+        self._sm = build_model(scene, with_robot=False)
+        self._data = self._sm.make_data()
+        self._renderer = render.SceneRenderer(self._sm, height, width)
+
+    def _produce(self, index: int) -> ViewData:
+        view = self._renderer.render_viewpoint(
+            self._data,
+            geo.viewpoint_from_index(index),
+            rgb=self.want_rgb,
+            depth=True,
+            modal=True,
+            amodal=True,
+        )
+        assert view.depth_m is not None and view.modal is not None
+        return ViewData(
+            index=index,
+            world_T_cam=view.world_T_cam,
+            intrinsics=view.intrinsics,
+            depth_m=view.depth_m,
+            modal=view.modal,
+            instance_ids=view.instance_ids,
+            visibility=view.visibility,
+            rgb=view.rgb,
+        )
+
+    def close(self) -> None:
+        super().close()
+        self._renderer.close()
+
+
+class DatasetViewSource(ViewSource):
+    """Reads the views of one scene of a redsim-layout dataset."""
+
+    kind = "dataset"
+
+    def __init__(self, reader: Any, scene_id: str, *, rgb: bool = False) -> None:
+        info = reader.scene_info(scene_id)
+        if info.scene is None:
+            from redsim.errors import DatasetError
+
+            raise DatasetError(
+                f"{reader.root} ({reader.layout}) cannot rebuild scene {scene_id} in MuJoCo"
+            )
+        super().__init__(info.scene, rgb=rgb)
+        self.reader = reader
+        self.scene_id = scene_id
+
+    def _produce(self, index: int) -> ViewData:
+        rec = self.reader.view(self.scene_id, index, rgb=self.want_rgb, depth=True, modal=True)
+        return ViewData(
+            index=index,
+            world_T_cam=rec.world_T_cam,
+            intrinsics=rec.intrinsics,
+            depth_m=rec.depth_m,
+            modal=rec.modal,
+            instance_ids=rec.instance_ids,
+            visibility=rec.visibility,
+            rgb=rec.rgb,
+        )
