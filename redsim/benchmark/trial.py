@@ -201,6 +201,100 @@ def grasp_turntable_angles(index: int, limit_rad: float) -> list[float]:
     return [turntable_angle_for(az + d, 0.0, limit_rad) for d in (0.0, 90.0, -90.0, 180.0)]
 
 
+@dataclasses.dataclass
+class GraspAttempt:
+    """The grasp stage of a trial: what the planner returned and what the robot did."""
+
+    planner: dict[str, Any]
+    execution: dict[str, Any]
+    success: bool
+    failure: str | None
+    timing: dict[str, float]
+
+
+def plan_and_execute(
+    physics: Any,
+    *,
+    depth_m: NDArray[np.float32],
+    mask: NDArray[np.bool_],
+    intrinsics: geo.Intrinsics,
+    world_T_cam: NDArray[np.float64],
+    view_index: int,
+    target: int,
+    planner_name: str,
+    task: TaskSpec,
+    seed: int,
+) -> GraspAttempt:
+    """Plan on one view's cloud (target ROI from ``mask``) and execute the ranked grasps.
+
+    The grasps are in the physics' current world frame (``world_T_cam`` is the view's
+    pose now). For each grasp in rank order (at most ``MAX_GRASP_TRIES``) the turntable
+    angles of :func:`grasp_turntable_angles` are tried; the first reachable plan runs.
+    """
+    from redsim.control.executor import ExecutionSettings, FailureReason, GraspPlan, execute, plan
+    from redsim.control.ik import IKSolver
+
+    timing: dict[str, float] = {}
+    pts, rc = geo.unproject_depth(depth_m, intrinsics, stride=PLAN_STRIDE)
+    roi = mask[rc[:, 0], rc[:, 1]]
+    t0 = time.perf_counter()
+    planner = make_planner(planner_name)
+    result = planner.plan(
+        PlanRequest(
+            points_cam=pts,
+            world_T_cam=world_T_cam,
+            roi=roi,
+            scene_model=physics.scene_model,
+            data=physics.data,
+            target_instance=target,
+            seed=seed,
+        )
+    )
+    timing["plan"] = time.perf_counter() - t0
+    planner_out = {
+        "grasps": len(result.grasps),
+        "reason": result.reason,
+        "top_score": float(result.grasps[0].score) if result.grasps else None,
+        "roi_points": int(roi.sum()),
+    }
+    t0 = time.perf_counter()
+    settings = ExecutionSettings(
+        success_height_m=task.success.lift_height_m, hold_s=task.success.hold_s
+    )
+    angles = grasp_turntable_angles(view_index, float(physics.turntable_ctrl_range[1]))
+    outcome = None
+    executed: dict[str, Any] = {}
+    reasons: list[str] = []
+    if result.grasps:
+        ik = IKSolver()
+        for i, grasp in enumerate(result.grasps[:MAX_GRASP_TRIES]):
+            for angle in angles:
+                gp = plan(physics, grasp, turntable_angle_rad=angle, settings=settings, ik=ik)
+                if isinstance(gp, GraspPlan):
+                    outcome = execute(
+                        physics,
+                        grasp,
+                        target=target,
+                        turntable_angle_rad=angle,
+                        settings=settings,
+                        ik=ik,
+                        grasp_plan=gp,
+                    )
+                    executed = {"rank": i, "turntable_angle_rad": angle}
+                    break
+                reasons.append(gp)
+            if outcome is not None:
+                break
+    timing["execute"] = time.perf_counter() - t0
+    if outcome is not None:
+        execution = {k: v for k, v in outcome.to_dict().items() if k != "info"}
+        execution.update(executed)
+        return GraspAttempt(planner_out, execution, bool(outcome.success), outcome.reason, timing)
+    failure = "no_grasp" if not result.grasps else FailureReason.IK_UNREACHABLE.value
+    detail = (reasons[0] if reasons else result.reason) or ""
+    return GraspAttempt(planner_out, {"reason": failure, "detail": detail}, False, failure, timing)
+
+
 def run_trial(
     spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = None
 ) -> dict[str, Any]:
@@ -283,78 +377,28 @@ def run_trial(
     timing["detect"] = t_detect
     timing["policy"] = t_policy
 
-    # ---- planning on the grasp view
-    from redsim.control.executor import ExecutionSettings, FailureReason, GraspPlan, execute, plan
-    from redsim.control.ik import IKSolver
+    # ---- planning on the grasp view, then execution
     from redsim.control.physics import ScenePhysics
 
     t0 = time.perf_counter()
     physics = ScenePhysics.from_scene(scene)
     timing["physics_build"] = time.perf_counter() - t0
     vd = source.view(view)
-    mask = target_mask(view)
-    pts, rc = geo.unproject_depth(vd.depth_m, vd.intrinsics, stride=PLAN_STRIDE)
-    roi = mask[rc[:, 0], rc[:, 1]]
-    t0 = time.perf_counter()
-    planner = make_planner(spec.planner)
-    result = planner.plan(
-        PlanRequest(
-            points_cam=pts,
-            world_T_cam=vd.world_T_cam,
-            roi=roi,
-            scene_model=physics.scene_model,
-            data=physics.data,
-            target_instance=target,
-            seed=seed,
-        )
+    attempt = plan_and_execute(
+        physics,
+        depth_m=vd.depth_m,
+        mask=target_mask(view),
+        intrinsics=vd.intrinsics,
+        world_T_cam=vd.world_T_cam,
+        view_index=view,
+        target=target,
+        planner_name=spec.planner,
+        task=task,
+        seed=seed,
     )
-    timing["plan"] = time.perf_counter() - t0
-    planner_out = {
-        "grasps": len(result.grasps),
-        "reason": result.reason,
-        "top_score": float(result.grasps[0].score) if result.grasps else None,
-        "roi_points": int(roi.sum()),
-    }
-
-    # ---- execution
-    t0 = time.perf_counter()
-    settings = ExecutionSettings(
-        success_height_m=task.success.lift_height_m, hold_s=task.success.hold_s
-    )
-    angles = grasp_turntable_angles(view, float(physics.turntable_ctrl_range[1]))
-    outcome = None
-    executed = None
-    reasons = []
-    if result.grasps:
-        ik = IKSolver()
-        for i, grasp in enumerate(result.grasps[:MAX_GRASP_TRIES]):
-            for angle in angles:
-                gp = plan(physics, grasp, turntable_angle_rad=angle, settings=settings, ik=ik)
-                if isinstance(gp, GraspPlan):
-                    outcome = execute(
-                        physics,
-                        grasp,
-                        target=target,
-                        turntable_angle_rad=angle,
-                        settings=settings,
-                        ik=ik,
-                        grasp_plan=gp,
-                    )
-                    executed = {"rank": i, "turntable_angle_rad": angle}
-                    break
-                reasons.append(gp)
-            if outcome is not None:
-                break
-    timing["execute"] = time.perf_counter() - t0
-    if outcome is not None:
-        physical_success = bool(outcome.success)
-        failure = outcome.reason
-        execution = {k: v for k, v in outcome.to_dict().items() if k != "info"}
-        execution.update(executed or {})
-    else:
-        physical_success = False
-        failure = "no_grasp" if not result.grasps else FailureReason.IK_UNREACHABLE.value
-        execution = {"reason": failure, "detail": (reasons[0] if reasons else result.reason) or ""}
+    timing.update(attempt.timing)
+    planner_out, execution = attempt.planner, attempt.execution
+    physical_success, failure = attempt.success, attempt.failure
     source.close()
     timing["total"] = time.perf_counter() - t_all
     return {
