@@ -194,6 +194,21 @@ def test_gripper_closes_on_the_cube_and_reports_its_width(
     )
 
 
+def test_force_limited_squeeze_is_steady(ik: IKSolver) -> None:
+    """Holding the 0.53 kg juice carton from the side, the squeeze neither chatters nor drifts:
+    over 0.5 s the opening varies < 0.2 mm and the force stays at its limit (60 N)."""
+    physics = ScenePhysics.from_scene(scene.sample_scene(8, names=["juice"]))
+    _, outcome = execute_first_reachable(physics, oracle_grasps(physics, seed=8), target=1, ik=ik)
+    assert outcome.success, outcome
+    widths, forces = [], []
+    for _ in range(25):
+        physics.run(steps=10)
+        widths.append(physics.gripper_width())
+        forces.append(physics.gripper.squeeze_force(physics.data))
+    assert np.ptp(widths) < 2e-4
+    assert np.allclose(forces, physics.gripper.settings.grasp_force_n, rtol=0.05)
+
+
 # --------------------------------------------------------------------------- executor
 
 

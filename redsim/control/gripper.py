@@ -27,10 +27,14 @@ class GripperSettings:
 
     grasp_force_n: float = 60.0
     """Squeeze force limit when closing [N] (the actuator's own limit is 100 N)."""
+    width_filter_s: float = 0.02
+    """Time constant of the width filter the force-limited set point follows [s]."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.grasp_force_n) and self.grasp_force_n > 0):
             raise InvalidValueError(f"grasp force {self.grasp_force_n!r} N must be positive")
+        if not (np.isfinite(self.width_filter_s) and self.width_filter_s > 0):
+            raise InvalidValueError(f"width filter {self.width_filter_s!r} s must be positive")
 
 
 class Gripper:
@@ -46,6 +50,8 @@ class Gripper:
         self.force_limit_n = float(model.actuator_forcerange[self.actuator, 1])
         self._force: float | None = None
         self._width = self.max_width_m
+        self._w_filt = self._width
+        self._alpha = min(1.0, float(model.opt.timestep) / settings.width_filter_s)
 
     def width(self, data: mujoco.MjData) -> float:
         """Opening between the pads [m]."""
@@ -76,6 +82,7 @@ class Gripper:
         if not (np.isfinite(force) and force > 0):
             raise InvalidValueError(f"grasp force {force_n!r} N must be positive")
         self._force = min(force, self.force_limit_n)
+        self._w_filt = self._width
 
     def hold(self, width_m: float) -> None:
         """Keep the fingers where they are."""
@@ -90,5 +97,8 @@ class Gripper:
         if self._force is None:
             data.ctrl[self.actuator] = self._width
         else:
-            w = data.ten_length[self.tendon]
-            data.ctrl[self.actuator] = max(self.min_width_m, w - self._force / self.kp)
+            # follow the fingers through a low-pass filter: a set point that tracks the
+            # width step by step feeds contact chatter back into the squeeze
+            w = float(data.ten_length[self.tendon])
+            self._w_filt += self._alpha * (w - self._w_filt)
+            data.ctrl[self.actuator] = max(self.min_width_m, self._w_filt - self._force / self.kp)

@@ -50,9 +50,9 @@ _ROBOT_BASE_BODY = robot.ROBOT_ROOT_BODY
 class OracleSettings:
     """Search and scoring settings of the oracle planner."""
 
-    point_spacing_m: float = 0.003
+    point_spacing_m: float = 0.004
     """Mean spacing of the surface samples on the collision meshes [m] ..."""
-    min_points: int = 4000
+    min_points: int = 3000
     """... finer on small objects, so that each has at least this many samples."""
     top_yaws: int = 12
     """Closing-axis yaws tried for top-down grasps (over 180 deg)."""
@@ -304,22 +304,27 @@ class OraclePlanner:
         cos_cone = math.cos(math.radians(s.friction_cone_deg))
         hh, pad = self.half_height_m, self.pad_half_m
         for xc in xs:
-            in_slab = np.abs(p[:, 0] - xc) <= hh
-            in_housing_x = np.abs(p[:, 0] - xc) <= self.housing_half_x_m
+            # only points within the housing's width of this slab can matter
+            near = np.abs(p[:, 0] - xc) <= self.housing_half_x_m
+            pp, nn, mm, ff = p[near], nrm[near], mine[near], face[near]
+            in_slab = np.abs(pp[:, 0] - xc) <= hh
             for zc in zs:
-                dz = p[:, 2] - zc
-                region = in_slab & (np.abs(dz) <= pad)
+                # every check concerns points on the hand's side of the fingertips
+                keep = pp[:, 2] <= zc + pad
+                qq, qn, qm, qf, qs = pp[keep], nn[keep], mm[keep], ff[keep], in_slab[keep]
+                dz = qq[:, 2] - zc
+                region = qs & (dz >= -pad)
                 # candidate centre: the target's points in the region, near the COM line
-                reg_t = region & mine
+                reg_t = region & qm
                 if not np.any(reg_t):
                     continue
-                ys = p[reg_t, 1]
+                ys = qq[reg_t, 1]
                 # the part of the object the open hand can enclose around y = 0 (COM line)
                 for yc in _centres(ys, max_open):
-                    sel = reg_t & (np.abs(p[:, 1] - yc) <= max_open / 2)
+                    sel = reg_t & (np.abs(qq[:, 1] - yc) <= max_open / 2)
                     if not np.any(sel):
                         continue
-                    y_lo, y_hi = float(p[sel, 1].min()), float(p[sel, 1].max())
+                    y_lo, y_hi = float(qq[sel, 1].min()), float(qq[sel, 1].max())
                     width = y_hi - y_lo
                     if width > max_open - 2 * s.min_clearance_m:
                         why["too_wide"] += 1
@@ -327,29 +332,29 @@ class OraclePlanner:
                     yc2 = 0.5 * (y_lo + y_hi)
                     clear = min(s.clearance_m, (max_open - width) / 2)
                     half_open = width / 2 + clear
-                    rel_y = p[:, 1] - yc2
+                    rel_y = qq[:, 1] - yc2
                     # nothing but target points between the pads
                     between = region & (np.abs(rel_y) <= half_open)
-                    if np.any(between & ~mine):
+                    if np.any(between & ~qm):
                         why["other_object_between"] += 1
                         continue
                     # the open fingers, swept along the approach, hit nothing
                     finger_y = (np.abs(rel_y) > half_open) & (np.abs(rel_y) <= half_open + fw)
-                    if np.any(in_slab & finger_y & (dz <= pad)):
+                    if np.any(qs & finger_y):
                         why["finger_collision"] += 1
                         continue
                     # the housing behind the fingers, swept too
-                    housing = in_housing_x & (np.abs(rel_y) <= self.housing_half_y_m)
+                    housing = np.abs(rel_y) <= self.housing_half_y_m
                     if np.any(housing & (dz <= -self.finger_root_m)):
                         why["housing_collision"] += 1
                         continue
                     # antipodal contacts: the face samples near each extreme, within the cone
-                    hi = sel & face & (p[:, 1] >= y_hi - s.contact_band_m)
-                    lo = sel & face & (p[:, 1] <= y_lo + s.contact_band_m)
+                    hi = sel & qf & (qq[:, 1] >= y_hi - s.contact_band_m)
+                    lo = sel & qf & (qq[:, 1] <= y_lo + s.contact_band_m)
                     ok_hi = hi.copy()
-                    ok_hi[hi] = nrm[hi, 1] >= cos_cone
+                    ok_hi[hi] = qn[hi, 1] >= cos_cone
                     ok_lo = lo.copy()
-                    ok_lo[lo] = -nrm[lo, 1] >= cos_cone
+                    ok_lo[lo] = -qn[lo, 1] >= cos_cone
                     n_hi, n_lo = int(hi.sum()), int(lo.sum())
                     f_hi = ok_hi.sum() / n_hi if n_hi else 0.0
                     f_lo = ok_lo.sum() / n_lo if n_lo else 0.0
@@ -366,7 +371,7 @@ class OraclePlanner:
                     # of the well-aligned contact along the pads
                     lever = abs(float(np.dot(com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
                     torque = weight_n * lever
-                    span = min(_span(p[ok_hi, 2]), _span(p[ok_lo, 2]))
+                    span = min(_span(qq[ok_hi, 2]), _span(qq[ok_lo, 2]))
                     if span < s.min_contact_span_m:
                         why["contact_too_short"] += 1
                         continue
