@@ -12,17 +12,24 @@ a :class:`~redsim.control.physics.ScenePhysics`:
    ends here with ``ik_unreachable``;
 2. *turntable*: if ``turntable_angle_rad`` is given, the table turns there (the
    grasp turns with it: it is attached to the objects);
-3. *pre-grasp*: joint move to the hover pose, opening the gripper to the grasp
-   width plus a margin, then down to the pre-grasp;
+3. *pre-grasp*: joint move to the hover pose, opening the gripper to
+   ``grasp.width_m``, then straight down to the pre-grasp;
 4. *approach*: straight Cartesian line to the grasp pose;
 5. *close*: squeeze with the force limit until the fingers stop;
 6. *lift*: straight up by ``lift_height_m``;
-7. *hold*: ``hold_s`` in the air, optionally shaking the wrist.
+7. *hold*: ``hold_s`` in the air, optionally shaking wrists 1 and 3.
+
+Until the fingers close, a robot contact with the floor, table, turntable or a
+non-target object above ``collision_force_n`` stops the execution (a protective
+stop) with ``collision_before_grasp``. Fingers closing on nothing stop it with
+``empty_grasp``. A NaN state or a MuJoCo instability warning is ``sim_unstable``.
 
 Success, judged at the end of the hold: the target's centre of mass is at least
 ``success_height_m`` above its start, it touches both fingers, and no other
-object was lifted with it. Otherwise :class:`GraspOutcome` names one reason of
-:class:`FailureReason`.
+object rose more than ``other_lift_m``. Otherwise, in this order: another object
+lifted, or the fingers closed on other objects only: ``wrong_object``; the
+target was up after the lift: ``dropped_during_hold``; it was between both
+fingers at closing: ``slipped_during_lift``; else ``empty_grasp``.
 """
 
 from __future__ import annotations
