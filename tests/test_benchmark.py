@@ -1,0 +1,187 @@
+"""The end-to-end benchmark: task specs, trials with real physics and rendering, runner, reports."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from redsim.benchmark import report
+from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
+from redsim.benchmark.tasks import TaskSpecError, load_task, parse_task, task_names
+from redsim.errors import UnknownNameError
+
+SMALL = {"height": 120, "width": 160}
+
+
+def _config(trials: int = 2, policies: tuple[str, ...] = ("initial",)) -> BenchConfig:
+    return BenchConfig("single_object", policies, ("oracle",), ("oracle",), trials, **SMALL)
+
+
+def _stable(record: dict) -> dict:
+    """A record without its wall times (everything else must be reproducible)."""
+    out = {k: v for k, v in record.items() if k != "timing"}
+    if isinstance(out.get("execution"), dict):
+        out["execution"] = {k: v for k, v in out["execution"].items() if k != "wall_seconds"}
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_trials(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("bench") / "run"
+    summary = run_benchmark(_config(2, ("initial", "top-down")), out, workers=1, progress=False)
+    return out, summary
+
+
+def test_shipped_tasks_load() -> None:
+    """The shipped specs load and name RED-like clutter and a single-object sanity task."""
+    assert {"red_clutter", "single_object"} <= set(task_names())
+    clutter = load_task("red_clutter")
+    assert (
+        clutter.scenes.num_objects == (3, 8)
+        and clutter.episode.delta == 0.9
+        and clutter.episode.max_steps == 20
+    )
+    assert load_task("single_object").scenes.num_objects == (1, 1)
+
+
+def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
+    """Two trials per policy run the whole pipeline (scene, live views, detector, policy, planner,
+    physics) and write records, summary.json (the documented shape), summary.md and a chart."""
+    out, summary = two_trials
+    records = read_records(out / "trials.jsonl")
+    assert len(records) == 4
+    for rec in records:
+        assert "error" not in rec, rec.get("error")
+        assert rec["views"] >= 1 and 0.0 <= rec["psi_grasp"] <= 1.0
+        assert rec["physical_success"] in (True, False)
+        assert set(rec["timing"]) >= {"scene", "views", "policy", "plan", "execute", "total"}
+        if not rec["physical_success"]:
+            assert rec["failure"] is not None
+    top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
+    assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
+    data = json.loads((out / "summary.json").read_text())
+    assert set(data) == {"config", "commit", "rows"}
+    assert len(data["rows"]) == 2
+    for row in data["rows"]:
+        for key in (
+            "policy",
+            "detector",
+            "planner",
+            "trials",
+            "viewpoint_success",
+            "physical_success",
+            "physical_success_ci95",
+            "mean_views",
+            "failures",
+            "stage_seconds",
+        ):
+            assert key in row
+        assert 0.0 <= row["physical_success"] <= 1.0 and row["trials"] == 2
+        lo, hi = row["physical_success_ci95"]
+        assert 0.0 <= lo <= row["physical_success"] <= hi <= 1.0
+    assert "| policy |" in (out / "summary.md").read_text()
+    assert (out / "success.png").stat().st_size > 1000
+    assert summary["rows"] == data["rows"]
+
+
+def test_same_records_whatever_the_workers(two_trials: tuple[Path, dict], tmp_path: Path) -> None:
+    """Two workers produce the same records as one (wall times aside)."""
+    out, _ = two_trials
+    par = tmp_path / "par"
+    run_benchmark(_config(2, ("initial", "top-down")), par, workers=2, progress=False)
+    a = {r["key"]: _stable(r) for r in read_records(out / "trials.jsonl")}
+    b = {r["key"]: _stable(r) for r in read_records(par / "trials.jsonl")}
+    assert a == b
+
+
+def test_resume_after_interruption(two_trials: tuple[Path, dict], tmp_path: Path) -> None:
+    """A run killed with SIGKILL after its first record resumes without redoing or losing trials,
+    and a torn last line is dropped."""
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable,
+        "-m",
+        "redsim.cli",
+        "bench",
+        "--task",
+        "single_object",
+        "--policy",
+        "initial,top-down",
+        "--planner",
+        "oracle",
+        "--trials",
+        "2",
+        "--workers",
+        "1",
+        "--resolution",
+        "120x160",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    proc = subprocess.Popen(
+        cmd, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    records = out / "trials.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and (
+        not records.exists() or not records.read_bytes().count(b"\n")
+    ):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = read_records(records)
+    assert 1 <= len(first) < 4
+    with open(records, "ab") as fh:
+        fh.write(b'{"key": "torn')  # a crash in the middle of a write
+    seen = []
+    run_benchmark(
+        _config(2, ("initial", "top-down")), out, workers=1, progress=False, on_record=seen.append
+    )
+    assert len(seen) == 4 - len(first)
+    final = read_records(records)
+    assert sorted(r["key"] for r in final) == sorted({r["key"] for r in final})
+    reference = {r["key"]: _stable(r) for r in read_records(two_trials[0] / "trials.jsonl")}
+    assert {r["key"]: _stable(r) for r in final} == reference
+
+
+def test_bad_specs_and_names(tmp_path: Path) -> None:
+    """Unknown keys and bad values name the file and the key; unknown names list the valid ones."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[scenes]\ncount = 3\ncolour = "red"\n')
+    with pytest.raises(TaskSpecError, match=r"bad\.toml.*scenes.*'colour'.*valid"):
+        load_task(bad)
+    with pytest.raises(TaskSpecError, match=r"episode\.delta"):
+        parse_task({"name": "x", "episode": {"delta": 1.5}}, "spec.toml")
+    with pytest.raises(TaskSpecError, match="max_steps"):
+        parse_task({"name": "x", "episode": {"max_steps": "many"}}, "spec.toml")
+    with pytest.raises(TaskSpecError, match=r"objects.*teapot"):
+        parse_task({"name": "x", "scenes": {"objects": ["teapot"]}}, "spec.toml")
+    with pytest.raises(UnknownNameError, match="valid: red_clutter, single_object"):
+        load_task("nope")
+    for field, value, valid in (
+        ("policies", ("greedy",), "oracle-greedy"),
+        ("detectors", ("yolo",), "oracle"),
+        ("planners", ("magic",), "oracle"),
+    ):
+        cfg = BenchConfig("single_object", ("initial",), ("oracle",), ("oracle",), 1)
+        cfg = BenchConfig(**{**cfg.__dict__, field: value})
+        with pytest.raises(UnknownNameError, match=f"valid: .*{valid}"):
+            run_benchmark(cfg, tmp_path / field, progress=False)
+
+
+def test_wilson_interval() -> None:
+    """The Wilson interval matches known values and contains the estimate."""
+    lo, hi = report.wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+    assert report.wilson_interval(0, 10)[0] == 0.0 and report.wilson_interval(10, 10)[
+        1
+    ] == pytest.approx(1.0)
+    assert report.wilson_interval(0, 0) == (0.0, 1.0)
