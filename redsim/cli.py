@@ -166,6 +166,29 @@ def _cmd_dataset_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_gpd(args: argparse.Namespace) -> int:
+    from redsim.grasping.training import TrainConfig, tqdm_progress, train_gpd
+
+    config = TrainConfig(seed=args.seed, workers=args.workers, threads=args.threads)
+    meta = train_gpd(
+        args.out,
+        config,
+        None if args.quiet else tqdm_progress,
+        command="redsim " + " ".join(sys.argv[1:]),
+    )
+    tr, ev, sec = meta["train"], meta["evaluation"], meta["seconds"]
+    print(
+        f"trained on {tr['candidates']} candidates ({tr['positive_rate']:.0%} good) from "
+        f"{tr['target_views']} target views in {sec['total']:.0f} s -> {args.out}"
+    )
+    for split, m in ev.items():
+        print(
+            f"  {split}: accuracy {m['accuracy']:.3f}, precision {m['precision']:.3f}, recall "
+            f"{m['recall']:.3f}, top-1 {m['gpd_top1_precision']:.3f}, top-5 {m['gpd_top5_precision']:.3f}"
+        )
+    return 0
+
+
 def _split(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -296,6 +319,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results/default"), help="output folder (resumes)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
+
+    train_cmd = sub.add_parser("train", help="train learned components").add_subparsers(
+        dest="train_command", required=True, metavar="SUBCOMMAND"
+    )
+    p = train_cmd.add_parser(
+        "gpd", help="generate labelled grasps, train and evaluate the GPD LeNet"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("checkpoints/gpd_lenet.pt"), help="checkpoint file"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--workers", type=int, default=2, help="data processes (results do not depend on it)"
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_train_gpd)
 
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
     p.add_argument("--seed", type=int, default=0)

@@ -1,0 +1,330 @@
+"""GPD grasp candidates: sample, local frame, orientations, finger placement, deepening.
+
+For each of ``num_samples`` points drawn from the region of interest:
+
+1. a local (Darboux) frame from the covariance of the normals around the point:
+   the surface normal (largest eigenvalue, towards the camera), the curvature axis
+   (smallest eigenvalue; a cylinder's axis) and the binormal between them;
+2. ``num_orientations`` hand orientations rotating the approach about the curvature
+   axis over [-90, 90) deg from the inward normal, so the fingers always close in the
+   plane orthogonal to that axis (across a cylinder's diameter);
+3. for each orientation, the fingertips are put ``init_bite`` past the point and
+   ``num_finger_placements`` lateral offsets along the closing axis are tried; a
+   placement is free when no cloud point is inside either finger or the palm (the
+   gripper body within ``palm_depth`` behind the finger roots); the middle of the
+   widest run of free placements is kept;
+4. the hand is deepened along the approach until a finger or the palm would touch
+   the cloud (less ``deepen_clearance``), by at most ``max_deepen``;
+5. hands whose closing region (between the fingers) holds fewer than ``min_points``
+   points, or whose approach points upwards by more than ``max_approach_up_deg``, go.
+
+Everything runs on all hands at once (NumPy): the points around each sample are
+expressed once in the sample's frame, and each orientation is a 2-D rotation of
+those coordinates; collision tests are interval counts per hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from redsim.errors import InvalidValueError
+from redsim.grasping.cloud import Cloud
+from redsim.grasping.hand import HandModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class CandidateConfig:
+    """How grasp candidates are sampled (GPD defaults where GPD has one)."""
+
+    num_samples: int = 500
+    """Points drawn from the ROI (without replacement; all of them if fewer)."""
+    num_orientations: int = 8
+    """Hand orientations over [-90, 90) deg about the curvature axis (GPD: 8)."""
+    num_finger_placements: int = 10
+    """Lateral offsets of the hand along the closing axis tried per orientation."""
+    frame_neighbours: int = 20
+    """Nearest points whose normals give the local frame."""
+    frame_radius_m: float = 0.012
+    """Only neighbours within this radius count for the local frame [m]."""
+    init_bite_m: float = 0.01
+    """Fingertips start this far past the sample along the approach [m]."""
+    max_deepen_m: float = 0.05
+    """Largest move of the hand along the approach after placement [m]."""
+    deepen_clearance_m: float = 0.003
+    """Distance kept between the deepened hand and the first point it would touch [m]."""
+    palm_depth_m: float = 0.03
+    """Depth of the gripper body behind the finger roots checked for collision [m]."""
+    min_points: int = 3
+    """Collision points the closing region must hold after deepening."""
+    max_approach_up_deg: float = 10.0
+    """Largest upward tilt of the approach above the horizontal [deg] (no grasps from below)."""
+
+    def __post_init__(self) -> None:
+        if self.num_samples < 1 or self.num_orientations < 1:
+            raise InvalidValueError(
+                "CandidateConfig: num_samples and num_orientations must be >= 1"
+            )
+        if self.num_finger_placements < 2:
+            raise InvalidValueError("CandidateConfig.num_finger_placements must be >= 2")
+        if self.frame_neighbours < 3 or self.frame_radius_m <= 0:
+            raise InvalidValueError("CandidateConfig: frame_neighbours >= 3, frame_radius_m > 0")
+        if min(self.init_bite_m, self.max_deepen_m, self.deepen_clearance_m) < 0:
+            raise InvalidValueError("CandidateConfig: bite, deepening and clearance must be >= 0")
+        if self.palm_depth_m < 0 or self.min_points < 1:
+            raise InvalidValueError("CandidateConfig: palm_depth_m >= 0, min_points >= 1")
+
+
+@dataclasses.dataclass
+class Candidates:
+    """Collision-free hands on a cloud, in the world frame."""
+
+    world_T_tcp: NDArray[np.float64]
+    """(M, 4, 4) tcp poses: z approach, y closing axis."""
+    sample_index: NDArray[np.intp]
+    """(M,) index into the cloud of the sample each hand came from."""
+    orientation: NDArray[np.intp]
+    """(M,) orientation index (0 .. num_orientations - 1)."""
+    points_inside: NDArray[np.int64]
+    """(M,) cloud points in the closing region."""
+    num_samples: int = 0
+    """Samples drawn (before any hand was rejected)."""
+
+    def __len__(self) -> int:
+        return len(self.world_T_tcp)
+
+    def subset(self, index: NDArray[np.intp]) -> Candidates:
+        return Candidates(
+            self.world_T_tcp[index],
+            self.sample_index[index],
+            self.orientation[index],
+            self.points_inside[index],
+            self.num_samples,
+        )
+
+    @classmethod
+    def empty(cls, num_samples: int = 0) -> Candidates:
+        return cls(
+            np.zeros((0, 4, 4)),
+            np.zeros(0, dtype=np.intp),
+            np.zeros(0, dtype=np.intp),
+            np.zeros(0, dtype=np.int64),
+            num_samples,
+        )
+
+
+def orientation_angles(num_orientations: int) -> FloatArray:
+    """Approach rotations about the curvature axis [rad]: [-90, 90) deg in equal steps."""
+    return -0.5 * math.pi + math.pi * np.arange(num_orientations) / num_orientations
+
+
+def sample_roi(cloud: Cloud, num_samples: int, rng: np.random.Generator) -> NDArray[np.intp]:
+    """Indices of up to ``num_samples`` distinct ROI points, drawn with ``rng``, sorted."""
+    roi = np.flatnonzero(cloud.roi)
+    if len(roi) <= num_samples:
+        return roi
+    return np.sort(rng.choice(roi, size=num_samples, replace=False))
+
+
+def local_frames(
+    cloud: Cloud, samples: NDArray[np.intp], cfg: CandidateConfig, tree: cKDTree | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(normal, binormal, curvature axis) at each sample, each (K, 3); right-handed.
+
+    The frame is the eigenbasis of the summed outer products of the normals within
+    ``frame_radius`` (GPD's local reference frame): the normal is the dominant
+    direction, oriented like the sample's own (towards the camera); the axis is the
+    direction the normals vary least along; binormal = axis x normal.
+    """
+    tree = tree if tree is not None else cKDTree(cloud.points)
+    k = min(cfg.frame_neighbours, len(cloud))
+    dist, idx = tree.query(cloud.points[samples], k=k)
+    dist, idx = np.asarray(dist).reshape(len(samples), k), np.asarray(idx).reshape(len(samples), k)
+    weight = (dist <= cfg.frame_radius_m).astype(np.float64)
+    nb = cloud.normals[idx] * weight[..., None]
+    mom = np.einsum("ski,skj->sij", nb, nb)
+    _, vecs = np.linalg.eigh(mom)
+    normal = vecs[:, :, 2]
+    axis = vecs[:, :, 0]
+    flip = np.einsum("si,si->s", normal, cloud.normals[samples]) < 0
+    normal[flip] *= -1.0
+    binormal = np.cross(axis, normal)
+    return normal, binormal, axis
+
+
+def hand_rotations(
+    normal: FloatArray, binormal: FloatArray, axis: FloatArray, angles: FloatArray
+) -> FloatArray:
+    """(K, J, 3, 3) world rotations of the tcp (columns x, y, z) for each sample and angle."""
+    c, s = np.cos(angles)[None, :, None], np.sin(angles)[None, :, None]
+    n, b, a = normal[:, None, :], binormal[:, None, :], axis[:, None, :]
+    approach = -(c * n + s * b)
+    closing = c * b - s * n
+    x = np.broadcast_to(a, approach.shape)
+    return np.stack([x, closing, approach], axis=-1)
+
+
+def project_to_frames(
+    points: FloatArray,
+    origins: FloatArray,
+    frames: tuple[FloatArray, FloatArray, FloatArray],
+    x_range: tuple[float, float],
+    max_r2: float,
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.intp]]:
+    """Coordinates of ``points`` in every sample frame, kept where they matter.
+
+    ``frames`` = (normal, binormal, axis), each (K, 3); a point is kept for frame k
+    when its axis coordinate is in ``x_range`` and its squared distance from the
+    axis line is at most ``max_r2``. Returns (a, b, x, k): normal, binormal and
+    axis coordinates and the frame index of every kept (frame, point) pair, sorted by k.
+    """
+    normal, binormal, axis = frames
+    num_k = len(origins)
+    basis = np.concatenate([normal, binormal, axis]).astype(np.float32)  # (3K, 3)
+    proj = basis @ points.T.astype(np.float32)  # (3K, N): one small matrix product
+    proj -= np.einsum("ki,ki->k", basis, np.tile(origins, (3, 1)).astype(np.float32))[:, None]
+    a, b, x = proj[:num_k], proj[num_k : 2 * num_k], proj[2 * num_k :]
+    keep = (x >= x_range[0]) & (x <= x_range[1]) & (a * a + b * b <= max_r2)
+    k_idx, _ = np.nonzero(keep)
+    return a[keep], b[keep], x[keep], k_idx.astype(np.intp)
+
+
+def generate_candidates(
+    cloud: Cloud,
+    hand: HandModel,
+    rng: np.random.Generator,
+    config: CandidateConfig | None = None,
+    samples: NDArray[np.intp] | None = None,
+) -> Candidates:
+    """Collision-free, deepened hands around ROI samples of ``cloud`` (see module doc)."""
+    cfg = config or CandidateConfig()
+    if samples is None:
+        samples = sample_roi(cloud, cfg.num_samples, rng)
+    samples = np.asarray(samples, dtype=np.intp)
+    if len(samples) == 0 or len(cloud) == 0:
+        return Candidates.empty(len(samples))
+    tree = cKDTree(cloud.points)
+    normal, binormal, axis = local_frames(cloud, samples, cfg, tree)
+    angles = orientation_angles(cfg.num_orientations)
+    num_k, num_j = len(samples), len(angles)
+
+    ap, fw, hd = hand.max_aperture_m, hand.finger_width_m, hand.hand_depth_m
+    hx = hand.hand_height_m / 2.0
+    palm = hand.palm_box(cfg.palm_depth_m)
+    palm_x0, palm_x1 = palm.lo[0], palm.hi[0]
+    palm_y0, palm_y1 = palm.lo[1], palm.hi[1]  # relative to the hand centre
+    d0 = cfg.init_bite_m  # fingertip depth past the sample at placement
+
+    # ---- collision points a hand around a sample can reach, in that sample's frame:
+    # x along the curvature axis (shared by all orientations), (a, b) in the cutting plane
+    reach_y = max(ap + fw, ap / 2.0 + max(abs(palm_y0), abs(palm_y1)))
+    reach_z = max(d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, hd + cfg.palm_depth_m - d0)
+    x_lo, x_hi = min(palm_x0, -hx), max(palm_x1, hx)
+    pa, pb, px, ps = project_to_frames(
+        cloud.collision_points,
+        cloud.points[samples],
+        (normal, binormal, axis),
+        (x_lo, x_hi),
+        reach_y**2 + reach_z**2,
+    )
+    in_fingers_x = np.abs(px) <= hx
+    in_palm_x = (px >= palm_x0) & (px <= palm_x1)
+
+    # approach directions of every hand; drop those that point upwards
+    rot = hand_rotations(normal, binormal, axis, angles)  # (K, J, 3, 3)
+    up_ok = rot[:, :, 2, 2] <= math.sin(math.radians(cfg.max_approach_up_deg))
+
+    nfp = cfg.num_finger_placements
+    step = ap / nfp
+    offsets = -ap / 2.0 + (np.arange(nfp) + 0.5) * step  # hand centre along closing axis
+    num_h = num_k * num_j
+    blocked = np.zeros(num_h * (nfp + 1), dtype=np.int64)
+    hand_of: list[NDArray[np.intp]] = []
+    ys: list[NDArray[np.float32]] = []
+    zs: list[NDArray[np.float32]] = []
+    fxs: list[NDArray[np.bool_]] = []
+    pxs: list[NDArray[np.bool_]] = []
+
+    def block(h: NDArray[np.intp], lo: NDArray[np.floating], hi: NDArray[np.floating]) -> None:
+        """Mark offsets k with lo <= offsets[k] <= hi as blocked for hands h."""
+        k0 = np.clip(np.ceil((lo + ap / 2.0) / step - 0.5), 0, nfp).astype(np.intp)
+        k1 = np.clip(np.floor((hi + ap / 2.0) / step - 0.5) + 1, 0, nfp).astype(np.intp)
+        ok = k1 > k0
+        base = h[ok] * (nfp + 1)
+        blocked[:] += np.bincount(base + k0[ok], minlength=len(blocked))
+        blocked[:] -= np.bincount(base + k1[ok], minlength=len(blocked))
+
+    for j, ang in enumerate(angles):
+        keep = up_ok[ps, j]
+        c, s = np.float32(math.cos(ang)), np.float32(math.sin(ang))
+        a_, b_ = pa[keep], pb[keep]
+        z = -(c * a_ + s * b_)
+        y = c * b_ - s * a_
+        h = ps[keep] * num_j + j
+        fx, pxm = in_fingers_x[keep], in_palm_x[keep]
+        # placement at fingertip depth d0: fingers span [d0 - hd, d0], the palm behind
+        fwin = fx & (z >= d0 - hd) & (z <= d0)
+        block(h[fwin], y[fwin] - ap / 2.0 - fw, y[fwin] - ap / 2.0)  # left finger
+        block(h[fwin], y[fwin] + ap / 2.0, y[fwin] + ap / 2.0 + fw)  # right finger
+        pwin = pxm & (z >= d0 - hd - cfg.palm_depth_m) & (z < d0 - hd)
+        block(h[pwin], y[pwin] - palm_y1, y[pwin] - palm_y0)
+        hand_of.append(h)
+        ys.append(y)
+        zs.append(z)
+        fxs.append(fx)
+        pxs.append(pxm)
+
+    free = np.cumsum(blocked.reshape(num_h, nfp + 1), axis=1)[:, :nfp] == 0
+    free &= up_ok.reshape(num_h)[:, None]
+    # widest run of free placements; its middle
+    run = np.zeros(num_h, dtype=np.int64)
+    best_len = np.zeros(num_h, dtype=np.int64)
+    best_end = np.zeros(num_h, dtype=np.int64)
+    for k in range(nfp):
+        run = np.where(free[:, k], run + 1, 0)
+        better = run > best_len
+        best_len = np.where(better, run, best_len)
+        best_end = np.where(better, k, best_end)
+    placed = best_len > 0
+    centre = offsets[best_end] - (best_len - 1) * step / 2.0  # (num_h,)
+
+    # ---- deepening: first point ahead of a finger or the palm
+    limit = np.full(num_h, d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, dtype=np.float64)
+    for h, y, z, fx, pxm in zip(hand_of, ys, zs, fxs, pxs, strict=True):
+        yc = y - centre[h].astype(np.float32)
+        left = (yc >= ap / 2.0) & (yc <= ap / 2.0 + fw)
+        right = (yc <= -ap / 2.0) & (yc >= -ap / 2.0 - fw)
+        ahead_f = fx & (left | right) & (z > d0)
+        np.minimum.at(limit, h[ahead_f], z[ahead_f])
+        ahead_p = pxm & (yc >= palm_y0) & (yc <= palm_y1) & (z + hd > d0)
+        np.minimum.at(limit, h[ahead_p], z[ahead_p] + hd)
+    depth = np.maximum(limit - cfg.deepen_clearance_m, d0)  # fingertip depth past the sample
+
+    # ---- points in the closing region of the deepened hand
+    inside = np.zeros(num_h, dtype=np.int64)
+    for h, y, z, fx in zip(hand_of, ys, zs, fxs, strict=True):
+        yc = y - centre[h].astype(np.float32)
+        dh = depth[h]
+        m = fx & (np.abs(yc) < ap / 2.0) & (z <= dh) & (z >= dh - hd)
+        inside += np.bincount(h[m], minlength=num_h)  # collision points between the fingers
+
+    good = np.flatnonzero(placed & (inside >= cfg.min_points))
+    if len(good) == 0:
+        return Candidates.empty(num_k)
+    k_idx, j_idx = np.divmod(good, num_j)
+    r = rot[k_idx, j_idx]  # (M, 3, 3)
+    p = cloud.points[samples[k_idx]]
+    tcp = (
+        p + centre[good, None] * r[:, :, 1] + (depth[good, None] - hand.fingertip_z_m) * r[:, :, 2]
+    )
+    poses = np.zeros((len(good), 4, 4))
+    poses[:, :3, :3] = r
+    poses[:, :3, 3] = tcp
+    poses[:, 3, 3] = 1.0
+    return Candidates(poses, samples[k_idx], j_idx, inside[good], num_k)

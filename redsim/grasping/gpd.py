@@ -1,0 +1,133 @@
+"""The ``gpd`` planner: GPD's candidates, descriptors and LeNet on one view's cloud.
+
+Pipeline (ten Pas et al., IJRR 2017; PAPER_FACTS): voxelise the cloud and
+estimate normals (:mod:`~redsim.grasping.cloud`), sample points in the region of
+interest and grow collision-free, deepened hands around them
+(:mod:`~redsim.grasping.candidates`), describe each hand by images of its closing
+region (:mod:`~redsim.grasping.descriptors`) and score them with the LeNet
+(:mod:`~redsim.grasping.classifier`). Grasps come back sorted by score, as the
+world pose of the gripper's ``tcp`` with the full opening as width.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim.errors import InvalidValueError
+from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
+from redsim.grasping.candidates import CandidateConfig, Candidates, generate_candidates
+from redsim.grasping.classifier import GraspClassifier, load_classifier
+from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
+from redsim.grasping.descriptors import grasp_images
+from redsim.grasping.hand import HandModel, hand_model
+
+
+@dataclasses.dataclass(frozen=True)
+class GPDConfig:
+    """Settings of the GPD planner (the descriptor comes with the weights)."""
+
+    cloud: CloudConfig = dataclasses.field(default_factory=CloudConfig)
+    candidates: CandidateConfig = dataclasses.field(default_factory=CandidateConfig)
+    max_grasps: int = 100
+    """Grasps returned at most, best first."""
+
+    def __post_init__(self) -> None:
+        if self.max_grasps < 1:
+            raise InvalidValueError("GPDConfig.max_grasps must be >= 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def view_candidates(
+    points_cam: NDArray[np.floating],
+    world_T_cam: NDArray[np.floating],
+    roi: NDArray[np.bool_] | None,
+    rng: np.random.Generator,
+    cloud_config: CloudConfig | None = None,
+    candidate_config: CandidateConfig | None = None,
+    hand: HandModel | None = None,
+) -> tuple[Cloud, Candidates]:
+    """Preprocess one view's cloud and generate its candidates (planner and training share it)."""
+    cloud = preprocess(points_cam, world_T_cam, roi, cloud_config)
+    cands = generate_candidates(cloud, hand or hand_model(), rng, candidate_config)
+    return cloud, cands
+
+
+def to_grasps(
+    cands: Candidates, scores: NDArray[np.float64], hand: HandModel, limit: int, source: str
+) -> list[Grasp]:
+    """The ``limit`` best candidates as :class:`Grasp` objects, best first (stable order)."""
+    order = np.argsort(-scores, kind="stable")[:limit]
+    return [
+        Grasp(
+            cands.world_T_tcp[i],
+            hand.max_aperture_m,
+            float(scores[i]),
+            {
+                "planner": source,
+                "sample_index": int(cands.sample_index[i]),
+                "orientation": int(cands.orientation[i]),
+                "points_inside": int(cands.points_inside[i]),
+            },
+        )
+        for i in order
+    ]
+
+
+class GPDPlanner:
+    """GPD on the request's cloud and ROI (uses no privileged simulator state)."""
+
+    name = "gpd"
+
+    def __init__(
+        self,
+        config: GPDConfig | None = None,
+        weights: str | Path | None = None,
+        classifier: GraspClassifier | None = None,
+    ) -> None:
+        self.config = config or GPDConfig()
+        self.classifier = classifier if classifier is not None else load_classifier(weights)
+        self.hand = hand_model()
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(request.seed)
+        cloud, cands = view_candidates(
+            request.points_cam,
+            request.world_T_cam,
+            request.roi,
+            rng,
+            self.config.cloud,
+            self.config.candidates,
+            self.hand,
+        )
+        info: dict[str, Any] = {
+            "cloud_points": len(cloud),
+            "roi_points": int(cloud.roi.sum()),
+            "samples": cands.num_samples,
+            "candidates": len(cands),
+        }
+        if int(cloud.roi.sum()) == 0:
+            return PlanResult(
+                [], "the region of interest has no valid points", time.perf_counter() - t0, info
+            )
+        if len(cands) == 0:
+            return PlanResult(
+                [], "no collision-free hand encloses the target", time.perf_counter() - t0, info
+            )
+        images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
+        scores = self.classifier.score(images)
+        grasps = to_grasps(cands, scores, self.hand, self.config.max_grasps, self.name)
+        return PlanResult(grasps, None, time.perf_counter() - t0, info)
+
+
+@PLANNERS.register("gpd")
+def _make_gpd(**kwargs: Any) -> GPDPlanner:
+    return GPDPlanner(**kwargs)

@@ -1,0 +1,140 @@
+"""The hand model GPD plans with, measured from ``assets/ur5e/gripper.xml``.
+
+Everything is expressed in the frame of the gripper's ``tcp`` site (base.py):
++z approach, +y closing axis, +x = y cross z. The fingers, at the full opening,
+are boxes ``|x| <= hand_height / 2``, ``fingertip_z - hand_depth <= z <= fingertip_z``,
+``opening / 2 <= |y| <= opening / 2 + finger_width``; the gripper body behind the
+finger roots (housing, wrist camera) is a list of axis-aligned boxes read from the
+collision geoms of ``gripper_base``. No dimension is typed in by hand:
+:func:`hand_model` reads them all from the compiled MJCF
+(:func:`redsim.assets.robot.gripper_geometry` and the body's collision boxes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim.assets import robot
+from redsim.errors import AssetError
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in the tcp frame [m]."""
+
+    lo: tuple[float, float, float]
+    """Minimum corner (x, y, z) [m]."""
+    hi: tuple[float, float, float]
+    """Maximum corner (x, y, z) [m]."""
+
+    def contains(self, points: NDArray[np.floating], pad_m: float = 0.0) -> NDArray[np.bool_]:
+        """Which of the (N, 3) tcp-frame points lie inside the box grown by ``pad_m``."""
+        lo = np.asarray(self.lo) - pad_m
+        hi = np.asarray(self.hi) + pad_m
+        return np.all((points >= lo) & (points <= hi), axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class HandModel:
+    """GPD's hand geometry plus the gripper body, all in the tcp frame [m]."""
+
+    finger_width_m: float
+    """Thickness of a finger along the closing axis [m]."""
+    hand_depth_m: float
+    """Finger length along the approach axis, root to tip [m]."""
+    hand_height_m: float
+    """Finger extent along x (normal to the closing plane) [m]."""
+    max_aperture_m: float
+    """Largest opening between the pads [m]."""
+    fingertip_z_m: float
+    """z of the fingertips in the tcp frame (tcp_to_fingertip) [m]."""
+    body_boxes: tuple[Box, ...]
+    """Collision boxes of the gripper body (housing, camera) in the tcp frame."""
+
+    @property
+    def outer_diameter_m(self) -> float:
+        """Opening plus both fingers [m]."""
+        return self.max_aperture_m + 2.0 * self.finger_width_m
+
+    @property
+    def finger_root_z_m(self) -> float:
+        """z of the finger roots (the palm face) in the tcp frame [m]."""
+        return self.fingertip_z_m - self.hand_depth_m
+
+    def finger_boxes(self, opening_m: float | None = None) -> tuple[Box, Box]:
+        """(left, right) finger boxes at ``opening_m`` (default: fully open)."""
+        w = self.max_aperture_m if opening_m is None else float(opening_m)
+        hx, z0, z1 = self.hand_height_m / 2.0, self.finger_root_z_m, self.fingertip_z_m
+        left = Box((-hx, w / 2.0, z0), (hx, w / 2.0 + self.finger_width_m, z1))
+        right = Box((-hx, -w / 2.0 - self.finger_width_m, z0), (hx, -w / 2.0, z1))
+        return left, right
+
+    def palm_box(self, depth_m: float) -> Box:
+        """The part of the body within ``depth_m`` behind the finger roots, as one box.
+
+        Its cross-section (x, y) is the union of the body boxes that reach the
+        finger roots (the housing): the region the planner checks for collisions.
+        """
+        z1 = self.finger_root_z_m
+        front = [b for b in self.body_boxes if b.hi[2] >= z1 - 1e-6]
+        if not front:
+            raise AssetError("gripper.xml has no body collision box at the finger roots")
+        lo_x = min(b.lo[0] for b in front)
+        hi_x = max(b.hi[0] for b in front)
+        lo_y = min(b.lo[1] for b in front)
+        hi_y = max(b.hi[1] for b in front)
+        return Box((lo_x, lo_y, z1 - depth_m), (hi_x, hi_y, z1))
+
+    def collides(
+        self, points_tcp: NDArray[np.floating], opening_m: float | None = None, pad_m: float = 0.0
+    ) -> bool:
+        """True if any tcp-frame point is inside a finger or a body box."""
+        boxes = (*self.finger_boxes(opening_m), *self.body_boxes)
+        return any(bool(b.contains(points_tcp, pad_m).any()) for b in boxes)
+
+
+@functools.lru_cache(maxsize=1)
+def hand_model() -> HandModel:
+    """Measure the hand from the compiled ``gripper.xml`` (cached)."""
+    g = robot.gripper_geometry()
+    model = robot.compile_spec(robot.gripper_spec())
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    tcp = data.site(robot.TCP_SITE)
+    tcp_R, tcp_p = tcp.xmat.reshape(3, 3), tcp.xpos.copy()
+    base = model.body("gripper_base").id
+    boxes = []
+    for gid in range(model.ngeom):
+        if model.geom_bodyid[gid] != base or model.geom_contype[gid] == 0:
+            continue
+        if model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_BOX:
+            raise AssetError(
+                f"gripper geom {model.geom(gid).name!r} is not a box; the GPD hand model "
+                "reads the gripper body as boxes"
+            )
+        rot = tcp_R.T @ data.geom_xmat[gid].reshape(3, 3)
+        if np.abs(np.abs(rot) - np.eye(3)).max() > 1e-6:
+            raise AssetError(f"gripper geom {model.geom(gid).name!r} is not aligned with tcp")
+        centre = tcp_R.T @ (data.geom_xpos[gid] - tcp_p)
+        half = np.abs(rot) @ model.geom_size[gid]
+        boxes.append(
+            Box(
+                tuple(float(v) for v in np.round(centre - half, 6)),  # type: ignore[arg-type]
+                tuple(float(v) for v in np.round(centre + half, 6)),  # type: ignore[arg-type]
+            )
+        )
+    if not boxes:
+        raise AssetError("gripper.xml: gripper_base has no collision geoms")
+    return HandModel(
+        finger_width_m=g.finger_width_m,
+        hand_depth_m=g.hand_depth_m,
+        hand_height_m=g.hand_height_m,
+        max_aperture_m=g.max_aperture_m,
+        fingertip_z_m=g.tcp_to_fingertip_m,
+        body_boxes=tuple(boxes),
+    )
