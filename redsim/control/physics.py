@@ -287,41 +287,39 @@ class ScenePhysics:
 
     def finger_contacts(self) -> tuple[set[int], set[int]]:
         """Instance ids of the objects touching the left and the right finger."""
+        d = self.data
+        if d.ncon == 0:
+            return set(), set()
+        geom = d.contact.geom
+        touching = d.contact.dist <= 0
+        g1, g2 = geom[touching, 0], geom[touching, 1]
+        inst = self.scene_model.instance_of_geom
         left: set[int] = set()
         right: set[int] = set()
-        inst = self.scene_model.instance_of_geom
-        d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.dist > 0:
-                continue
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            for a, b in ((g1, g2), (g2, g1)):
-                if inst[b] > 0:
-                    if self.is_left_finger[a]:
-                        left.add(int(inst[b]))
-                    elif self.is_right_finger[a]:
-                        right.add(int(inst[b]))
+        for a, b in ((g1, g2), (g2, g1)):
+            obj = inst[b]
+            left.update(int(i) for i in obj[self.is_left_finger[a] & (obj > 0)])
+            right.update(int(i) for i in obj[self.is_right_finger[a] & (obj > 0)])
         return left, right
 
     def robot_contacts(self, exclude_instance: int | None = None) -> list[tuple[str, str, float]]:
         """Touching robot geoms and what they touch (not the robot itself, nor
         ``exclude_instance``): ``(robot geom, other geom, normal force [N])``."""
-        out = []
         d, m = self.data, self.model
-        inst = self.scene_model.instance_of_geom
+        if d.ncon == 0:
+            return []
+        geom = d.contact.geom
+        r1, r2 = self.is_robot[geom[:, 0]], self.is_robot[geom[:, 1]]
+        pick = (r1 != r2) & (d.contact.dist <= 0)
+        if exclude_instance is not None:
+            other = np.where(r1, geom[:, 1], geom[:, 0])
+            pick &= self.scene_model.instance_of_geom[other] != exclude_instance
+        out = []
         force = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.dist > 0:
-                continue
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            if self.is_robot[g1] == self.is_robot[g2]:
-                continue
+        for i in np.flatnonzero(pick):
+            g1, g2 = int(geom[i, 0]), int(geom[i, 1])
             r, o = (g1, g2) if self.is_robot[g1] else (g2, g1)
-            if exclude_instance is not None and inst[o] == exclude_instance:
-                continue
-            mujoco.mj_contactForce(m, d, i, force)
+            mujoco.mj_contactForce(m, d, int(i), force)
             out.append((m.geom(r).name, m.geom(o).name, float(abs(force[0]))))
         return out
 
