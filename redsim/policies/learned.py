@@ -1,0 +1,148 @@
+"""Learned viewpoint policies: PointNet / CNN actor-critics trained by A2C or imitation.
+
+Registered names: ``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il``, ``cnn-il``. Each loads
+a checkpoint written by ``redsim train viewpoint`` (``checkpoint=PATH``);
+``pointnet-a2c`` without one loads the weights shipped in the package
+(``redsim/policies/weights/pointnet_a2c.pt``, model card beside it), so
+``make_policy("pointnet-a2c")`` works with no training step.
+
+In evaluation mode (the default, ``deterministic=True``) ``act`` returns the most
+probable action, so the same observations give the same actions; with
+``deterministic=False`` it samples from the policy with the policy's seeded
+generator. Observations are those of :class:`~redsim.envs.ViewpointEnv`:
+``points`` (N, 4) camera-frame xyz [m] and the target flag (+1 / -1), and for the
+CNN policies ``depth`` and ``mask`` (build the env with ``images=True``). PointNet
+takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from redsim.embodied import ObservationConfig
+from redsim.policies.base import POLICIES, Observation, PolicyContext, ViewpointPolicy
+from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+"""Checkpoints shipped inside the package (they travel in the wheel)."""
+SHIPPED = {"pointnet-a2c": WEIGHTS_DIR / "pointnet_a2c.pt"}
+
+
+class LearnedPolicy(ViewpointPolicy):
+    """An actor-critic network acting greedily (or sampling) on the observations."""
+
+    name: ClassVar[str] = "learned"
+    kind: ClassVar[str] = ""
+
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike[str] | None = None,
+        seed: int = 0,
+        deterministic: bool = True,
+    ) -> None:
+        from redsim.errors import InvalidValueError
+        from redsim.training import checkpoint as ckpt
+
+        super().__init__(seed)
+        if checkpoint is None:
+            shipped = SHIPPED.get(self.name)
+            if shipped is None:
+                raise InvalidValueError(
+                    f"policy {self.name!r} has no shipped weights; pass checkpoint=PATH "
+                    f"(train one with `redsim train viewpoint --policy {self.name} ...`)"
+                )
+            if not shipped.is_file():
+                raise ckpt.CheckpointError(f"the shipped weights {shipped} are missing")
+            checkpoint = shipped
+        self.checkpoint = Path(checkpoint)
+        payload = ckpt.load(self.checkpoint)
+        method = payload.get("method")
+        source = f"checkpoint {self.checkpoint}"
+        self.net: ActorCritic = ckpt.network_from_payload(
+            payload, source=source, expect_kind=self.kind
+        )
+        if method != self.name:
+            raise ckpt.CheckpointError(
+                f"{source} holds a {method!r} policy, not {self.name!r}; load it as {method!r}"
+            )
+        self.net.eval()
+        self.metadata: dict[str, Any] = {
+            k: payload.get(k)
+            for k in ("method", "network", "observation", "task", "metrics", "run")
+        }
+        obs = dict(payload.get("observation") or {})
+        self.observation_config = ObservationConfig(
+            **{k: v for k, v in obs.items() if k in ("num_points", "stride", "normalize")}
+        )
+        self.deterministic = deterministic
+        self._gen = torch.Generator().manual_seed(int(seed))
+        self._state: Hidden | None = self.net.initial_state(1)
+
+    @property
+    def uses_images(self) -> bool:
+        return self.net.config.uses_images
+
+    def reset(self, observation: Observation, context: PolicyContext | None = None) -> None:
+        super().reset(observation, context)
+        self._state = self.net.initial_state(1)
+
+    def act(self, observation: Observation) -> int:
+        batch = {k: np.asarray(v)[None] for k, v in observation.items()}
+        return int(self.act_batch(batch)[0])
+
+    def act_batch(self, observations: Observation) -> NDArray[np.int64]:
+        """Actions for a batch of observations (a recurrent policy: a batch of one)."""
+        x = obs_to_tensors(observations, self.uses_images)
+        with torch.no_grad():
+            logits, _, state = self.net(x, self._state)
+        if self.net.recurrent:
+            self._state = state
+        if self.deterministic:
+            return logits.argmax(-1).numpy().astype(np.int64)
+        probs = torch.softmax(logits, -1)
+        return torch.multinomial(probs, 1, generator=self._gen).squeeze(1).numpy().astype(np.int64)
+
+    def probabilities(self, observation: Observation) -> NDArray[np.float64]:
+        """The policy's action probabilities (redsim encoding) for one observation."""
+        batch = {k: np.asarray(v)[None] for k, v in observation.items()}
+        with torch.no_grad():
+            logits, _, _ = self.net(obs_to_tensors(batch, self.uses_images), self._state)
+        return torch.softmax(logits, -1)[0].double().numpy()
+
+
+@POLICIES.register("pointnet-a2c")
+class PointNetA2CPolicy(LearnedPolicy):
+    """PointNet actor-critic trained by A2C (shipped default weights)."""
+
+    name = "pointnet-a2c"
+    kind = "pointnet"
+
+
+@POLICIES.register("cnn-a2c")
+class CNNA2CPolicy(LearnedPolicy):
+    """CNN actor-critic on depth + target mask, trained by A2C."""
+
+    name = "cnn-a2c"
+    kind = "cnn"
+
+
+@POLICIES.register("pointnet-il")
+class PointNetILPolicy(LearnedPolicy):
+    """PointNet policy trained by behaviour cloning of an RL expert."""
+
+    name = "pointnet-il"
+    kind = "pointnet"
+
+
+@POLICIES.register("cnn-il")
+class CNNILPolicy(LearnedPolicy):
+    """CNN policy trained by behaviour cloning of an RL expert."""
+
+    name = "cnn-il"
+    kind = "cnn"

@@ -1,0 +1,342 @@
+"""Actor-critic networks for the viewpoint MDP: PointNet on the view cloud, CNN on images.
+
+Both map an observation batch to action logits (redsim encoding, 5 actions) and a
+state value, optionally through an LSTM cell (the released code's 1024-unit cell
+after the global feature). Each comes in a CPU-friendly default size and the
+paper's size (PAPER_FACTS, "Policies"):
+
+* PointNet: a shared per-point MLP, symmetric pooling over the points, then two MLP
+  heads (policy and value). Paper: point MLP 64-64-64-128-1024, max-pool, heads of
+  512 and 256 units. Default: point MLP 32-64-128 on the xyz, the target flag and
+  the xyz relative to the visible target's centroid, max+mean pooling, heads 128-64.
+* CNN on depth + target-mask images (the stride-3 grid, resized to a fixed size):
+  paper conv 64@10x10, 64@5x5, 32@3x3, 16@3x3 then fc 4096, 2048, 1024 (strides 4, 2,
+  1, 1: the paper gives none); default conv 32, 32, 16, 8 with the same kernels on a
+  96 x 128 input, fc 256, 128.
+
+A network's settings are a frozen dataclass (:class:`PointNetConfig`,
+:class:`CNNConfig`) that serialises to a dict; checkpoints store it and
+:func:`build_network` rebuilds the module from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+from torch.nn import functional as F
+
+from redsim.envs.rewards import NUM_ACTIONS
+from redsim.errors import InvalidValueError, UnknownNameError
+
+POOLINGS = ("max", "max+mean")
+KINDS = ("pointnet", "cnn")
+SIZES = ("default", "paper")
+
+Hidden = tuple[torch.Tensor, torch.Tensor]
+
+
+@dataclasses.dataclass(frozen=True)
+class PointNetConfig:
+    """A PointNet actor-critic."""
+
+    point_channels: tuple[int, ...] = (32, 64, 128)
+    """Widths of the shared per-point MLP (paper: 64, 64, 64, 128, 1024)."""
+    pooling: str = "max+mean"
+    """``max`` (PointNet, the paper) or ``max+mean`` (also counts: the mean sees how much
+    of the cloud is target)."""
+    target_centred: bool = True
+    """Also feed each point's xyz relative to the centroid of the visible target points
+    [m] (paper: False, the 4 raw channels only)."""
+    head_hidden: tuple[int, ...] = (128, 64)
+    """Hidden widths of the policy MLP and of the value MLP (paper: 512, 256)."""
+    lstm_hidden: int = 0
+    """Units of an LSTM cell after the global feature; 0: none (released code: 1024)."""
+
+    kind = "pointnet"
+
+    def __post_init__(self) -> None:
+        _check_widths("point_channels", self.point_channels)
+        _check_widths("head_hidden", self.head_hidden, allow_empty=True)
+        if self.pooling not in POOLINGS:
+            raise UnknownNameError("pooling", self.pooling, POOLINGS)
+        if self.lstm_hidden < 0:
+            raise InvalidValueError(f"lstm_hidden must be >= 0, got {self.lstm_hidden}")
+
+    @property
+    def uses_images(self) -> bool:
+        return False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, **_fields(self)}
+
+
+@dataclasses.dataclass(frozen=True)
+class CNNConfig:
+    """A CNN actor-critic on the depth and target-mask images."""
+
+    input_hw: tuple[int, int] = (96, 128)
+    """Images are area-resized to this (rows, columns) first (paper: the 160 x 214 grid
+    of a 480 x 640 view at stride 3)."""
+    conv_channels: tuple[int, ...] = (32, 32, 16, 8)
+    """Filters per convolution (paper: 64, 64, 32, 16)."""
+    conv_kernels: tuple[int, ...] = (10, 5, 3, 3)
+    conv_strides: tuple[int, ...] = (4, 2, 1, 1)
+    fc_hidden: tuple[int, ...] = (256, 128)
+    """Shared fully connected layers after the convolutions (paper: 4096, 2048, 1024)."""
+    head_hidden: tuple[int, ...] = ()
+    """Hidden widths of the policy and value heads after the shared layers."""
+    lstm_hidden: int = 0
+    """Units of an LSTM cell after the shared layers; 0: none."""
+
+    kind = "cnn"
+
+    def __post_init__(self) -> None:
+        _check_widths("conv_channels", self.conv_channels)
+        _check_widths("conv_kernels", self.conv_kernels)
+        _check_widths("conv_strides", self.conv_strides)
+        _check_widths("fc_hidden", self.fc_hidden, allow_empty=True)
+        _check_widths("head_hidden", self.head_hidden, allow_empty=True)
+        _check_widths("input_hw", self.input_hw)
+        if not len(self.conv_channels) == len(self.conv_kernels) == len(self.conv_strides):
+            raise InvalidValueError("conv_channels, conv_kernels and conv_strides differ in length")
+        if len(self.input_hw) != 2:
+            raise InvalidValueError(f"input_hw must be (rows, columns), got {self.input_hw}")
+        h, w = self.conv_output_hw()
+        if h < 1 or w < 1:
+            raise InvalidValueError(f"input_hw {self.input_hw} is too small for the convolutions")
+        if self.lstm_hidden < 0:
+            raise InvalidValueError(f"lstm_hidden must be >= 0, got {self.lstm_hidden}")
+
+    @property
+    def uses_images(self) -> bool:
+        return True
+
+    def conv_output_hw(self) -> tuple[int, int]:
+        h, w = self.input_hw
+        for k, s in zip(self.conv_kernels, self.conv_strides, strict=True):
+            h, w = (h - k) // s + 1, (w - k) // s + 1
+        return h, w
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, **_fields(self)}
+
+
+NetworkConfig = PointNetConfig | CNNConfig
+
+
+def _fields(cfg: Any) -> dict[str, Any]:
+    return {
+        f.name: list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v
+        for f in dataclasses.fields(cfg)
+    }
+
+
+def _check_widths(name: str, values: tuple[int, ...], allow_empty: bool = False) -> None:
+    if (not values and not allow_empty) or any(int(v) < 1 for v in values):
+        raise InvalidValueError(f"{name} must be positive integers, got {values}")
+
+
+def network_config(
+    kind: str, size: str = "default", lstm_hidden: int | None = None
+) -> NetworkConfig:
+    """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``)."""
+    if kind not in KINDS:
+        raise UnknownNameError("network kind", kind, KINDS)
+    if size not in SIZES:
+        raise UnknownNameError("network size", size, SIZES)
+    cfg: NetworkConfig
+    if kind == "pointnet":
+        cfg = (
+            PointNetConfig(
+                point_channels=(64, 64, 64, 128, 1024),
+                pooling="max",
+                target_centred=False,
+                head_hidden=(512, 256),
+            )
+            if size == "paper"
+            else PointNetConfig()
+        )
+    else:
+        cfg = (
+            CNNConfig(
+                input_hw=(160, 214),
+                conv_channels=(64, 64, 32, 16),
+                fc_hidden=(4096, 2048, 1024),
+            )
+            if size == "paper"
+            else CNNConfig()
+        )
+    if lstm_hidden is not None:
+        cfg = dataclasses.replace(cfg, lstm_hidden=lstm_hidden)
+    return cfg
+
+
+def config_from_dict(data: Mapping[str, Any]) -> NetworkConfig:
+    """Rebuild a network config from :meth:`to_dict` output."""
+    data = dict(data)
+    kind = data.pop("kind", None)
+    cls: type[PointNetConfig] | type[CNNConfig]
+    if kind == "pointnet":
+        cls = PointNetConfig
+    elif kind == "cnn":
+        cls = CNNConfig
+    else:
+        raise UnknownNameError("network kind", kind, KINDS)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise InvalidValueError(
+            f"unknown {kind} network settings {unknown}; valid: {sorted(names)}"
+        )
+    kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def _mlp(sizes: list[int], final_activation: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if final_activation or i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """Common tail: optional LSTM, then a policy head (logits) and a value head."""
+
+    config: NetworkConfig
+
+    def __init__(self, feature_dim: int, head_hidden: tuple[int, ...], lstm_hidden: int) -> None:
+        super().__init__()
+        self.lstm = nn.LSTMCell(feature_dim, lstm_hidden) if lstm_hidden else None
+        d = lstm_hidden or feature_dim
+        self.policy_head = _mlp([d, *head_hidden, NUM_ACTIONS], final_activation=False)
+        self.value_head = _mlp([d, *head_hidden, 1], final_activation=False)
+        # small policy outputs: a near-uniform start (as in most A2C implementations)
+        last = self.policy_head[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.normal_(last.weight, std=0.01)
+        nn.init.zeros_(last.bias)
+
+    @property
+    def recurrent(self) -> bool:
+        return self.lstm is not None
+
+    def initial_state(self, batch: int) -> Hidden | None:
+        """Zero LSTM state for ``batch`` episodes (``None`` without an LSTM)."""
+        if self.lstm is None:
+            return None
+        z = torch.zeros(batch, self.lstm.hidden_size)
+        return z, z.clone()
+
+    def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(
+        self, obs: Mapping[str, torch.Tensor], state: Hidden | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, Hidden | None]:
+        """Logits (B, 5), values (B,) and the next LSTM state."""
+        x = self.features(obs)
+        if self.lstm is not None:
+            if state is None:
+                state = self.initial_state(x.shape[0])
+            h, c = self.lstm(x, state)
+            state, x = (h, c), h
+        return self.policy_head(x), self.value_head(x).squeeze(-1), state
+
+
+class PointNetActorCritic(ActorCritic):
+    """PointNet backbone (shared point MLP + symmetric pooling) with policy and value MLPs."""
+
+    config: PointNetConfig
+
+    def __init__(self, config: PointNetConfig) -> None:
+        in_ch = 7 if config.target_centred else 4
+        pooled = config.point_channels[-1] * (2 if config.pooling == "max+mean" else 1)
+        super().__init__(pooled, config.head_hidden, config.lstm_hidden)
+        self.config = config
+        self.point_mlp = _mlp([in_ch, *config.point_channels], final_activation=True)
+
+    def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        pts = obs["points"]  # (B, N, 4): xyz [m] and the flag +1 / -1
+        if self.config.target_centred:
+            xyz = pts[..., :3]
+            on = (pts[..., 3:4] > 0).to(pts.dtype)
+            count = on.sum(dim=1, keepdim=True)
+            centroid = (xyz * on).sum(dim=1, keepdim=True) / count.clamp(min=1.0)
+            # no visible target: centre on the cloud's mean instead
+            centroid = torch.where(count > 0, centroid, xyz.mean(dim=1, keepdim=True))
+            pts = torch.cat([pts, xyz - centroid], dim=-1)
+        f = self.point_mlp(pts)  # (B, N, C)
+        pooled = f.max(dim=1).values
+        if self.config.pooling == "max+mean":
+            pooled = torch.cat([pooled, f.mean(dim=1)], dim=-1)
+        return pooled
+
+
+class CNNActorCritic(ActorCritic):
+    """Convolutions on (depth, target mask) images, fc layers, policy and value heads."""
+
+    config: CNNConfig
+
+    def __init__(self, config: CNNConfig) -> None:
+        h, w = config.conv_output_hw()
+        flat = config.conv_channels[-1] * h * w
+        feat = config.fc_hidden[-1] if config.fc_hidden else flat
+        super().__init__(feat, config.head_hidden, config.lstm_hidden)
+        self.config = config
+        convs: list[nn.Module] = []
+        c_in = 2
+        for c, k, s in zip(
+            config.conv_channels, config.conv_kernels, config.conv_strides, strict=True
+        ):
+            convs += [nn.Conv2d(c_in, c, k, stride=s), nn.ReLU()]
+            c_in = c
+        self.conv = nn.Sequential(*convs)
+        self.fc = _mlp([flat, *config.fc_hidden], final_activation=True)
+
+    def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        depth, mask = obs["depth"], obs["mask"]  # (B, h, w) [m], (B, h, w) in {0, 1}
+        x = torch.stack([depth, mask.to(depth.dtype)], dim=1)
+        if tuple(x.shape[-2:]) != tuple(self.config.input_hw):
+            x = F.adaptive_avg_pool2d(x, self.config.input_hw)
+        x = self.conv(x).flatten(1)
+        return self.fc(x)
+
+
+def build_network(config: NetworkConfig) -> ActorCritic:
+    """The module of a network config."""
+    if isinstance(config, PointNetConfig):
+        return PointNetActorCritic(config)
+    if isinstance(config, CNNConfig):
+        return CNNActorCritic(config)
+    raise InvalidValueError(f"not a network config: {config!r}")
+
+
+def num_parameters(net: nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters())
+
+
+def obs_to_tensors(obs: Mapping[str, NDArray[Any]], uses_images: bool) -> dict[str, torch.Tensor]:
+    """Batched env observations (numpy) as the tensors a network reads.
+
+    Accepts the batched env's keys (``points``, ``depth``, ``target_mask``) and the
+    dm_env ones (``mask``); images are needed only when ``uses_images``.
+    """
+    out = {"points": torch.from_numpy(np.ascontiguousarray(obs["points"], dtype=np.float32))}
+    if uses_images:
+        if "depth" not in obs or not ("mask" in obs or "target_mask" in obs):
+            raise InvalidValueError(
+                "a CNN policy needs depth and target-mask images: build the environment with "
+                "ViewpointTaskConfig(images=True)"
+            )
+        mask = obs["mask"] if "mask" in obs else obs["target_mask"]
+        out["depth"] = torch.from_numpy(np.ascontiguousarray(obs["depth"], dtype=np.float32))
+        out["mask"] = torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))
+    return out

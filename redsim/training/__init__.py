@@ -1,0 +1,1 @@
+"""Training of the learned viewpoint policies: A2C, imitation, evaluation, checkpoints."""

@@ -1,0 +1,198 @@
+"""Synchronous advantage actor-critic (A2C) with GAE over the batched viewpoint env.
+
+One update: every environment of a :class:`~redsim.envs.BatchedViewpointEnv` takes
+``rollout_steps`` actions sampled from the policy (finished episodes restart at
+once), advantages come from generalised advantage estimation bootstrapped with
+the value of the last observation, and one Adam step follows on
+
+    loss = policy_loss + value_coef * 0.5 * (R - V)^2 - entropy_coef * H,
+
+each term summed over the rollout's steps and averaged over the environments (as
+the released code's A3C workers sum over their 20 steps). The defaults are the
+released code's: Adam lr 1e-4, gamma 0.99, GAE tau 1.0, entropy 0.01, value loss
+0.5, gradient norm 20, 20-step rollouts. An episode ended by the step cap is
+treated as terminal (the observation carries no clock).
+
+:meth:`A2CLearner.state` / :meth:`A2CLearner.load_state` capture everything a
+resumed run needs to continue exactly as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from redsim.envs.viewpoint import BatchedViewpointEnv
+from redsim.errors import InvalidValueError
+from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
+
+_ENV_ARRAYS = ("scene", "view", "target", "target_col", "steps", "returns", "psi", "start_view")
+
+
+@dataclasses.dataclass(frozen=True)
+class A2CConfig:
+    """A2C hyper-parameters (defaults: the released code)."""
+
+    num_envs: int = 32
+    """Environments stepped together (one batched env)."""
+    rollout_steps: int = 20
+    """Steps per environment between updates."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    gamma: float = 0.99
+    gae_lambda: float = 1.0
+    """GAE's tau (1.0: n-step returns)."""
+    entropy_coef: float = 0.01
+    value_coef: float = 0.5
+    max_grad_norm: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.num_envs < 1 or self.rollout_steps < 1:
+            raise InvalidValueError("num_envs and rollout_steps must be >= 1")
+        if not (self.lr > 0 and 0 <= self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
+            raise InvalidValueError("need lr > 0 and gamma, gae_lambda in [0, 1]")
+        if self.max_grad_norm <= 0:
+            raise InvalidValueError("max_grad_norm must be > 0")
+
+
+def gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    dones: torch.Tensor,
+    last_value: torch.Tensor,
+    gamma: float,
+    lam: float,
+) -> torch.Tensor:
+    """Advantages (T, B) by generalised advantage estimation; ``dones[t]`` ends step t's episode."""
+    steps = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    running = torch.zeros_like(last_value)
+    next_value = last_value
+    for t in reversed(range(steps)):
+        alive = 1.0 - dones[t]
+        delta = rewards[t] + gamma * next_value * alive - values[t]
+        running = delta + gamma * lam * alive * running
+        adv[t] = running
+        next_value = values[t]
+    return adv
+
+
+class A2CLearner:
+    """The network, its optimizer, the training environments and the rollout state."""
+
+    def __init__(
+        self,
+        net: ActorCritic,
+        env: BatchedViewpointEnv,
+        config: A2CConfig,
+        seed: int,
+    ) -> None:
+        if env.batch_size != config.num_envs:
+            raise InvalidValueError(
+                f"the env has {env.batch_size} environments, the config {config.num_envs}"
+            )
+        self.net, self.env, self.config = net, env, config
+        self.uses_images = net.config.uses_images
+        self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.obs: dict[str, NDArray[Any]] = env.reset()
+        self.hidden: Hidden | None = net.initial_state(config.num_envs)
+        self.env_steps = 0
+        self.updates = 0
+        self.episodes = 0
+
+    def update(self) -> dict[str, Any]:
+        """One rollout and one gradient step; returns its statistics and finished episodes."""
+        cfg, env, net = self.config, self.env, self.net
+        net.train()
+        state = None if self.hidden is None else (self.hidden[0].detach(), self.hidden[1].detach())
+        logps, values, entropies, rewards, dones = [], [], [], [], []
+        ended: dict[str, list[NDArray[Any]]] = {"success": [], "length": [], "return": []}
+        for _ in range(cfg.rollout_steps):
+            logits, value, state = net(obs_to_tensors(self.obs, self.uses_images), state)
+            logp_all = torch.log_softmax(logits, dim=-1)
+            action = torch.multinomial(logp_all.exp().detach(), 1, generator=self.generator)
+            logps.append(logp_all.gather(1, action).squeeze(1))
+            entropies.append(-(logp_all.exp() * logp_all).sum(-1))
+            values.append(value)
+            self.obs, r, done, info = env.step(action.squeeze(1).numpy())
+            rewards.append(torch.from_numpy(r.astype(np.float32)))
+            dones.append(torch.from_numpy(done.astype(np.float32)))
+            if done.any():
+                ended["success"].append(info["success"][done])
+                ended["length"].append(info["episode_length"][done])
+                ended["return"].append(info["episode_return"][done])
+                if state is not None:
+                    keep = torch.from_numpy((~done).astype(np.float32))[:, None]
+                    state = (state[0] * keep, state[1] * keep)
+        with torch.no_grad():
+            _, last_value, _ = net(obs_to_tensors(self.obs, self.uses_images), state)
+        v = torch.stack(values)
+        adv = gae(
+            torch.stack(rewards),
+            v.detach(),
+            torch.stack(dones),
+            last_value,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        returns = adv + v.detach()
+        policy_loss = -(torch.stack(logps) * adv).sum(0).mean()
+        value_loss = (0.5 * (returns - v).pow(2)).sum(0).mean()
+        entropy = torch.stack(entropies).sum(0).mean()
+        loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        self.hidden = None if state is None else (state[0].detach(), state[1].detach())
+        self.env_steps += cfg.rollout_steps * cfg.num_envs
+        self.updates += 1
+        out = {k: np.concatenate(v) if v else np.zeros(0) for k, v in ended.items()}
+        self.episodes += len(out["success"])
+        steps = cfg.rollout_steps
+        return {
+            "policy_loss": float(policy_loss.detach()) / steps,
+            "value_loss": float(value_loss.detach()) / steps,
+            "entropy": float(entropy.detach()) / steps,
+            "grad_norm": float(grad_norm),
+            "episodes": out,
+        }
+
+    # ------------------------------------------------------------------ resume
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (tensors and plain Python values only)."""
+        env = self.env
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "env_rng": env.rng.bit_generator.state,
+            "env": {k: torch.from_numpy(getattr(env, k).copy()) for k in _ENV_ARRAYS},
+            "obs": {
+                k: torch.from_numpy(np.ascontiguousarray(v).copy()) for k, v in self.obs.items()
+            },
+            "hidden": None if self.hidden is None else [t.clone() for t in self.hidden],
+            "counters": {
+                "env_steps": self.env_steps,
+                "updates": self.updates,
+                "episodes": self.episodes,
+            },
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        env = self.env
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        env.rng.bit_generator.state = state["env_rng"]
+        for k in _ENV_ARRAYS:
+            getattr(env, k)[...] = state["env"][k].numpy()
+        self.obs = {k: v.numpy().copy() for k, v in state["obs"].items()}
+        h = state["hidden"]
+        self.hidden = None if h is None else (h[0].clone(), h[1].clone())
+        c = state["counters"]
+        self.env_steps, self.updates, self.episodes = c["env_steps"], c["updates"], c["episodes"]

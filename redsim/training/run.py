@@ -1,0 +1,517 @@
+"""`redsim train viewpoint`: one training run in a folder, resumable, with logs.
+
+A run folder holds:
+
+* ``config.json``: the :class:`TrainConfig`, the git commit, library versions;
+* ``checkpoint.pt``: the latest state (written atomically at every evaluation and
+  every ``checkpoint_every_s`` seconds); a run started again on the same folder
+  resumes from it and continues exactly as if it had not stopped;
+* ``best.pt``: the weights with the best validation success so far (model selection);
+* ``final.pt``: the weights at the end;
+* ``train.csv`` (training statistics), ``eval.csv`` (periodic validation), both
+  rewritten atomically, and ``summary.json`` at the end.
+
+Methods: ``pointnet-a2c`` and ``cnn-a2c`` (A2C, ``steps`` = environment steps),
+``pointnet-il`` and ``cnn-il`` (behaviour cloning on successful trajectories of an
+``expert`` checkpoint, ``steps`` = gradient steps; see :mod:`redsim.training.imitation`).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io as _io
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from redsim import io, provenance
+from redsim.embodied import EmbodiedSimulator, ObservationConfig
+from redsim.envs.rewards import DEFAULT_DELTA
+from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
+from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.policies.networks import ActorCritic, build_network, network_config
+from redsim.training import checkpoint as ckpt
+from redsim.training.a2c import A2CConfig, A2CLearner
+from redsim.training.evaluate import EvalConfig, evaluate_network
+from redsim.training.imitation import BCLearner, ILConfig
+
+METHODS = ("pointnet-a2c", "cnn-a2c", "pointnet-il", "cnn-il")
+
+
+def method_kind(method: str) -> tuple[str, str]:
+    """(network kind, algorithm) of a method name, e.g. ``("pointnet", "a2c")``."""
+    if method not in METHODS:
+        raise UnknownNameError("training method", method, METHODS)
+    kind, algo = method.split("-")
+    return kind, algo
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (stored in ``config.json``)."""
+
+    method: str = "pointnet-a2c"
+    """``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il`` or ``cnn-il``."""
+    data: str = ""
+    """Dataset folder (RED format)."""
+    seed: int = 0
+    steps: int = 400_000
+    """A2C: environment steps; IL: gradient steps."""
+    size: str = "default"
+    """Network size: ``default`` (CPU) or ``paper``."""
+    lstm: int = 0
+    """LSTM units after the global feature (0: none; the released code: 1024)."""
+    num_points: int = 512
+    """Points per observation (paper: 3000)."""
+    delta: float = DEFAULT_DELTA
+    achievable_only: bool = True
+    """Targets only among objects some viewpoint shows with psi > delta."""
+    a2c: A2CConfig = dataclasses.field(default_factory=A2CConfig)
+    il: ILConfig = dataclasses.field(default_factory=ILConfig)
+    eval_every: int = 20_000
+    """Validation every this many steps (env steps for A2C, gradient steps for IL)."""
+    eval_episodes: int = 200
+    eval_seed: int = 2020
+    checkpoint_every_s: float = 120.0
+    """Also checkpoint when this much wall time passed since the last one [s]."""
+    threads: int = 0
+    """torch threads (0: leave torch's default)."""
+
+    def __post_init__(self) -> None:
+        method_kind(self.method)
+        if self.steps < 1 or self.eval_every < 1:
+            raise InvalidValueError("steps and eval_every must be >= 1")
+        if self.threads < 0:
+            raise InvalidValueError("threads must be >= 0")
+        network_config(self.kind, self.size, self.lstm)  # validates size and lstm
+
+    @property
+    def kind(self) -> str:
+        return method_kind(self.method)[0]
+
+    @property
+    def algorithm(self) -> str:
+        return method_kind(self.method)[1]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        data = dict(data)
+        a2c = A2CConfig(**data.pop("a2c", {}))
+        il = ILConfig(**data.pop("il", {}))
+        return cls(a2c=a2c, il=il, **data)
+
+    def observation(self) -> ObservationConfig:
+        return ObservationConfig(num_points=self.num_points)
+
+    def task(self, split: str = "train") -> ViewpointTaskConfig:
+        return ViewpointTaskConfig(
+            split=split,
+            delta=self.delta,
+            achievable_only=self.achievable_only,
+            images=self.kind == "cnn",
+        )
+
+    def eval_config(self, split: str = "val", episodes: int | None = None) -> EvalConfig:
+        return EvalConfig(
+            split=split,
+            episodes=episodes or self.eval_episodes,
+            seed=self.eval_seed,
+            delta=self.delta,
+            achievable_only=self.achievable_only,
+        )
+
+
+# Defaults per algorithm where they differ from TrainConfig's (A2C: env steps; IL: grads).
+_IL_DEFAULTS = {"steps": 3000, "eval_every": 250}
+
+
+def make_config(
+    method: str,
+    *,
+    data: str,
+    seed: int = 0,
+    steps: int | None = None,
+    size: str = "default",
+    lstm: int = 0,
+    num_points: int | None = None,
+    delta: float | None = None,
+    num_envs: int | None = None,
+    lr: float | None = None,
+    eval_every: int | None = None,
+    eval_episodes: int | None = None,
+    expert: str = "",
+    trajectories: int | None = None,
+    threads: int = 0,
+) -> TrainConfig:
+    """A :class:`TrainConfig` from the CLI's options (``None``: the method's default)."""
+    _, algo = method_kind(method)
+    base = TrainConfig(method=method, data=data, seed=seed, size=size, lstm=lstm, threads=threads)
+    over: dict[str, Any] = dict(_IL_DEFAULTS) if algo == "il" else {}
+    for key, value in (
+        ("steps", steps),
+        ("num_points", num_points),
+        ("delta", delta),
+        ("eval_every", eval_every),
+        ("eval_episodes", eval_episodes),
+    ):
+        if value is not None:
+            over[key] = value
+    a2c, il = base.a2c, base.il
+    if algo == "a2c":
+        if expert or trajectories is not None:
+            raise InvalidValueError(
+                "--expert and --trajectories are for the imitation methods (*-il)"
+            )
+        a2c_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr}
+        a2c = dataclasses.replace(a2c, **{k: v for k, v in a2c_over.items() if v is not None})
+    else:
+        if num_envs is not None:
+            raise InvalidValueError("--envs is for the A2C methods (*-a2c)")
+        if not expert:
+            raise InvalidValueError(
+                f"{method} imitates an RL policy: pass --expert CHECKPOINT (a *-a2c run's best.pt)"
+            )
+        il_over: dict[str, Any] = {"expert": expert, "trajectories": trajectories, "lr": lr}
+        il = dataclasses.replace(il, **{k: v for k, v in il_over.items() if v is not None})
+    return dataclasses.replace(base, a2c=a2c, il=il, **over)
+
+
+def _resume_key(config: TrainConfig) -> dict[str, Any]:
+    """The settings a resumed run must share with the saved one (``steps`` may grow)."""
+    d = config.to_dict()
+    for k in ("steps", "checkpoint_every_s", "threads", "data"):
+        d.pop(k)
+    return d
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    if not rows:
+        return
+    fields: list[str] = []
+    for r in rows:
+        fields += [k for k in r if k not in fields]
+    buf = _io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    io.atomic_write_text(path, buf.getvalue())
+
+
+@dataclasses.dataclass
+class RunResult:
+    out: Path
+    config: TrainConfig
+    summary: dict[str, Any]
+    resumed: bool
+
+
+def train(
+    config: TrainConfig,
+    out: str | Path,
+    *,
+    progress: bool = True,
+    simulator: EmbodiedSimulator | None = None,
+    stop_after_s: float | None = None,
+    log: Callable[[str], None] | None = None,
+) -> RunResult:
+    """Run (or resume) training into ``out``; returns the final summary.
+
+    ``stop_after_s`` ends the call early at an update boundary, after a checkpoint
+    (for time-boxed jobs; calling again resumes).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    io.remove_stale_temps(out)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    say = log or (lambda _m: None)
+    sim = simulator or EmbodiedSimulator(config.data, config.observation(), progress=progress)
+    if sim.obs_config.num_points != config.num_points:
+        raise InvalidValueError(
+            f"the simulator gives {sim.obs_config.num_points} points, the config asks {config.num_points}"
+        )
+    ckpt_path = out / "checkpoint.pt"
+    saved = ckpt.load(ckpt_path) if ckpt_path.is_file() else None
+    if saved is not None:
+        old = TrainConfig.from_dict(saved["run"]["config"])
+        if _resume_key(old) != _resume_key(config):
+            diff = sorted(k for k, v in _resume_key(config).items() if _resume_key(old).get(k) != v)
+            raise ckpt.CheckpointError(
+                f"{out} holds a run with other settings ({', '.join(diff)} differ); "
+                "use another --out folder or the same settings to resume"
+            )
+    io.atomic_write_json(
+        out / "config.json",
+        {
+            "config": config.to_dict(),
+            "git_commit": provenance.git_commit(),
+            "versions": {**provenance.versions(), "torch": torch.__version__},
+            "command": "redsim train viewpoint",
+        },
+    )
+    torch.manual_seed(config.seed)
+    net = build_network(network_config(config.kind, config.size, config.lstm))
+    trainer: _Trainer
+    if config.algorithm == "a2c":
+        trainer = _A2CTrainer(config, net, sim)
+    else:
+        trainer = _BCTrainer(config, net, sim, out, say)
+    logs: dict[str, Any] = {
+        "train": [],
+        "eval": [],
+        "best": None,
+        "wall_s": 0.0,
+        "next_eval": 0,
+        "window": {},
+    }
+    if saved is not None:
+        net.load_state_dict(saved["state_dict"])
+        trainer.load_state(saved["train_state"]["trainer"])
+        logs = saved["train_state"]["logs"]
+        say(f"resumed {out} at step {trainer.step}")
+    return _loop(
+        config, out, net, sim, trainer, logs, progress, stop_after_s, say, saved is not None
+    )
+
+
+class _Trainer:
+    step: int
+    net: ActorCritic
+
+    def advance(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def state(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+
+class _A2CTrainer(_Trainer):
+    def __init__(self, config: TrainConfig, net: ActorCritic, sim: EmbodiedSimulator) -> None:
+        env = BatchedViewpointEnv(sim, config.task("train"), config.a2c.num_envs, seed=config.seed)
+        self.learner = A2CLearner(net, env, config.a2c, seed=config.seed)
+        self.net = net
+        self._window: dict[str, list[float]] = {}
+
+    @property
+    def step(self) -> int:  # type: ignore[override]
+        return self.learner.env_steps
+
+    def advance(self) -> dict[str, Any]:
+        s = self.learner.update()
+        ep = s.pop("episodes")
+        return {
+            **s,
+            "episodes": len(ep["success"]),
+            "successes": int(ep["success"].sum()),
+            "sum_length": float(ep["length"].sum()),
+            "sum_return": float(ep["return"].sum()),
+        }
+
+    def state(self) -> dict[str, Any]:
+        return self.learner.state()
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.learner.load_state(state)
+
+
+class _BCTrainer(_Trainer):
+    def __init__(
+        self,
+        config: TrainConfig,
+        net: ActorCritic,
+        sim: EmbodiedSimulator,
+        out: Path,
+        say: Callable[[str], None],
+    ) -> None:
+        self.learner = BCLearner(net, sim, config.il, config.task("train"), out, config.seed, say)
+        self.net = net
+
+    @property
+    def step(self) -> int:  # type: ignore[override]
+        return self.learner.steps
+
+    def advance(self) -> dict[str, Any]:
+        return self.learner.update()
+
+    def state(self) -> dict[str, Any]:
+        return self.learner.state()
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.learner.load_state(state)
+
+
+def _loop(
+    config: TrainConfig,
+    out: Path,
+    net: ActorCritic,
+    sim: EmbodiedSimulator,
+    trainer: _Trainer,
+    logs: dict[str, Any],
+    progress: bool,
+    stop_after_s: float | None,
+    say: Callable[[str], None],
+    resumed: bool,
+) -> RunResult:
+    meta = {
+        "observation": dataclasses.asdict(sim.obs_config),
+        "task": {"delta": config.delta, "achievable_only": config.achievable_only},
+    }
+    run_info = {
+        "config": config.to_dict(),
+        "data": str(Path(config.data).resolve()) if config.data else "",
+    }
+
+    def payload(train_state: dict[str, Any] | None, metrics: dict[str, Any]) -> dict[str, Any]:
+        return ckpt.make_payload(
+            config.method,
+            net,
+            meta["observation"],
+            meta["task"],
+            train_state=train_state,
+            metrics=metrics,
+            run=run_info,
+        )
+
+    def save_checkpoint() -> None:
+        logs["wall_s"] = wall()
+        ckpt.save(
+            out / "checkpoint.pt",
+            payload({"trainer": trainer.state(), "logs": logs}, {"step": trainer.step}),
+        )
+        _write_csv(out / "train.csv", logs["train"])
+        _write_csv(out / "eval.csv", logs["eval"])
+
+    t_start = time.perf_counter()
+    wall0 = float(logs["wall_s"])
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - t_start
+
+    def evaluate() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        r = evaluate_network(net, sim, config.eval_config("val")).summary()
+        row = {
+            "step": trainer.step,
+            "wall_s": round(wall(), 2),
+            "val_success": r["success_rate"],
+            "val_mean_steps": r["mean_steps"],
+            "val_mean_return": r["mean_return"],
+            "val_grasp_rate": r["grasp_rate"],
+            "eval_s": round(time.perf_counter() - t0, 2),
+        }
+        logs["eval"].append(row)
+        best = logs["best"]
+        if best is None or row["val_success"] > best["val_success"]:
+            logs["best"] = dict(row)
+            ckpt.save(out / "best.pt", payload(None, {"val": r, "step": trainer.step}))
+        return row
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        unit = "step" if config.algorithm == "a2c" else "grad"
+        bar = tqdm(total=config.steps, initial=trainer.step, unit=unit, desc=config.method)
+    last_ckpt = time.perf_counter()
+    log_every = max(1, config.eval_every // 10)
+    next_log = (trainer.step // log_every + 1) * log_every
+    stopped_early = False
+    while trainer.step < config.steps:
+        if trainer.step >= logs["next_eval"]:
+            row = evaluate()
+            logs["next_eval"] = (trainer.step // config.eval_every + 1) * config.eval_every
+            if bar is not None:
+                bar.set_postfix(val=f"{row['val_success']:.3f}")
+            save_checkpoint()
+            last_ckpt = time.perf_counter()
+        before = trainer.step
+        stats = trainer.advance()
+        window = logs["window"]
+        for k, v in stats.items():
+            window[k] = window.get(k, 0.0) + float(v)
+        window["updates"] = window.get("updates", 0.0) + 1
+        if bar is not None:
+            bar.update(trainer.step - before)
+        if trainer.step >= next_log:
+            logs["train"].append(_train_row(trainer.step, wall(), window))
+            logs["window"] = {}
+            next_log = (trainer.step // log_every + 1) * log_every
+        if time.perf_counter() - last_ckpt > config.checkpoint_every_s:
+            save_checkpoint()
+            last_ckpt = time.perf_counter()
+        if stop_after_s is not None and time.perf_counter() - t_start > stop_after_s:
+            stopped_early = True
+            break
+    if stopped_early:
+        save_checkpoint()
+        if bar is not None:
+            bar.close()
+        return RunResult(out, config, {"stopped_at": trainer.step, "complete": False}, resumed)
+    if logs["window"]:
+        logs["train"].append(_train_row(trainer.step, wall(), logs["window"]))
+        logs["window"] = {}
+    if not logs["eval"] or logs["eval"][-1]["step"] != trainer.step:
+        evaluate()
+    save_checkpoint()
+    if bar is not None:
+        bar.close()
+    ckpt.save(out / "final.pt", payload(None, {"step": trainer.step, "val": logs["eval"][-1]}))
+    summary = {
+        "method": config.method,
+        "complete": True,
+        "steps": trainer.step,
+        "wall_s": round(wall(), 1),
+        "final_val": logs["eval"][-1],
+        "best_val": logs["best"],
+        "config": config.to_dict(),
+        "git_commit": provenance.git_commit(),
+        "parameters": int(sum(p.numel() for p in net.parameters())),
+    }
+    io.atomic_write_json(out / "summary.json", summary)
+    return RunResult(out, config, summary, resumed)
+
+
+def _train_row(step: int, wall_s: float, w: dict[str, float]) -> dict[str, Any]:
+    n = max(w.get("updates", 1.0), 1.0)
+    row: dict[str, Any] = {"step": step, "wall_s": round(wall_s, 2)}
+    if "episodes" in w:  # A2C
+        eps = w["episodes"]
+        row.update(
+            episodes=int(eps),
+            train_success=w["successes"] / eps if eps else math.nan,
+            train_mean_length=w["sum_length"] / eps if eps else math.nan,
+            train_mean_return=w["sum_return"] / eps if eps else math.nan,
+        )
+    for k in ("policy_loss", "value_loss", "entropy", "grad_norm", "loss", "accuracy"):
+        if k in w:
+            row[k] = w[k] / n
+    return row
+
+
+def load_summary(out: str | Path) -> dict[str, Any]:
+    return json.loads((Path(out) / "summary.json").read_text())
+
+
+__all__ = [
+    "METHODS",
+    "RunResult",
+    "TrainConfig",
+    "load_summary",
+    "make_config",
+    "method_kind",
+    "train",
+]
+_ = np  # numpy is used through the learners' states
