@@ -66,7 +66,7 @@ class OracleSettings:
     """Smallest clearance accepted when the object is close to the maximum opening [m]."""
     friction_cone_deg: float = 35.0
     """Largest angle between a contact's surface normal and the closing axis [deg]."""
-    contact_band_m: float = 0.002
+    contact_band_m: float = 0.0015
     """Surface samples this close to an extreme along the closing axis form its contact [m]."""
     min_aligned_fraction: float = 0.6
     """Share of a contact's samples that must lie within the friction cone."""
@@ -375,11 +375,16 @@ class OraclePlanner:
                     if span < s.min_contact_span_m:
                         why["contact_too_short"] += 1
                         continue
-                    cover = span / (2 * pad)
+                    # ... and across the pads: a contact on a sliver of the pad's width (a
+                    # lip, an edge) lets the object twist out
+                    width_span = min(_span(qq[ok_hi, 0]), _span(qq[ok_lo, 0]))
+                    cover = min(span / (2 * pad), 1.0)
+                    cover_x = min(width_span / (2 * hh), 1.0)
                     score = (
                         0.3 * align
                         + 0.3 * (1.0 - min(torque / s.torque_scale_nm, 1.0))
-                        + 0.4 * min(cover, 1.0)
+                        + 0.2 * cover
+                        + 0.2 * cover_x
                         + (s.side_bonus if kind == "side" else 0.0)
                     )
                     grasp = Grasp(
