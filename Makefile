@@ -24,7 +24,7 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
 demo: $(STAMP)
-	$(VENV)/bin/redsim demo
+	$(VENV)/bin/redsim bench
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check redsim tests benchmarks
