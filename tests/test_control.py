@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import mujoco
@@ -64,7 +65,8 @@ def cube_run(cube_scene: scene.Scene, ik: IKSolver) -> tuple[ScenePhysics, Grasp
 
 
 def test_ik_reaches_random_reachable_poses(ik: IKSolver, rng: np.random.Generator) -> None:
-    """From `home`, IK reaches 50 random collision-free poses (FK of random joints) within 1 mm and 1 deg."""
+    """From `home`, IK reaches 50 random collision-free poses (FK of random joints) within 1 mm and
+    1 deg, inside the joint limits."""
     targets = []
     while len(targets) < 50:
         q = np.asarray(READY_QPOS) + rng.uniform(-0.7, 0.7, size=6)
@@ -75,6 +77,7 @@ def test_ik_reaches_random_reachable_poses(ik: IKSolver, rng: np.random.Generato
         res = ik.solve(pose, ik.home_q)
         assert res.success, res.reason
         assert np.all(np.isfinite(res.q))
+        assert np.all(res.q >= ik.lower) and np.all(res.q <= ik.upper)  # configuration limits
         pos, ang = pose_error(ik.forward(res.q), pose)
         assert pos < 1e-3 and math.degrees(ang) < 1.0
 
@@ -97,7 +100,7 @@ def test_ik_unreachable_pose_is_a_result(ik: IKSolver) -> None:
     """Out of reach, inside the table, or non-finite: a failed IKResult with a reason and finite q, never an exception."""
     far = geo.make_transform(DOWN, [1.5, 0.0, 1.0])
     res = ik.solve(far, ik.home_q)
-    assert not res.success and res.reason == "unreachable"
+    assert not res.success and res.reason is not None and res.reason.startswith("unreachable")
     assert np.all(np.isfinite(res.q)) and res.position_error_m > 0.1
     under_table = geo.make_transform(DOWN, [-0.3, 0.0, 0.60])
     res = ik.solve(under_table, np.asarray(READY_QPOS))
@@ -235,6 +238,7 @@ def test_oracle_grasp_of_the_cube_succeeds(cube_run: tuple[ScenePhysics, GraspOu
     assert outcome.sim_seconds == pytest.approx(sum(outcome.phases.values()), abs=1e-6)
     assert outcome.wall_seconds > 0
     assert physics.is_stable()
+    assert json.loads(json.dumps(outcome.to_dict()))["success"] is True
 
 
 def test_oracle_grasp_of_the_cola_succeeds(ik: IKSolver) -> None:

@@ -98,8 +98,9 @@ class IKResult:
     seconds: float
     """Wall time of the solve [s]."""
     reason: str | None = None
-    """Why it failed: ``unreachable`` (did not converge: out of reach or joint limits),
-    ``collision: <geom> / <geom>``, or ``invalid target``."""
+    """Why it failed: ``unreachable`` (did not converge: out of reach, or ``unreachable (at
+    the limit of <joints>)``), ``collision: <geom> / <geom>`` (the robot with itself, the
+    table or the turntable), or ``invalid target``."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -246,7 +247,14 @@ class IKSolver:
         q = np.clip(q, self.lower, self.upper)
         reason = None
         if not (pos_err < s.position_tolerance_m and rot_err < s.orientation_tolerance_rad):
-            reason = "unreachable"
+            at_limit = [
+                robot.ARM_JOINTS[j]
+                for j in range(6)
+                if min(q[j] - self.lower[j], self.upper[j] - q[j]) < 1e-3
+            ]
+            reason = "unreachable" + (
+                f" (at the limit of {', '.join(at_limit)})" if at_limit else ""
+            )
         elif s.check_collisions:
             hit = self.collision(q, gripper_width_m)
             if hit is not None:
