@@ -196,7 +196,7 @@ class EmbodiedSimulator:
         h, w = self.grid_hw
         n_scenes, n_views = len(self.scene_ids), geo.NUM_VIEWPOINTS
         n_inst = max((len(r.scene_info(sid).instance_ids) for sid in self.scene_ids), default=0)
-        k_keep = self.obs_config.cache_points
+        k_keep = int(self.obs_config.cache_points or 0)
         tmp = folder.parent / f".building-{folder.name}-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
@@ -250,8 +250,8 @@ class EmbodiedSimulator:
                     cloud[si, v, :, :2] = self._rays[full] * z[:, None]
                     cloud[si, v, :, 2] = z
                     cloud[si, v, :, 3] = rec.modal[::s, ::s].ravel()[full]
-        for arr in (depth, modal, samples, cloud):
-            arr.flush()
+        for mapped in (depth, modal, samples, cloud):
+            mapped.flush()
         del depth, modal, samples, cloud
         for name, arr in (
             ("n_valid", n_valid),
@@ -402,14 +402,14 @@ class EmbodiedSimulator:
         start = (rng.random(b) * room).astype(np.int64) + base * k_keep
         rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
         points = self._cloud_rows[rows]  # (B, N, 4): x, y, z, instance id
-        targets = np.asarray(targets, dtype=np.int64)
+        target_ids = np.asarray(targets, dtype=np.int64)
         masks = None
         if noise.mask_morph_px:
             pix = self._samples_flat[rows].astype(np.int64)
-            masks = self._target_masks(base, targets)
+            masks = self._target_masks(base, target_ids)
             on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
-            on = points[..., 3] == targets[:, None].astype(np.float32)
+            on = points[..., 3] == target_ids[:, None].astype(np.float32)
         points[..., 3] = np.where(on, np.float32(1.0), np.float32(-1.0))
         if noise.depth_sigma_at_1m:
             z = points[..., 2]
@@ -438,7 +438,9 @@ class EmbodiedSimulator:
                 geo.DEPTH_SCALE
             )
             out["depth"] = depth
-            out["target_mask"] = masks if masks is not None else self._target_masks(base, targets)
+            out["target_mask"] = (
+                masks if masks is not None else self._target_masks(base, target_ids)
+            )
         return out
 
     def _target_masks(
@@ -506,7 +508,9 @@ def cloud_observation(
     cfg = observation or ObservationConfig()
     s = cfg.stride
     if depth_m.shape != target_mask.shape:
-        raise InvalidValueError(f"depth {depth_m.shape} and mask {target_mask.shape} differ in shape")
+        raise InvalidValueError(
+            f"depth {depth_m.shape} and mask {target_mask.shape} differ in shape"
+        )
     pts, rc = geo.unproject_depth(depth_m, intrinsics, stride=s)
     n = cfg.num_points
     out = np.zeros((n, 4), dtype=np.float32)

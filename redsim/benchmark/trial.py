@@ -147,9 +147,10 @@ def choose_episode(task: TaskSpec, table: NDArray[np.float64], seed: int) -> tup
     """(start view, target column) by the task's rules, from the scene's visibility table."""
     ep = task.episode
     rng = np.random.default_rng(seed)
-    start = (
-        int(ep.start_view) if ep.start_rule == "fixed" else int(rng.integers(0, geo.NUM_VIEWPOINTS))
-    )
+    if ep.start_rule == "fixed" and ep.start_view is not None:
+        start = int(ep.start_view)
+    else:
+        start = int(rng.integers(0, geo.NUM_VIEWPOINTS))
     n = table.shape[1]
     best = table.max(axis=0)
     pool = best > ep.delta if ep.achievable_only else np.ones(n, dtype=bool)

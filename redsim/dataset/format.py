@@ -28,6 +28,7 @@ against its checksums).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -67,14 +68,14 @@ def view_file(root: Path, sid: str, view: int, kind: str) -> Path:
     return scene_dir(root, sid) / "views" / view_filename(view, kind)
 
 
-def _png(image: NDArray[np.generic]) -> bytes:
+def _png(image: NDArray[Any]) -> bytes:
     ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
     if not ok:
         raise InvalidValueError("PNG encoding failed")
     return buf.tobytes()
 
 
-def _decode(payload: bytes, flags: int, what: str) -> NDArray[np.generic]:
+def _decode(payload: bytes, flags: int, what: str) -> NDArray[Any]:
     image = cv2.imdecode(np.frombuffer(payload, dtype=np.uint8), flags)
     if image is None:
         raise InvalidValueError(f"cannot decode {what}")
@@ -91,7 +92,10 @@ def encode_rgb(rgb: NDArray[np.uint8], quality: int = JPEG_QUALITY) -> bytes:
 
 
 def decode_rgb(payload: bytes) -> NDArray[np.uint8]:
-    return cv2.cvtColor(_decode(payload, cv2.IMREAD_COLOR, "RGB JPEG"), cv2.COLOR_BGR2RGB)
+    return np.asarray(
+        cv2.cvtColor(_decode(payload, cv2.IMREAD_COLOR, "RGB JPEG"), cv2.COLOR_BGR2RGB),
+        dtype=np.uint8,
+    )
 
 
 def depth_to_mm(depth_m: NDArray[np.floating]) -> NDArray[np.uint16]:
@@ -147,5 +151,7 @@ def decode_amodal(payload: bytes, n: int, height: int, width: int) -> NDArray[np
         raise InvalidValueError(
             f"amodal PNG has shape {img.shape}, expected {(n * height, (width + 7) // 8)} for {n} objects"
         )
-    bits = np.unpackbits(img.reshape(n, height, -1), axis=-1, count=width)
+    bits = np.unpackbits(
+        np.asarray(img, dtype=np.uint8).reshape(n, height, -1), axis=-1, count=width
+    )
     return bits.astype(bool)

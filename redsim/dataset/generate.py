@@ -213,6 +213,8 @@ def _generate_scene(task: tuple[str, int, dict[str, Any]]) -> tuple[str, int, fl
         with render.SceneRenderer(sm, cfg.height, cfg.width) as renderer:
             for v in missing:
                 view = renderer.render_viewpoint(data, geo.viewpoint_from_index(v), occlusion=True)
+                assert view.rgb is not None and view.depth_m is not None
+                assert view.modal is not None and view.amodal is not None
                 files = {
                     "rgb": fmt.encode_rgb(view.rgb, cfg.jpeg_quality),
                     "depth": fmt.encode_depth(view.depth_m),

@@ -162,7 +162,7 @@ def _verify_red_original(reader: DatasetReader) -> VerifyReport:
 def info(root: str | Path) -> dict[str, Any]:
     """Scenes, objects per scene, a visibility histogram and the size on disk."""
     reader = open_dataset(root)
-    per_scene = Counter()
+    per_scene: Counter[int] = Counter()
     classes: Counter[str] = Counter()
     psi_all = []
     complete = 0

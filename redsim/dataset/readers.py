@@ -20,6 +20,7 @@ import abc
 import dataclasses
 import functools
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any, ClassVar
@@ -441,7 +442,7 @@ class RedOriginalReader(DatasetReader):
             img = cv2.imread(str(paths["rgb"]), cv2.IMREAD_COLOR)
             if img is None:
                 raise DatasetError(f"RED RGB image is missing or corrupt: {paths['rgb']}")
-            rgb_img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            rgb_img = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB), dtype=np.uint8)
         if depth:
             depth_img = self._load_depth_mm(paths["depth"]).astype(np.float32) / np.float32(
                 geo.DEPTH_SCALE
@@ -473,7 +474,7 @@ class RedOriginalReader(DatasetReader):
         )
 
 
-def open_dataset(root: str | Path) -> DatasetReader:
+def open_dataset(root: str | os.PathLike[str]) -> DatasetReader:
     """The right reader for a folder: redsim's format (dataset.json) or the original RED layout."""
     root = Path(root)
     if not root.is_dir():
