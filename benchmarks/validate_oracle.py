@@ -1,7 +1,7 @@
 """Oracle grasps on each of the 17 objects alone on the turntable, seeded trials.
 
 Usage: python benchmarks/validate_oracle.py [--trials 10] [--workers 2] [--shake]
-                                            [--objects cube,cola] [--no-write]
+                                            [--first-seed 0] [--objects cube,cola] [--no-write]
 
 Trial ``k`` of object ``name`` samples the single-object scene
 ``scene.sample_scene(k, names=[name])`` (settled by physics), plans with the
@@ -97,6 +97,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--first-seed", type=int, default=0, help="scene seed of the first trial")
     parser.add_argument("--objects", type=str, default="", help="comma list (default: all 17)")
     parser.add_argument("--shake", action="store_true", help="shake the wrist during the hold")
     parser.add_argument("--no-write", action="store_true", help="print only")
@@ -110,7 +111,8 @@ def main() -> None:
     names = [n for n in args.objects.split(",") if n] or list(catalog.OBJECT_NAMES)
     for n in names:
         catalog.spec(n)
-    jobs = [(n, k) for n in names for k in range(args.trials)]
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    jobs = [(n, k) for n in names for k in seeds]
     t0 = time.perf_counter()
     records: list[dict[str, Any]] = []
     if args.workers <= 1:
@@ -141,7 +143,7 @@ def main() -> None:
         f"## Oracle grasps, one object alone on the turntable (`benchmarks/validate_oracle.py"
         f"{' --shake' if args.shake else ''}`)",
         "",
-        f"{args.trials} seeded trials per object (scene seed = trial index), {mode}; one execution "
+        f"{args.trials} seeded trials per object (scene seeds {seeds.start}..{seeds.stop - 1}), {mode}; one execution "
         "per trial: the first oracle grasp the IK reaches. Success: the target ends >= 10 cm above "
         "its start, touching both fingers, nothing else lifted, after the 2 s hold.",
         f"Machine: {info['cpu']}, {args.workers} worker processes, MuJoCo {info['mujoco']}; "
@@ -174,7 +176,8 @@ def main() -> None:
     print(markdown)
     if not args.no_write:
         write_section(
-            "oracle_validation_shake" if args.shake else "oracle_validation",
+            ("oracle_validation_shake" if args.shake else "oracle_validation")
+            + (f"_from{args.first_seed}" if args.first_seed else ""),
             markdown,
             {"machine": info, "commit": commit, "config": vars(args), "trials": records},
         )

@@ -403,10 +403,6 @@ def execute(
         ik_solves=gp.ik_solves,
         world_T_tcp=gp.world_T_tcp.tolist(),
     )
-    if s.grasp_force_n is not None:
-        physics.gripper.settings = dataclasses.replace(
-            physics.gripper.settings, grasp_force_n=s.grasp_force_n
-        )
 
     collisions: list[str] = []
 
@@ -478,8 +474,7 @@ def execute(
     if why:
         return fail(why)
     # ---- 5. close
-    physics.gripper.close()
-    t_close = physics.time_s
+    physics.gripper.close(s.grasp_force_n)
     min_steps = max(1, round(s.close_min_s / dt))
     max_steps = max(min_steps, round(s.close_s / dt))
     k = 0
@@ -491,7 +486,6 @@ def execute(
         k += chunk
         if abs(physics.gripper.finger_speed(physics.data)) < 2e-3:
             break
-    del t_close
     left, right = physics.finger_contacts()
     contacts["left_at_close"], contacts["right_at_close"] = sorted(left), sorted(right)
     info["width_at_close_m"] = physics.gripper_width()

@@ -30,15 +30,11 @@ from redsim.control.gripper import Gripper, GripperSettings
 from redsim.control.pid import JointPID, PIDGains
 from redsim.control.trajectory import JointTrajectory
 from redsim.errors import InvalidValueError
-from redsim.scene import TURNTABLE_GEOM, Scene, SceneModel, build_model
+from redsim.scene import Scene, SceneModel, build_model
 
 FloatArray = NDArray[np.float64]
 Monitor = Callable[[], "str | None"]
 """Called every few steps while tracking; a returned string aborts the move with that reason."""
-
-# Geoms of the world that the robot must not hit (the floor, the table and the turntable).
-ENVIRONMENT_GEOMS: tuple[str, ...] = ("floor", "table_top", "turntable_base", TURNTABLE_GEOM)
-
 
 def _contiguous(adr: NDArray[np.int64]) -> slice | NDArray[np.int64]:
     """A slice when the addresses are consecutive (cheaper indexing), else the array."""
@@ -101,9 +97,6 @@ class ScenePhysics:
         self.is_right_finger[self.right_finger_geoms] = True
         self.is_robot = np.zeros(m.ngeom, dtype=bool)
         self.is_robot[scene_model.robot_geoms] = True
-        self.is_environment = np.zeros(m.ngeom, dtype=bool)
-        for name in ENVIRONMENT_GEOMS:
-            self.is_environment[m.geom(name).id] = True
         # ---- turntable
         self.turntable_joint = m.joint("turntable").id
         self.turntable_qpos_adr = int(m.jnt_qposadr[self.turntable_joint])
@@ -155,16 +148,7 @@ class ScenePhysics:
 
     def step(self, n: int = 1) -> None:
         """``n`` physics steps, each closing the arm PID, gripper and turntable loops."""
-        m, d = self.model, self.data
-        q_sl, v_sl, u_sl = self._q, self._v, self._u
-        pid, grip = self.pid, self.gripper
-        for _ in range(n):
-            d.ctrl[u_sl] = pid.torque(
-                d.qpos[q_sl], d.qvel[v_sl], self.arm_q_ref, self.arm_qd_ref, d.qfrc_bias[v_sl]
-            )
-            grip.apply(d)
-            d.ctrl[self.turntable_actuator] = self.turntable_ref
-            mujoco.mj_step(m, d)
+        self.run(steps=n)
 
     def run(
         self,

@@ -55,7 +55,7 @@ class OracleSettings:
     min_points: int = 3000
     """... finer on small objects, so that each has at least this many samples."""
     top_yaws: int = 12
-    """Closing-axis yaws tried for top-down grasps (over 180 deg)."""
+    """Closing-axis yaws tried for top-down grasps (over 180 deg), besides the object's axes."""
     side_angles_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0)
     """Side approaches, relative to the direction from the robot base to the object [deg]."""
     grid_step_m: float = 0.01
@@ -225,16 +225,28 @@ class OraclePlanner:
         tt_radius = float(model.geom(TURNTABLE_GEOM).size[0])
         base = data.xpos[model.body(_ROBOT_BASE_BODY).id].copy()
 
+        # closing-axis yaws: a uniform fan plus the object's own horizontal axes (a box
+        # that barely fits the hand only fits square to its faces)
+        body_R = data.xmat[body].reshape(3, 3)
+        yaws = [math.pi * k / s.top_yaws for k in range(s.top_yaws)]
+        for axis in body_R.T:
+            if math.hypot(axis[0], axis[1]) > 0.5:
+                yaws.append(math.atan2(axis[1], axis[0]) % math.pi)
         frames: list[tuple[str, FloatArray]] = []
-        for k in range(s.top_yaws):
-            psi = math.pi * k / s.top_yaws
+        for psi in _distinct_angles(yaws, math.pi):
             y = np.array([math.cos(psi), math.sin(psi), 0.0])
             z = np.array([0.0, 0.0, -1.0])
             frames.append(("top", np.stack([np.cross(y, z), y, z], axis=1)))
         toward = com[:2] - base[:2]
         alpha0 = math.atan2(toward[1], toward[0])
-        for d in s.side_angles_deg:
-            a = alpha0 + math.radians(d)
+        approaches = [alpha0 + math.radians(d) for d in s.side_angles_deg]
+        limit = math.radians(max(abs(d) for d in s.side_angles_deg))
+        for axis in body_R.T:  # approaches that close square to the object's faces
+            if math.hypot(axis[0], axis[1]) > 0.5:
+                for a in (math.atan2(axis[1], axis[0]) + math.pi / 2 * k for k in range(4)):
+                    if abs((a - alpha0 + math.pi) % (2 * math.pi) - math.pi) <= limit:
+                        approaches.append(a)
+        for a in _distinct_angles(approaches, 2 * math.pi):
             z = np.array([math.cos(a), math.sin(a), 0.0])
             y = np.array([-math.sin(a), math.cos(a), 0.0])
             frames.append(("side", np.stack([np.cross(y, z), y, z], axis=1)))
@@ -426,6 +438,16 @@ class OraclePlanner:
         if not np.any(over):
             return True
         return bool(world[over, 2].min() >= top_z + self.settings.fingertip_clearance_m)
+
+
+def _distinct_angles(angles: list[float], period: float, tol: float = 0.02) -> list[float]:
+    """The angles (mod ``period``) without near-duplicates, in first-seen order [rad]."""
+    kept: list[float] = []
+    for a in angles:
+        a %= period
+        if all(abs((a - b + period / 2) % period - period / 2) > tol for b in kept):
+            kept.append(a)
+    return kept
 
 
 def _grid(lo: float, hi: float, step: float) -> FloatArray:
