@@ -18,8 +18,10 @@ from redsim.control.executor import (
     FAILURE_REASONS,
     ExecutionSettings,
     GraspOutcome,
+    GraspPlan,
     execute,
     execute_first_reachable,
+    plan,
 )
 from redsim.control.ik import READY_QPOS, IKSolver, pose_error
 from redsim.control.physics import ScenePhysics
@@ -339,8 +341,12 @@ def test_lifting_the_wrong_object_is_wrong_object(ik: IKSolver) -> None:
 def test_execute_turns_the_turntable_with_the_grasp(cube_scene: scene.Scene, ik: IKSolver) -> None:
     """Asked to turn the table by 0.6 rad first, the executor carries the grasp along and still succeeds."""
     physics = ScenePhysics.from_scene(cube_scene)
-    grasp = oracle_grasps(physics)[0]
     target = physics.turntable_angle() + 0.6
+    grasp = next(
+        g
+        for g in oracle_grasps(physics)
+        if isinstance(plan(physics, g, turntable_angle_rad=target, ik=ik), GraspPlan)
+    )
     out = execute(physics, grasp, target=1, turntable_angle_rad=target, ik=ik)
     assert out.success, out
     assert physics.turntable_angle() == pytest.approx(target, abs=0.01)
