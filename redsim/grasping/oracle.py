@@ -422,22 +422,31 @@ class OraclePlanner:
         tt_centre: FloatArray,
         tt_radius: float,
     ) -> bool:
-        """The open fingers' lowest corner stays above the turntable top (or off it)."""
+        """The open fingers and the hand housing behind them stay above the turntable top
+        (or off it)."""
         g = self.hand
         ys = (half_open + g.finger_width_m, -half_open - g.finger_width_m, half_open, -half_open)
-        corners = np.array(
-            [
-                [x, y, z]
-                for x in (-self.half_height_m, self.half_height_m)
-                for y in ys
-                for z in (-self.finger_root_m, self.pad_half_m)
-            ]
-        )
-        world = corners @ pose[:3, :3].T + pose[:3, 3]
-        over = np.linalg.norm(world[:, :2] - tt_centre, axis=1) <= tt_radius + 0.01
-        if not np.any(over):
-            return True
-        return bool(world[over, 2].min() >= top_z + self.settings.fingertip_clearance_m)
+        fingers = [
+            [x, y, z]
+            for x in (-self.half_height_m, self.half_height_m)
+            for y in ys
+            for z in (-self.finger_root_m, self.pad_half_m)
+        ]
+        housing = [
+            [x, y, z]
+            for x in (-self.housing_half_x_m, self.housing_half_x_m)
+            for y in (-self.housing_half_y_m, self.housing_half_y_m)
+            for z in (-g.flange_to_tcp_m, -self.finger_root_m)
+        ]
+        for corners, clearance in (
+            (fingers, self.settings.fingertip_clearance_m),
+            (housing, 0.005),
+        ):
+            world = np.asarray(corners) @ pose[:3, :3].T + pose[:3, 3]
+            over = np.linalg.norm(world[:, :2] - tt_centre, axis=1) <= tt_radius + 0.01
+            if np.any(over) and world[over, 2].min() < top_z + clearance:
+                return False
+        return True
 
 
 def _distinct_angles(angles: list[float], period: float, tol: float = 0.02) -> list[float]:
@@ -471,9 +480,17 @@ def _span(values: FloatArray) -> float:
 
 
 def _dedupe(grasps: list[Grasp], limit: int) -> list[Grasp]:
-    """Drop grasps within 8 mm and 10 deg of a better one; keep at most ``limit``."""
+    """Drop grasps within 8 mm and 10 deg of a better one; keep at most ``limit``, of which
+    at most three quarters of one kind (top or side) while the other kind has more."""
     kept: list[Grasp] = []
+    per_kind = max(1, math.ceil(0.75 * limit))
+    kinds = collections.Counter(g.info.get("kind") for g in grasps)
+    taken: collections.Counter[Any] = collections.Counter()
     for g in grasps:
+        kind = g.info.get("kind")
+        others = sum(v - taken[k] for k, v in kinds.items() if k != kind)
+        if taken[kind] >= per_kind and others > 0:
+            continue
         close = False
         for k in kept:
             if np.linalg.norm(g.world_T_tcp[:3, 3] - k.world_T_tcp[:3, 3]) < 0.008:
@@ -489,8 +506,10 @@ def _dedupe(grasps: list[Grasp], limit: int) -> list[Grasp]:
                     break
         if not close:
             kept.append(g)
+            taken[kind] += 1
             if len(kept) >= limit:
                 break
+    kept.sort(key=lambda g: -g.score)
     return kept
 
 
