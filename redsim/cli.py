@@ -175,6 +175,7 @@ def _cmd_train_gpd(args: argparse.Namespace) -> int:
         config,
         None if args.quiet else tqdm_progress,
         command="redsim " + " ".join(sys.argv[1:]),
+        save_data=args.save_data,
     )
     tr, ev, sec = meta["train"], meta["evaluation"], meta["seconds"]
     print(
@@ -334,6 +335,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, default=2, help="data processes (results do not depend on it)"
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    p.add_argument(
+        "--save-data", type=Path, default=None, help="also write the labelled images here (npz)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_train_gpd)
 

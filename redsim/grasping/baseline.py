@@ -10,7 +10,8 @@ target's points (the ROI of one view),
    the opening with ``fit_margin`` to spare;
 3. the hand descends from above the highest point under it until a finger or the
    palm would touch the cloud (as in GPD's deepening), at most until the palm meets
-   the target's top, and must then enclose ``min_points`` collision points.
+   the target's top, and must then enclose ``min_points`` collision points;
+4. hands with a voxel of the full cloud inside a finger or the palm are dropped.
 
 Scores favour the minor axis and a snug fit: ``cos(yaw)^2 * (1 - extent / opening)``.
 """
@@ -27,6 +28,7 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
+from redsim.grasping.candidates import hands_collide
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.hand import HandModel, hand_model
 
@@ -119,6 +121,13 @@ def top_down_grasps(
         poses.append(pose)
         scores.append(math.cos(math.radians(step)) ** 2 * (1.0 - extent / ap))
         infos.append({"planner": "baseline", "yaw_step_deg": step, "extent_m": extent})
+    if not poses:
+        return np.zeros((0, 4, 4)), np.zeros(0), []
+    # the descent used the coarse grid: drop hands that touch a voxel of the full cloud
+    free = ~hands_collide(np.asarray(poses), cloud.points, hand, cfg.palm_depth_m)
+    poses = [p for p, f in zip(poses, free, strict=True) if f]
+    scores = [s for s, f in zip(scores, free, strict=True) if f]
+    infos = [i for i, f in zip(infos, free, strict=True) if f]
     if not poses:
         return np.zeros((0, 4, 4)), np.zeros(0), []
     order = np.argsort(-np.asarray(scores), kind="stable")

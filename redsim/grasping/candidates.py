@@ -53,8 +53,10 @@ class CandidateConfig:
     """Nearest points whose normals give the local frame."""
     frame_radius_m: float = 0.012
     """Only neighbours within this radius count for the local frame [m]."""
-    init_bite_m: float = 0.01
-    """Fingertips start this far past the sample along the approach [m]."""
+    init_bite_m: float = 0.004
+    """Fingertips start this far past the sample along the approach [m]. GPD uses 1 cm;
+    one voxel (4 mm) lets the fingers start above the table beside thin, flat objects
+    (knife, spoon, a 9 mm handle), where a 1 cm bite would put them into the table."""
     max_deepen_m: float = 0.05
     """Largest move of the hand along the approach after placement [m]."""
     deepen_clearance_m: float = 0.003
@@ -328,3 +330,38 @@ def generate_candidates(
     poses[:, :3, 3] = tcp
     poses[:, 3, 3] = 1.0
     return Candidates(poses, samples[k_idx], j_idx, inside[good], num_k)
+
+
+def hands_collide(
+    world_T_tcp: NDArray[np.float64],
+    points: FloatArray,
+    hand: HandModel,
+    palm_depth_m: float,
+    tree: cKDTree | None = None,
+) -> NDArray[np.bool_]:
+    """(M,) whether any of ``points`` is inside a finger (fully open) or the palm of each hand.
+
+    The exact test on the given points (e.g. the raw cloud), used to check the
+    planner's final grasps; :func:`generate_candidates` tests the coarse cloud.
+    """
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    out = np.zeros(len(poses), dtype=bool)
+    if len(poses) == 0 or len(points) == 0:
+        return out
+    tree = tree if tree is not None else cKDTree(points)
+    boxes = (*hand.finger_boxes(), hand.palm_box(palm_depth_m))
+    lo = np.min([b.lo for b in boxes], axis=0)
+    hi = np.max([b.hi for b in boxes], axis=0)
+    centre = (lo + hi) / 2.0
+    rot = poses[:, :3, :3]
+    centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
+    pairs = cKDTree(centres).sparse_distance_matrix(
+        tree, float(np.linalg.norm(hi - lo) / 2.0), output_type="ndarray"
+    )
+    h = pairs["i"].astype(np.intp)
+    local = np.einsum("nji,nj->ni", rot[h], points[pairs["j"]] - poses[h, :3, 3])
+    inside = np.zeros(len(h), dtype=bool)
+    for b in boxes:
+        inside |= b.contains(local)
+    out[h[inside]] = True
+    return out

@@ -73,7 +73,7 @@ class GraspClassifier:
 
     def score(self, images: NDArray[np.float32]) -> NDArray[np.float64]:
         """Probability of a good grasp for each (C, S, S) image; deterministic."""
-        x = np.asarray(images, dtype=np.float32)
+        x = np.ascontiguousarray(images, dtype=np.float32)
         expected = (
             self.descriptor.channels,
             self.descriptor.image_size,

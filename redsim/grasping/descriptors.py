@@ -65,9 +65,9 @@ class VolumePoints:
 
     hand: NDArray[np.intp]
     """(n,) hand index of each entry."""
-    xyz: NDArray[np.float32]
+    xyz: FloatArray
     """(n, 3) tcp-frame coordinates [m]."""
-    normals: NDArray[np.float32]
+    normals: FloatArray
     """(n, 3) tcp-frame unit normals."""
 
 
@@ -85,7 +85,7 @@ def volume_points(cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandMode
     rot = poses[:, :3, :3]
     radius = float(np.linalg.norm([hx, half_w / 2.0, (z1 - z0) / 2.0]))
     tree = cKDTree(cloud.points)
-    points = cloud.points.astype(np.float32)
+    axes = [np.ascontiguousarray(rot[:, :, k]) for k in range(3)]  # hand x, y, z in the world
     parts_h, parts_xyz, parts_n = [], [], []
     for side in (-1.0, 1.0):
         centre = np.array([0.0, side * half_w / 2.0, (z0 + z1) / 2.0])
@@ -93,15 +93,15 @@ def volume_points(cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandMode
         pairs = cKDTree(centres).sparse_distance_matrix(tree, radius, output_type="ndarray")
         h = pairs["i"].astype(np.intp)
         q = pairs["j"].astype(np.intp)
-        r32 = rot.astype(np.float32)
-        local = np.einsum("nji,nj->ni", r32[h], points[q] - poses[h, :3, 3].astype(np.float32))
-        x, y, z = local.T
+        diff = cloud.points[q] - poses[h, :3, 3]
+        x, y, z = (np.einsum("ni,ni->n", diff, a[h]) for a in axes)
         half = (y >= 0.0) if side > 0 else (y < 0.0)
         keep = half & (np.abs(x) <= hx) & (np.abs(y) <= half_w) & (z >= z0) & (z <= z1)
         h, q = h[keep], q[keep]
+        nrm = cloud.normals[q]
         parts_h.append(h)
-        parts_xyz.append(local[keep])
-        parts_n.append(np.einsum("nji,nj->ni", r32[h], cloud.normals[q].astype(np.float32)))
+        parts_xyz.append(np.stack([x[keep], y[keep], z[keep]], axis=1))
+        parts_n.append(np.stack([np.einsum("ni,ni->n", nrm, a[h]) for a in axes], axis=1))
     return VolumePoints(np.concatenate(parts_h), np.concatenate(parts_xyz), np.concatenate(parts_n))
 
 
@@ -125,25 +125,52 @@ def grasp_images(
     hx = hand.hand_height_m / 2.0
     half_w = hand.outer_diameter_m / 2.0
     z0, z1 = hand.finger_root_z_m, hand.fingertip_z_m
-    # normalised coordinates in [0, 1]
+    # pixel of every point along each hand axis, and its normalised depth along it
     u = (x + hx) / (2.0 * hx)
     v = (y + half_w) / (2.0 * half_w)
     w = (z - z0) / (z1 - z0)
-    views = ((w, v, u), (w, u, v), (u, v, w))  # (row, column, depth) of each projection
+    pu, pv, pw = _pixel(u, s), _pixel(v, s), _pixel(w, s)
+    flat_images = images.reshape(m, cfg.channels, s * s)
+    base_h = hand_idx * (s * s)
+    views = ((pw, pv, u), (pw, pu, v), (pu, pv, w))  # (row, column, depth) of each projection
     for p, (row, col, depth) in enumerate(views):
-        flat = hand_idx * (s * s) + _pixel(row, s) * s + _pixel(col, s)
+        flat = base_h + row * s + col
         count = np.bincount(flat, minlength=m * s * s)
-        occupied = count > 0
-        denom = np.where(occupied, count, 1).astype(np.float64)
+        occupied = np.flatnonzero(count)
+        slot = np.empty(m * s * s, dtype=np.intp)
+        slot[occupied] = np.arange(len(occupied))
+        k = slot[flat]
+        n = count[occupied].astype(np.float64)
+        h_o, pix_o = np.divmod(occupied, s * s)
         base = p * cpp
         for c in range(3):
-            total = np.bincount(flat, weights=vp.normals[:, c], minlength=m * s * s)
-            images[:, base + c] = (total / denom).reshape(m, s, s)
-        mean_t = np.bincount(flat, weights=depth, minlength=m * s * s) / denom
-        images[:, base + 3] = np.where(occupied, 1.0 - 0.75 * mean_t, 0.0).reshape(m, s, s)
+            mean = np.bincount(k, weights=vp.normals[:, c], minlength=len(occupied)) / n
+            flat_images[h_o, base + c, pix_o] = mean
+        mean_t = np.bincount(k, weights=depth, minlength=len(occupied)) / n
+        flat_images[h_o, base + 3, pix_o] = 1.0 - 0.75 * mean_t
     if cfg.occlusion:
-        _shadow_channels(images, cloud, poses, hand_idx, x, y, z, hand, cfg, cpp)
+        _shadow_channels(flat_images, cloud, poses, hand_idx, (x, y, z), hand, cfg, cpp)
     return images
+
+
+def turn_hand_images(images: NDArray[np.float32], occlusion: bool = True) -> NDArray[np.float32]:
+    """Images of the same hands turned 180 deg about the approach axis (x, y -> -x, -y).
+
+    The 2F-85 is symmetric, so this is the same grasp; training uses it to double
+    the data. Along the projections: the closing-plane and closing-axis views are
+    mirrored left-right and their depth (taken along x, resp. y) becomes ``1 - t``;
+    the approach view is turned by 180 deg; the x and y normal components change sign.
+    """
+    cpp = CHANNELS_PER_PROJECTION if occlusion else CHANNELS_PER_PROJECTION - 1
+    out = np.array(images, dtype=np.float32, copy=True)
+    for p in range(3):
+        block = out[:, p * cpp : (p + 1) * cpp]
+        block[:] = block[..., ::-1] if p < 2 else block[..., ::-1, ::-1]
+        block[:, 0:2] *= -1.0
+        if p < 2:  # stored depth d = 1 - 0.75 t becomes 1 - 0.75 (1 - t) = 1.25 - d
+            depth = block[:, 3]
+            depth[:] = np.where(depth > 0, 1.25 - depth, 0.0)
+    return out
 
 
 def _pixel(coord: NDArray[np.floating], size: int) -> NDArray[np.intp]:
@@ -151,40 +178,50 @@ def _pixel(coord: NDArray[np.floating], size: int) -> NDArray[np.intp]:
 
 
 def _shadow_channels(
-    images: NDArray[np.float32],
+    flat_images: NDArray[np.float32],
     cloud: Cloud,
     poses: NDArray[np.float64],
     hand_idx: NDArray[np.intp],
-    x: NDArray[np.float32],
-    y: NDArray[np.float32],
-    z: NDArray[np.float32],
+    xyz: tuple[FloatArray, FloatArray, FloatArray],
     hand: HandModel,
     cfg: DescriptorConfig,
     cpp: int,
 ) -> None:
-    """Fill the occlusion channels: the shadows of the volume's points, seen from the camera."""
+    """Fill the occlusion channels: the shadows of the volume's points, seen from the camera.
+
+    Each point's shadow is sampled at ``shadow_samples`` steps along the viewing ray;
+    only the steps inside the volume (an interval, found per point) are generated.
+    """
     m, s = len(poses), cfg.image_size
-    hx = hand.hand_height_m / 2.0
-    half_w = hand.outer_diameter_m / 2.0
-    z0, z1 = hand.finger_root_z_m, hand.fingertip_z_m
+    lo = np.array([-hand.hand_height_m / 2.0, -hand.outer_diameter_m / 2.0, hand.finger_root_z_m])
+    hi = np.array([hand.hand_height_m / 2.0, hand.outer_diameter_m / 2.0, hand.fingertip_z_m])
     # viewing direction in each hand's frame (constant over the small volume)
     ray = poses[:, :3, 3] - cloud.camera_position[None, :]
     ray /= np.linalg.norm(ray, axis=1, keepdims=True)
-    ray_h = np.einsum("mji,mj->mi", poses[:, :3, :3], ray).astype(np.float32)
-    steps = (
-        np.arange(1, cfg.shadow_samples + 1) * (cfg.shadow_length_m / cfg.shadow_samples)
-    ).astype(np.float32)
+    ray_h = np.einsum("mji,mj->mi", poses[:, :3, :3], ray)
+    step = cfg.shadow_length_m / cfg.shadow_samples
+    steps = np.arange(1, cfg.shadow_samples + 1) * step
     d = ray_h[hand_idx]  # (n, 3)
-    sx = (x[:, None] + steps[None, :] * d[:, 0:1]).ravel()
-    sy = (y[:, None] + steps[None, :] * d[:, 1:2]).ravel()
-    sz = (z[:, None] + steps[None, :] * d[:, 2:3]).ravel()
-    sh = np.repeat(hand_idx, len(steps))
-    ok = (np.abs(sx) <= hx) & (np.abs(sy) <= half_w) & (sz >= z0) & (sz <= z1)
-    sh, sx, sy, sz = sh[ok], sx[ok], sy[ok], sz[ok]
-    u = (sx + hx) / (2.0 * hx)
-    v = (sy + half_w) / (2.0 * half_w)
-    w = (sz - z0) / (z1 - z0)
+    pts = np.stack(xyz, axis=1)
+    # steps t with lo <= p + t d <= hi on every axis: one interval [t_in, t_out] per point
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (lo - pts) / d
+        tb = (hi - pts) / d
+    t_in = np.max(np.where(d != 0, np.minimum(ta, tb), -np.inf), axis=1)
+    t_out = np.min(np.where(d != 0, np.maximum(ta, tb), np.inf), axis=1)
+    k0 = np.clip(np.floor(t_in / step).astype(np.int64) - 1, 0, cfg.shadow_samples)
+    k1 = np.clip(np.ceil(t_out / step).astype(np.int64) + 1, 0, cfg.shadow_samples)
+    n_k = np.maximum(k1 - k0, 0)
+    point = np.repeat(np.arange(len(pts)), n_k)
+    k = k0[point] + (np.arange(len(point)) - np.repeat(np.cumsum(n_k) - n_k, n_k))
+    sp = pts[point] + steps[k][:, None] * d[point]
+    ok = np.all((sp >= lo) & (sp <= hi), axis=1)  # the exact test at the interval's ends
+    sp, sh = sp[ok], hand_idx[point[ok]]
+    u = _pixel((sp[:, 0] - lo[0]) / (hi[0] - lo[0]), s)
+    v = _pixel((sp[:, 1] - lo[1]) / (hi[1] - lo[1]), s)
+    w = _pixel((sp[:, 2] - lo[2]) / (hi[2] - lo[2]), s)
+    base_h = sh * (s * s)
     for p, (row, col) in enumerate(((w, v), (w, u), (u, v))):
-        flat = sh * (s * s) + _pixel(row, s) * s + _pixel(col, s)
-        hit = np.bincount(flat, minlength=m * s * s) > 0
-        images[:, p * cpp + 4] = hit.reshape(m, s, s)
+        hit = np.zeros(m * s * s, dtype=bool)
+        hit[base_h + row * s + col] = True
+        flat_images[:, p * cpp + 4] = hit.reshape(m, s * s)

@@ -18,10 +18,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
-from redsim.grasping.candidates import CandidateConfig, Candidates, generate_candidates
+from redsim.grasping.candidates import (
+    CandidateConfig,
+    Candidates,
+    generate_candidates,
+    hands_collide,
+)
 from redsim.grasping.classifier import GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.descriptors import grasp_images
@@ -60,11 +66,45 @@ def view_candidates(
     return cloud, cands
 
 
+def rank_candidates(
+    cloud: Cloud,
+    cands: Candidates,
+    scores: NDArray[np.float64],
+    hand: HandModel,
+    limit: int,
+    palm_depth_m: float,
+) -> NDArray[np.intp]:
+    """Indices of the ``limit`` best-scoring candidates that are collision-free on the full cloud.
+
+    Candidates were grown on the coarse collision grid; here they are checked in rank
+    order (stable for ties), in blocks, against every voxel of the planner's cloud, so
+    no returned hand has a point of it in a finger or the palm.
+    """
+    order = np.argsort(-scores, kind="stable")
+    raw = cloud.points
+    if len(raw) == 0:
+        return order[:limit]
+    tree = cKDTree(raw)
+    keep: list[NDArray[np.intp]] = []
+    found, block = 0, max(2 * limit, 32)
+    for start in range(0, len(order), block):
+        idx = order[start : start + block]
+        ok = idx[~hands_collide(cands.world_T_tcp[idx], raw, hand, palm_depth_m, tree)]
+        keep.append(ok)
+        found += len(ok)
+        if found >= limit:
+            break
+    return np.concatenate(keep)[:limit] if keep else order[:0]
+
+
 def to_grasps(
-    cands: Candidates, scores: NDArray[np.float64], hand: HandModel, limit: int, source: str
+    cands: Candidates,
+    scores: NDArray[np.float64],
+    hand: HandModel,
+    order: NDArray[np.intp],
+    source: str,
 ) -> list[Grasp]:
-    """The ``limit`` best candidates as :class:`Grasp` objects, best first (stable order)."""
-    order = np.argsort(-scores, kind="stable")[:limit]
+    """Candidates ``order`` as :class:`Grasp` objects (at the full opening)."""
     return [
         Grasp(
             cands.world_T_tcp[i],
@@ -124,7 +164,22 @@ class GPDPlanner:
             )
         images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
         scores = self.classifier.score(images)
-        grasps = to_grasps(cands, scores, self.hand, self.config.max_grasps, self.name)
+        order = rank_candidates(
+            cloud,
+            cands,
+            scores,
+            self.hand,
+            self.config.max_grasps,
+            self.config.candidates.palm_depth_m,
+        )
+        if len(order) == 0:
+            return PlanResult(
+                [],
+                "every candidate touches the full-resolution cloud",
+                time.perf_counter() - t0,
+                info,
+            )
+        grasps = to_grasps(cands, scores, self.hand, order, self.name)
         return PlanResult(grasps, None, time.perf_counter() - t0, info)
 
 

@@ -3,14 +3,17 @@
 A hand (a tcp pose at the full opening) is labelled good when, with every object's
 complete visual mesh in the world frame:
 
-* no mesh point lies inside a finger or the gripper body (the hand is collision-free);
+* no mesh point lies inside a finger or the gripper housing (the hand is collision-free;
+  the wrist camera on one side is left out, as a grasp may be run turned 180 deg);
 * closing the fingers along the closing axis, each finger first meets the surface
   of the **target** (the points of the closing region within ``contact_band`` of the
   innermost reach of each finger, facing that finger): contact on both fingers;
-* the mean surface normal of each contact patch lies within the friction cone
-  (half-angle ``cone_deg``, 20 deg as in GPD) of that finger's closing direction, and
-  so does the line joining the two patch centres: the contacts are antipodal
-  without relying on friction beyond the cone.
+* at least ``min_cone_share`` of each contact patch has its surface normal within
+  the friction cone (half-angle ``cone_deg``, 20 deg as in GPD) of that finger's
+  closing direction, and the line joining the centres of those in-cone points lies
+  within both cones: the contacts are antipodal without relying on friction beyond
+  the cone (a patch on an edge or a corner, where the faces meet at an angle,
+  fails).
 
 This is GPD's labelling rule applied to our objects instead of BigBIRD scans; the
 surface is a dense, seeded sample of each mesh with its face normals.
@@ -43,8 +46,10 @@ class LabelConfig:
 
     cone_deg: float = 20.0
     """Half-angle of the friction cone [deg] (GPD: 20)."""
-    contact_band_m: float = 0.002
+    contact_band_m: float = 0.001
     """Surface points within this distance of a finger's first contact form its patch [m]."""
+    min_cone_share: float = 0.5
+    """Share of a patch whose normals must lie inside the cone."""
     surface_spacing_m: float = 0.0025
     """Mean spacing of the surface samples of each mesh [m]."""
     surface_seed: int = 0
@@ -53,6 +58,8 @@ class LabelConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.cone_deg < 90.0:
             raise InvalidValueError(f"LabelConfig.cone_deg {self.cone_deg} must be in (0, 90)")
+        if not 0.0 < self.min_cone_share <= 1.0:
+            raise InvalidValueError("LabelConfig.min_cone_share must be in (0, 1]")
         if self.contact_band_m <= 0 or self.surface_spacing_m <= 0:
             raise InvalidValueError("LabelConfig: contact_band_m and surface_spacing_m must be > 0")
 
@@ -75,6 +82,11 @@ def surface_sample(name: str, spacing_m: float = 0.0025, seed: int = 0) -> Surfa
     mesh = trimesh.load(path, force="mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise AssetError(f"{path} is not a triangle mesh")
+    return _sample_mesh(mesh, spacing_m, seed)
+
+
+def _sample_mesh(mesh: trimesh.Trimesh, spacing_m: float, seed: int) -> SurfaceSample:
+    """Seeded uniform surface sample with outward face normals."""
     count = int(np.clip(mesh.area / spacing_m**2, 1000, 200_000))
     points, faces = trimesh.sample.sample_surface(mesh, count, seed=seed)
     normals = np.asarray(mesh.face_normals)[faces]
@@ -113,6 +125,21 @@ class SceneSurface:
         points = np.concatenate(pts)
         return cls(points, np.concatenate(nrm), np.concatenate(inst), cKDTree(points))
 
+    @classmethod
+    def from_meshes(
+        cls, meshes: Sequence[trimesh.Trimesh], config: LabelConfig | None = None
+    ) -> SceneSurface:
+        """Surfaces of world-frame meshes (instance ids 1..N), sampled like the catalog's."""
+        cfg = config or LabelConfig()
+        pts, nrm, inst = [], [], []
+        for i, mesh in enumerate(meshes, start=1):
+            s = _sample_mesh(mesh, cfg.surface_spacing_m, cfg.surface_seed)
+            pts.append(s.points)
+            nrm.append(s.normals)
+            inst.append(np.full(len(s.points), i, dtype=np.int64))
+        points = np.concatenate(pts)
+        return cls(points, np.concatenate(nrm), np.concatenate(inst), cKDTree(points))
+
 
 @dataclasses.dataclass
 class Labels:
@@ -126,6 +153,19 @@ class Labels:
     """(M,) both fingers first meet the target."""
     width_m: FloatArray
     """(M,) distance between the two contact patches along the closing axis (NaN if none) [m]."""
+
+
+def symmetric_body_boxes(hand: HandModel) -> tuple[Box, ...]:
+    """The body boxes symmetric about the approach axis (the housing, not the side camera).
+
+    The executor may run a grasp turned 180 deg about its approach (the same grasp for
+    the symmetric fingers), so labels do not depend on which side the camera is on.
+    """
+    return tuple(
+        b
+        for b in hand.body_boxes
+        if abs(b.lo[0] + b.hi[0]) < 1e-9 and abs(b.lo[1] + b.hi[1]) < 1e-9
+    )
 
 
 def _points_near_box(
@@ -175,12 +215,13 @@ def antipodal_labels(
     collides = np.zeros(m, dtype=bool)
     for b in fingers:
         collides[h[b.contains(local)]] = True
-    # the gripper body, box by box
-    for b in hand.body_boxes:
+    # the gripper body, box by box (the symmetric part: see symmetric_body_boxes)
+    body = symmetric_body_boxes(hand)
+    for b in body:
         hb, _, lb = _points_near_box(poses, surface, b)
         collides[hb[b.contains(lb)]] = True
     # boxes entirely inside an object contain no surface point: test their centres
-    for b in (*fingers, *hand.body_boxes):
+    for b in (*fingers, *body):
         centre = (np.asarray(b.lo) + np.asarray(b.hi)) / 2.0
         world = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
         _, nearest = surface.tree.query(world)
@@ -203,25 +244,24 @@ def antipodal_labels(
     np.minimum.at(y_right, hc, yc)
 
     def patch(side: float, extreme: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """(mean normal (M, 3), centre (M, 3), on-target) of one finger's contact patch."""
+        """(share of the patch inside the cone, centre of those points, on target) per hand."""
         facing = nc[:, 1] * side > 0
         in_band = facing & (side * (yc - extreme[hc]) >= -cfg.contact_band_m)
         hp = hc[in_band]
         count = np.bincount(hp, minlength=m).astype(np.float64)
         on_target = np.bincount(hp, weights=(ic[in_band] == target), minlength=m)
-        mean_n = np.stack(
-            [np.bincount(hp, weights=nc[in_band, k], minlength=m) for k in range(3)], 1
-        ).astype(np.float64)
+        in_cone = nc[in_band, 1] * side >= cos_cone
+        share = np.bincount(hp, weights=in_cone, minlength=m).astype(np.float64)
         centre = np.stack(
-            [np.bincount(hp, weights=pc[in_band, k], minlength=m) for k in range(3)], 1
+            [np.bincount(hp, weights=pc[in_band, k] * in_cone, minlength=m) for k in range(3)], 1
         ).astype(np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
-            centre /= count[:, None]
-            mean_n /= np.linalg.norm(mean_n, axis=1, keepdims=True)
-        return mean_n, centre, (count > 0) & (on_target * 2 > count)
+            centre /= share[:, None]
+            share /= count
+        return share, centre, (count > 0) & (on_target * 2 > count)
 
-    n_left, c_left, t_left = patch(1.0, y_left)
-    n_right, c_right, t_right = patch(-1.0, y_right)
+    s_left, c_left, t_left = patch(1.0, y_left)
+    s_right, c_right, t_right = patch(-1.0, y_right)
     both = t_left & t_right
     with np.errstate(invalid="ignore", divide="ignore"):
         line = c_left - c_right
@@ -230,8 +270,8 @@ def antipodal_labels(
         good = (
             both
             & ~collides
-            & (n_left[:, 1] >= cos_cone)
-            & (-n_right[:, 1] >= cos_cone)
+            & (s_left >= cfg.min_cone_share)
+            & (s_right >= cfg.min_cone_share)
             & line_ok
             & (span > 0)
         )

@@ -45,7 +45,7 @@ from redsim.grasping.baseline import BaselineConfig, top_down_grasps
 from redsim.grasping.candidates import CandidateConfig
 from redsim.grasping.classifier import GraspClassifier, LeNet, load_classifier
 from redsim.grasping.cloud import CloudConfig
-from redsim.grasping.descriptors import DescriptorConfig, grasp_images
+from redsim.grasping.descriptors import DescriptorConfig, grasp_images, turn_hand_images
 from redsim.grasping.hand import hand_model
 from redsim.grasping.labels import LabelConfig, SceneSurface, antipodal_labels
 
@@ -62,12 +62,14 @@ class TrainConfig:
     """Objects held out of training (one per shape family; a relative stays in training)."""
     single_scenes: int = 3
     """Single-object training scenes per training object."""
-    clutter_scenes: int = 30
+    clutter_scenes: int = 36
     """Training clutters of 2-4 training objects."""
     clutter_size: tuple[int, int] = (2, 4)
     """Objects per clutter, inclusive range."""
     views_per_scene: int = 5
-    """Random viewpoints rendered per scene."""
+    """Random viewpoints rendered per training scene."""
+    test_views_per_scene: int = 3
+    """Random viewpoints rendered per test scene."""
     elevation_deg: tuple[float, float] = (30.0, 70.0)
     """Viewpoint elevations are drawn uniformly in this range [deg] (RED's grid)."""
     resolution: tuple[int, int] = (480, 640)
@@ -86,11 +88,14 @@ class TrainConfig:
     """Candidates labelled per test target view for accuracy, precision and recall."""
     test_samples_per_target: int = 500
     """ROI samples of a test target view (the planner's default) for top-k precision."""
-    epochs: int = 14
+    epochs: int = 12
     batch_size: int = 128
     learning_rate: float = 1e-3
     """Adam step size, decayed by cosine to 5 % over the epochs."""
     weight_decay: float = 1e-4
+    augment_turn: bool = True
+    """Show each hand also turned 180 deg about its approach (the same grasp for the
+    symmetric gripper; :func:`~redsim.grasping.descriptors.turn_hand_images`)."""
     workers: int = 2
     """Processes generating data (results do not depend on it)."""
     threads: int = 1
@@ -115,7 +120,15 @@ class TrainConfig:
             raise InvalidValueError(
                 f"clutter_size {self.clutter_size} must satisfy 2 <= lo <= hi <= 8"
             )
-        if min(self.views_per_scene, self.hands_per_target, self.test_hands_per_target) < 1:
+        if (
+            min(
+                self.views_per_scene,
+                self.test_views_per_scene,
+                self.hands_per_target,
+                self.test_hands_per_target,
+            )
+            < 1
+        ):
             raise InvalidValueError("views and hands per target must be >= 1")
         if min(self.epochs, self.batch_size, self.workers, self.threads) < 1:
             raise InvalidValueError("epochs, batch_size, workers and threads must be >= 1")
@@ -175,7 +188,7 @@ def scene_jobs(cfg: TrainConfig) -> list[SceneJob]:
 
     def clutter(pool: Sequence[str], must: str | None) -> tuple[str, ...]:
         lo, hi = cfg.clutter_size
-        n = int(rng.integers(lo, hi + 1))
+        n = min(int(rng.integers(lo, hi + 1)), len(pool))
         rest = [o for o in pool if o != must]
         picked = [str(o) for o in rng.choice(rest, size=n - (must is not None), replace=False)]
         return tuple(sorted(([must] if must else []) + picked))
@@ -226,7 +239,7 @@ def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewD
     torch.set_num_threads(1)
     from redsim import geometry as geo
     from redsim import render, scene
-    from redsim.grasping.gpd import view_candidates
+    from redsim.grasping.gpd import rank_candidates, view_candidates
 
     hand = hand_model()
     rng = np.random.default_rng(job.rng_seed)
@@ -254,7 +267,7 @@ def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewD
     out: list[TargetViewData] = []
     height, width = cfg.resolution
     with render.SceneRenderer(sm, height, width) as renderer:
-        for v in range(cfg.views_per_scene):
+        for v in range(cfg.test_views_per_scene if testing else cfg.views_per_scene):
             vp = geo.Viewpoint(
                 float(rng.uniform(*cfg.elevation_deg)), float(rng.uniform(0.0, 360.0))
             )
@@ -291,7 +304,7 @@ def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewD
                     scores = classifier.score(
                         grasp_images(cloud, cands.world_T_tcp, hand, classifier.descriptor)
                     )
-                    top = np.argsort(-scores, kind="stable")[:5]
+                    top = rank_candidates(cloud, cands, scores, hand, 5, cand_cfg.palm_depth_m)
                     record.gpd_topk = antipodal_labels(
                         cands.world_T_tcp[top], surface, inst, hand, cfg.labels
                     ).good
@@ -339,7 +352,7 @@ def train_lenet(
     cfg: TrainConfig,
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]],
 ) -> tuple[LeNet, list[dict[str, float]]]:
-    """Adam on class-balanced cross-entropy; seeded, deterministic on CPU."""
+    """Adam on class-balanced cross-entropy, with the 180 deg turn augmentation; seeded."""
     torch.manual_seed(_seed(cfg.seed, 4))
     torch.set_num_threads(cfg.threads)
     d = cfg.descriptor
@@ -361,6 +374,11 @@ def train_lenet(
         for i in range(0, len(x), cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
             xb, yb = x[idx].float(), y[idx]
+            if cfg.augment_turn:  # half the batch as the same hand turned 180 deg
+                turn = torch.rand(len(idx), generator=gen) < 0.5
+                if bool(turn.any()):
+                    turned = turn_hand_images(xb[turn].numpy(), d.occlusion)
+                    xb[turn] = torch.from_numpy(turned)
             logits = net(xb)
             loss = loss_fn(logits, yb)
             opt.zero_grad(set_to_none=True)
@@ -403,6 +421,20 @@ def topk_precision(topk: Sequence[NDArray[np.bool_] | None], k: int) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
+def _save_records(path: Path, records: Sequence[TargetViewData]) -> None:
+    """Images, labels and per-candidate split/target/job of labelled records (npz)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    count = [len(r.labels) for r in records]
+    np.savez(
+        path,
+        images=np.concatenate([r.images for r in records]),
+        labels=np.concatenate([r.labels for r in records]),
+        split=np.repeat([r.split for r in records], count),
+        target=np.repeat([r.target for r in records], count),
+        job=np.repeat([r.job for r in records], count),
+    )
+
+
 def _git_commit() -> str:
     try:
         here = Path(__file__).resolve().parent
@@ -432,11 +464,13 @@ def train_gpd(
     config: TrainConfig | None = None,
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
     command: str = "",
+    save_data: str | Path | None = None,
 ) -> dict[str, Any]:
     """Generate data, train the LeNet, evaluate it on the held-out splits, save ``out``.
 
     Returns the training record (also stored in the checkpoint's ``meta`` and, as
-    JSON, next to it as ``<out>.json``).
+    JSON, next to it as ``<out>.json``). With ``save_data``, the labelled images of
+    both splits are also written there (``train.npz``, ``test.npz``) for ablations.
     """
     cfg = config or TrainConfig()
     progress = progress or _no_progress
@@ -450,6 +484,8 @@ def train_gpd(
     train_data = _map_jobs(train_jobs, cfg, None, progress, "train data")
     t_data = time.perf_counter() - t0
     images, labels = _stack(train_data)
+    if save_data is not None:
+        _save_records(Path(save_data) / "train.npz", train_data)
 
     t0 = time.perf_counter()
     net, history = train_lenet(images, labels, cfg, progress)
@@ -484,6 +520,8 @@ def train_gpd(
     finally:
         tmp.unlink(missing_ok=True)
 
+    if save_data is not None:
+        _save_records(Path(save_data) / "test.npz", test_data)
     evaluation: dict[str, Any] = {}
     for split in ("test_views", "test_objects"):
         recs = [r for r in test_data if r.split == split]
