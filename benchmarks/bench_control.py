@@ -53,7 +53,8 @@ def main() -> None:
     from redsim.control.executor import execute, plan
     from redsim.control.ik import READY_QPOS, IKSolver
     from redsim.control.physics import ScenePhysics
-    from redsim.grasping.base import PlanRequest, make_planner
+    from redsim.grasping.base import PlanRequest
+    from redsim.grasping.oracle import OraclePlanner
 
     rng = np.random.default_rng(0)
     ik = IKSolver()
@@ -81,7 +82,7 @@ def main() -> None:
         fails += not r.success
 
     # ---- executions
-    planner = make_planner("oracle")
+    planner = OraclePlanner()
 
     def setup(sc: scene.Scene, target: int) -> tuple[ScenePhysics, object, object]:
         physics = ScenePhysics.from_scene(sc)

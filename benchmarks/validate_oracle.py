@@ -31,10 +31,11 @@ def _init_worker() -> None:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from redsim.control.ik import IKSolver
-    from redsim.grasping.base import make_planner
+    from redsim.grasping.oracle import OraclePlanner
 
     _STATE["ik"] = IKSolver()
-    _STATE["planner"] = make_planner("oracle")
+    # the planner class itself: make_planner() would import every registered planner module
+    _STATE["planner"] = OraclePlanner()
 
 
 def run_trial(name: str, seed: int, shake: bool) -> dict[str, Any]:

@@ -27,7 +27,8 @@ from redsim.control.ik import READY_QPOS, IKSolver, pose_error
 from redsim.control.physics import ScenePhysics
 from redsim.control.pid import UR5E_TORQUE_LIMITS_NM, JointPID, PIDGains
 from redsim.errors import InvalidValueError, RedsimError
-from redsim.grasping.base import Grasp, PlanRequest, make_planner
+from redsim.grasping.base import Grasp, PlanRequest
+from redsim.grasping.oracle import OraclePlanner
 from tests.conftest import assert_no_warnings
 
 DOWN = np.diag([1.0, -1.0, -1.0])  # tcp z (approach) pointing down
@@ -53,7 +54,7 @@ def oracle_grasps(physics: ScenePhysics, target: int = 1, seed: int = 0) -> list
         target_instance=target,
         seed=seed,
     )
-    return make_planner("oracle").plan(request).grasps
+    return OraclePlanner().plan(request).grasps
 
 
 @pytest.fixture(scope="module")

@@ -45,7 +45,7 @@ def test_oracle_is_registered() -> None:
 def test_oracle_needs_privileged_state(two_objects: tuple[scene.SceneModel, object]) -> None:
     """Without scene_model/data/target, or with a target that does not exist, it raises InvalidValueError."""
     sm, data = two_objects
-    planner = make_planner("oracle")
+    planner = OraclePlanner()
     with pytest.raises(InvalidValueError):
         planner.plan(request_for(sm, data, None))
     with pytest.raises(InvalidValueError):
@@ -61,7 +61,7 @@ def test_oracle_grasps_are_ranked_fit_the_hand_and_name_the_object(
     sm, data = two_objects
     hand = robot.gripper_geometry()
     for target, name in ((1, "cola"), (2, "bowl")):
-        result = make_planner("oracle").plan(request_for(sm, data, target))
+        result = OraclePlanner().plan(request_for(sm, data, target))
         assert result.grasps, result.reason
         scores = [g.score for g in result.grasps]
         assert scores == sorted(scores, reverse=True)
@@ -86,7 +86,7 @@ def test_bowl_is_grasped_by_its_rim() -> None:
     sm = scene.build_model(scene.sample_scene(0, names=["bowl"]), with_robot=True)
     data = sm.make_data()
     assert data.xmat[sm.object_body_ids[0]].reshape(3, 3)[2, 2] > 0.99  # upright
-    result = make_planner("oracle").plan(request_for(sm, data, 1))
+    result = OraclePlanner().plan(request_for(sm, data, 1))
     assert result.grasps
     centre = data.xpos[sm.object_body_ids[0]]
     for g in result.grasps:
@@ -99,7 +99,7 @@ def test_oracle_grasps_are_antipodal_on_a_box() -> None:
     """On the box (a convex hull), the closing axis of the best grasp is normal to two opposite faces."""
     sm = scene.build_model(scene.sample_scene(0, names=["box"]), with_robot=True)
     data = sm.make_data()
-    best = make_planner("oracle").plan(request_for(sm, data, 1)).grasps[0]
+    best = OraclePlanner().plan(request_for(sm, data, 1)).grasps[0]
     body_R = data.xmat[sm.object_body_ids[0]].reshape(3, 3)
     closing_in_body = body_R.T @ best.world_T_tcp[:3, 1]
     assert np.max(np.abs(closing_in_body)) > np.cos(np.radians(10))  # along a face normal
@@ -108,8 +108,8 @@ def test_oracle_grasps_are_antipodal_on_a_box() -> None:
 def test_oracle_is_deterministic(two_objects: tuple[scene.SceneModel, object]) -> None:
     """The same request (same seed) gives the same grasps."""
     sm, data = two_objects
-    a = make_planner("oracle").plan(request_for(sm, data, 1, seed=3)).grasps
-    b = make_planner("oracle").plan(request_for(sm, data, 1, seed=3)).grasps
+    a = OraclePlanner().plan(request_for(sm, data, 1, seed=3)).grasps
+    b = OraclePlanner().plan(request_for(sm, data, 1, seed=3)).grasps
     assert len(a) == len(b)
     for ga, gb in zip(a, b, strict=True):
         np.testing.assert_array_equal(ga.world_T_tcp, gb.world_T_tcp)
@@ -139,5 +139,5 @@ def test_flat_notebook_has_no_grasp() -> None:
     data = sm.make_data()
     up = data.xmat[sm.object_body_ids[0]].reshape(3, 3)[:, 2]
     assert abs(up[2]) > 0.95  # flat
-    result = make_planner("oracle").plan(request_for(sm, data, 1))
+    result = OraclePlanner().plan(request_for(sm, data, 1))
     assert result.grasps == [] and result.reason is not None and "notebook" in result.reason
