@@ -190,6 +190,36 @@ def _cmd_train_gpd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
+    from redsim.training.run import make_config, train
+
+    config = make_config(
+        args.policy,
+        data=str(args.data),
+        seed=args.seed,
+        steps=args.steps,
+        size=args.size,
+        lstm=args.lstm,
+        num_points=args.num_points,
+        delta=args.delta,
+        num_envs=args.envs,
+        lr=args.lr,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        expert=str(args.expert) if args.expert else "",
+        trajectories=args.trajectories,
+        threads=args.threads,
+    )
+    result = train(config, args.out, progress=not args.quiet, log=print)
+    best, last = result.summary["best_val"], result.summary["final_val"]
+    print(
+        f"{config.method} seed {config.seed}: {result.summary['steps']} steps in "
+        f"{result.summary['wall_s']:.0f} s; val success {last['val_success']:.3f} at the end, "
+        f"best {best['val_success']:.3f} at step {best['step']} -> {args.out}/best.pt"
+    )
+    return 0
+
+
 def _split(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -340,6 +370,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_train_gpd)
+    p = train_cmd.add_parser(
+        "viewpoint", help="train a viewpoint policy (A2C or imitation; resumes in --out)"
+    )
+    p.add_argument("--policy", required=True, help="pointnet-a2c, cnn-a2c, pointnet-il or cnn-il")
+    p.add_argument("--data", type=Path, required=True, help="RED-format dataset folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="A2C: env steps; IL: gradient steps")
+    p.add_argument("--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)")
+    p.add_argument("--size", default="default", help="network size: default (CPU) or paper")
+    p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
+    p.add_argument("--num-points", type=int, default=None, help="points per observation")
+    p.add_argument("--delta", type=float, default=None, help="success threshold on psi (0.9)")
+    p.add_argument("--envs", type=int, default=None, help="A2C: parallel environments")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate")
+    p.add_argument("--eval-every", type=int, default=None, help="steps between validations")
+    p.add_argument("--eval-episodes", type=int, default=None, help="validation episodes")
+    p.add_argument("--expert", type=Path, default=None, help="IL: the RL checkpoint to imitate")
+    p.add_argument("--trajectories", type=int, default=None, help="IL: successful demos (1000)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_viewpoint)
 
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
     p.add_argument("--seed", type=int, default=0)

@@ -40,6 +40,11 @@ SIZES = ("default", "paper")
 
 Hidden = tuple[torch.Tensor, torch.Tensor]
 
+# Fixed input scaling of camera-frame coordinates (the camera is 0.5 m from the turntable).
+_CLOUD_CENTRE_M = torch.tensor([0.0, 0.0, 0.5])
+_CLOUD_SCALE_M = 0.1
+_TARGET_SCALE_M = 0.05
+
 
 @dataclasses.dataclass(frozen=True)
 class PointNetConfig:
@@ -238,16 +243,30 @@ class ActorCritic(nn.Module):
     def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         raise NotImplementedError
 
-    def forward(
+    @property
+    def trunk_dim(self) -> int:
+        """Width of the trunk's output (what the heads read)."""
+        first = self.value_head[0]
+        assert isinstance(first, nn.Linear)
+        return first.in_features
+
+    def trunk(
         self, obs: Mapping[str, torch.Tensor], state: Hidden | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, Hidden | None]:
-        """Logits (B, 5), values (B,) and the next LSTM state."""
+    ) -> tuple[torch.Tensor, Hidden | None]:
+        """The features the heads read (after the LSTM, if any) and the next LSTM state."""
         x = self.features(obs)
         if self.lstm is not None:
             if state is None:
                 state = self.initial_state(x.shape[0])
             h, c = self.lstm(x, state)
             state, x = (h, c), h
+        return x, state
+
+    def forward(
+        self, obs: Mapping[str, torch.Tensor], state: Hidden | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, Hidden | None]:
+        """Logits (B, 5), values (B,) and the next LSTM state."""
+        x, state = self.trunk(obs, state)
         return self.policy_head(x), self.value_head(x).squeeze(-1), state
 
 
@@ -264,16 +283,19 @@ class PointNetActorCritic(ActorCritic):
         self.point_mlp = _mlp([in_ch, *config.point_channels], final_activation=True)
 
     def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        pts = obs["points"]  # (B, N, 4): xyz [m] and the flag +1 / -1
+        pts = obs["points"]  # (B, N, 4): camera-frame xyz [m] and the flag +1 / -1
+        xyz, flag = pts[..., :3], pts[..., 3:4]
+        # fixed input scaling: the clouds sit ~0.5 m ahead and span ~0.3 m; unit-scale
+        # inputs let the first layer learn at RL learning rates
+        parts = [(xyz - _CLOUD_CENTRE_M) / _CLOUD_SCALE_M, flag]
         if self.config.target_centred:
-            xyz = pts[..., :3]
-            on = (pts[..., 3:4] > 0).to(pts.dtype)
+            on = (flag > 0).to(pts.dtype)
             count = on.sum(dim=1, keepdim=True)
             centroid = (xyz * on).sum(dim=1, keepdim=True) / count.clamp(min=1.0)
             # no visible target: centre on the cloud's mean instead
             centroid = torch.where(count > 0, centroid, xyz.mean(dim=1, keepdim=True))
-            pts = torch.cat([pts, xyz - centroid], dim=-1)
-        f = self.point_mlp(pts)  # (B, N, C)
+            parts.append((xyz - centroid) / _TARGET_SCALE_M)
+        f = self.point_mlp(torch.cat(parts, dim=-1))  # (B, N, C)
         pooled = f.max(dim=1).values
         if self.config.pooling == "max+mean":
             pooled = torch.cat([pooled, f.mean(dim=1)], dim=-1)
@@ -303,7 +325,9 @@ class CNNActorCritic(ActorCritic):
 
     def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         depth, mask = obs["depth"], obs["mask"]  # (B, h, w) [m], (B, h, w) in {0, 1}
-        x = torch.stack([depth, mask.to(depth.dtype)], dim=1)
+        valid = (depth > 0).to(depth.dtype)  # 0 = no return: keep it at 0 after scaling
+        scaled = (depth - _CLOUD_CENTRE_M[2]) / _CLOUD_SCALE_M * valid
+        x = torch.stack([scaled, mask.to(depth.dtype)], dim=1)
         if tuple(x.shape[-2:]) != tuple(self.config.input_hw):
             x = F.adaptive_avg_pool2d(x, self.config.input_hw)
         x = self.conv(x).flatten(1)

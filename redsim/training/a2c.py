@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from redsim.envs.rewards import GRASP, NUM_ACTIONS, move
 from redsim.envs.viewpoint import BatchedViewpointEnv
 from redsim.errors import InvalidValueError
 from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
@@ -49,6 +50,14 @@ class A2CConfig:
     entropy_coef: float = 0.01
     value_coef: float = 0.5
     max_grad_norm: float = 20.0
+    timeout_penalty: float = 0.0
+    """Reward added when an episode hits the step cap without grasping (0: the paper's
+    reward). A negative value makes "never grasp" lose against grasping; see the docs."""
+    aux_visibility_coef: float = 0.0
+    """Weight of an auxiliary loss (0: none, the paper): a linear head on the trunk
+    predicts the target's psi at the current view and after each move, regressed on the
+    simulator's true values. Training-time supervision only; the policy acts on
+    observations alone."""
 
     def __post_init__(self) -> None:
         if self.num_envs < 1 or self.rollout_steps < 1:
@@ -97,7 +106,13 @@ class A2CLearner:
             )
         self.net, self.env, self.config = net, env, config
         self.uses_images = net.config.uses_images
-        self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+        self.aux_head: torch.nn.Linear | None = None
+        params = list(net.parameters())
+        if config.aux_visibility_coef:
+            self.aux_head = torch.nn.Linear(net.trunk_dim, NUM_ACTIONS)
+            params += list(self.aux_head.parameters())
+        self.params = params
+        self.optimizer = torch.optim.Adam(params, lr=config.lr)
         self.generator = torch.Generator().manual_seed(seed)
         self.obs: dict[str, NDArray[Any]] = env.reset()
         self.hidden: Hidden | None = net.initial_state(config.num_envs)
@@ -110,16 +125,21 @@ class A2CLearner:
         cfg, env, net = self.config, self.env, self.net
         net.train()
         state = None if self.hidden is None else (self.hidden[0].detach(), self.hidden[1].detach())
-        logps, values, entropies, rewards, dones = [], [], [], [], []
+        logps, values, entropies, rewards, dones, aux = [], [], [], [], [], []
         ended: dict[str, list[NDArray[Any]]] = {"success": [], "length": [], "return": []}
         for _ in range(cfg.rollout_steps):
-            logits, value, state = net(obs_to_tensors(self.obs, self.uses_images), state)
+            x, state = net.trunk(obs_to_tensors(self.obs, self.uses_images), state)
+            logits, value = net.policy_head(x), net.value_head(x).squeeze(-1)
+            if self.aux_head is not None:
+                aux.append(self._aux_loss(self.aux_head(x)))
             logp_all = torch.log_softmax(logits, dim=-1)
             action = torch.multinomial(logp_all.exp().detach(), 1, generator=self.generator)
             logps.append(logp_all.gather(1, action).squeeze(1))
             entropies.append(-(logp_all.exp() * logp_all).sum(-1))
             values.append(value)
             self.obs, r, done, info = env.step(action.squeeze(1).numpy())
+            if cfg.timeout_penalty:
+                r = r + cfg.timeout_penalty * info["truncated"]
             rewards.append(torch.from_numpy(r.astype(np.float32)))
             dones.append(torch.from_numpy(done.astype(np.float32)))
             if done.any():
@@ -145,9 +165,11 @@ class A2CLearner:
         value_loss = (0.5 * (returns - v).pow(2)).sum(0).mean()
         entropy = torch.stack(entropies).sum(0).mean()
         loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+        aux_loss = torch.stack(aux).sum(0) if aux else torch.zeros(())
+        loss = loss + cfg.aux_visibility_coef * aux_loss
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
         self.optimizer.step()
         self.hidden = None if state is None else (state[0].detach(), state[1].detach())
         self.env_steps += cfg.rollout_steps * cfg.num_envs
@@ -160,8 +182,21 @@ class A2CLearner:
             "value_loss": float(value_loss.detach()) / steps,
             "entropy": float(entropy.detach()) / steps,
             "grad_norm": float(grad_norm),
+            **({"aux_loss": float(aux_loss.detach()) / steps} if aux else {}),
             "episodes": out,
         }
+
+    def _aux_loss(self, pred: torch.Tensor) -> torch.Tensor:
+        """Mean squared error of predicted psi (current view, then after L R U D)."""
+        env = self.env
+        actions = np.array([GRASP, *range(NUM_ACTIONS - 1)], dtype=np.int64)
+        views = np.repeat(env.view[:, None], NUM_ACTIONS, axis=1)
+        new, valid = move(views, np.broadcast_to(actions, views.shape))
+        valid &= env.sim.present[env.scene[:, None], new]
+        psi = env.sim.visibility[env.scene[:, None], new, env.target_col[:, None]]
+        target = torch.from_numpy(psi.astype(np.float32))
+        mask = torch.from_numpy(valid.astype(np.float32))
+        return ((pred - target).pow(2) * mask).sum(-1).mean() / NUM_ACTIONS
 
     # ------------------------------------------------------------------ resume
 
@@ -169,6 +204,7 @@ class A2CLearner:
         """Everything needed to continue exactly (tensors and plain Python values only)."""
         env = self.env
         return {
+            "aux_head": None if self.aux_head is None else self.aux_head.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
             "env_rng": env.rng.bit_generator.state,
@@ -186,6 +222,8 @@ class A2CLearner:
 
     def load_state(self, state: dict[str, Any]) -> None:
         env = self.env
+        if self.aux_head is not None:
+            self.aux_head.load_state_dict(state["aux_head"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
         env.rng.bit_generator.state = state["env_rng"]
