@@ -36,6 +36,7 @@ FloatArray = NDArray[np.float64]
 Monitor = Callable[[], "str | None"]
 """Called every few steps while tracking; a returned string aborts the move with that reason."""
 
+
 def _contiguous(adr: NDArray[np.int64]) -> slice | NDArray[np.int64]:
     """A slice when the addresses are consecutive (cheaper indexing), else the array."""
     if len(adr) and np.all(np.diff(adr) == 1):
