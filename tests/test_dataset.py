@@ -25,11 +25,17 @@ from tests.conftest import DATASET_CONFIG as CONFIG
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {
+    """Every dataset file's bytes; dataset.json without its commit (the generator's checkout may
+    change between two runs of one test session while code is being committed)."""
+    out = {
         str(p.relative_to(root)): p.read_bytes()
         for p in sorted(root.rglob("*"))
         if p.is_file() and "cache" not in p.relative_to(root).parts
     }
+    manifest = json.loads(out.pop("dataset.json"))
+    manifest["generator"].pop("commit")
+    out["dataset.json"] = json.dumps(manifest, sort_keys=True).encode()
+    return out
 
 
 def test_layout_and_manifest(dataset_dir: Path) -> None:

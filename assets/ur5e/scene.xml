@@ -17,7 +17,9 @@
 -->
 <mujoco model="redsim_world">
   <compiler angle="radian" autolimits="true"/>
-  <!-- noslip: without it, soft contacts let a resting knife creep ~0.2 mm/s down a pile -->
+  <!-- No noslip iterations (they triple the cost of a resting pile); creep of resting objects is
+       kept below a millimetre over 15 s by the stiffer contact impedance of the objects, the table and
+       the platter (solimp 0.95 0.99). -->
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <statistic center="0 0 0.8" extent="1.0"/>
 
