@@ -264,6 +264,53 @@ def plan_unvectorised(request: Any, planner: Any) -> tuple[list[Any], dict[str, 
     return grasps, {"candidates": len(hands), "hands": hands, "scores": scores}
 
 
+# --------------------------------------------------------------------------- classifier record
+
+
+def classifier_section(meta: dict[str, Any], weights: str) -> str:
+    """RESULTS.md section of the shipped LeNet: its data and held-out metrics (from its record)."""
+    tr, ev, cfg = meta["train"], meta["evaluation"], meta["config"]
+    sec = meta["seconds"]
+    d = cfg["descriptor"]
+    lines = [
+        "## GPD classifier (`redsim train gpd`, recorded in the checkpoint)",
+        "",
+        f"Weights `{weights}`, trained by `{meta.get('command') or 'redsim train gpd'}` at commit "
+        f"`{meta['git_commit']}` (seed {cfg['seed']}, torch {meta['torch']}). Descriptor: "
+        f"{3 * (5 if d['occlusion'] else 4)} channels x {d['image_size']} x {d['image_size']}.",
+        f"Training data: {tr['scenes']} scenes ({', '.join(meta['train_objects'])}), {tr['target_views']} target "
+        f"views, {tr['candidates']} labelled candidates ({100 * tr['positive_rate']:.1f} % antipodal, "
+        f"{100 * tr['collision_rate']:.1f} % colliding with a full mesh). Held-out objects: "
+        f"{', '.join(meta['test_objects'])}.",
+        f"Time: data {sec['train_data']:.0f} s + training {sec['training']:.0f} s = "
+        f"{sec['train_data'] + sec['training']:.0f} s; held-out evaluation {sec['test_data_and_eval']:.0f} s "
+        f"({meta['machine']['cpu_count']} cores, shared).",
+        "",
+        "| held-out split | scenes | target views | candidates | accuracy | precision | recall | "
+        "top-1 precision | top-5 precision | baseline top-1 | baseline top-5 |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    names = {
+        "test_views": "new views and layouts, training objects",
+        "test_objects": "held-out objects",
+    }
+    for split, m in ev.items():
+        lines.append(
+            f"| {names.get(split, split)} | {m['scenes']} | {m['target_views']} | {m['n']} | "
+            f"{m['accuracy']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | "
+            f"{m['gpd_top1_precision']:.3f} | {m['gpd_top5_precision']:.3f} | "
+            f"{m['baseline_top1_precision']:.3f} | {m['baseline_top5_precision']:.3f} |"
+        )
+    lines += [
+        "",
+        "Accuracy, precision and recall: the LeNet at 0.5 on a uniform subset of each target view's "
+        "candidates; top-k precision: share of antipodal grasps (full-mesh test) among the planner's "
+        "k best over all candidates of the view (500 samples), averaged over target views; the "
+        "baseline is the geometric `baseline` planner on the same views.",
+    ]
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -404,7 +451,13 @@ def main() -> None:
     ]
     markdown = "\n".join(lines)
     print(markdown)
+    weights_name = args.weights or "redsim/grasping/weights/gpd_lenet.pt"
+    clf_md = classifier_section(planner.classifier.meta, weights_name)
+    print(clf_md)
     if not args.no_write:
+        write_section(
+            "gpd_classifier", clf_md, {"weights": weights_name, "record": planner.classifier.meta}
+        )
         write_section(
             "gpd_planning",
             markdown,

@@ -146,13 +146,14 @@ def _reference_images(cloud: Cloud, pose: np.ndarray, cfg: ds.DescriptorConfig) 
 
 
 def test_descriptors_equal_the_point_by_point_definition() -> None:
-    """The vectorised 15-channel images equal a per-point loop over the same hands."""
+    """The vectorised 15-channel images equal a per-point loop over the same hands, and the
+    12-channel ones are the same without the occlusion channels."""
     cloud = _cylinder_cloud(False)
     hand = hand_model()
     cands = cd.generate_candidates(
         cloud, hand, np.random.default_rng(1), cd.CandidateConfig(num_samples=20)
     )
-    cfg = ds.DescriptorConfig()
+    cfg = ds.DescriptorConfig(occlusion=True)
     pick = np.linspace(0, len(cands) - 1, 6).astype(int)
     # each sample lies at x = 0 of its own hands, on a pixel edge: move the hands off it
     poses = cands.world_T_tcp[pick].copy()

@@ -91,7 +91,7 @@ def test_metrics_match_their_definitions() -> None:
 
 
 def test_a_training_job_renders_labels_and_repeats_exactly() -> None:
-    """One real scene job yields labelled 15-channel images, and the same again when rerun."""
+    """One real scene job yields labelled grasp images, and the same again when rerun."""
     job = next(j for j in tr.scene_jobs(TINY) if j.split == "train")
     a = tr._run_job((job, TINY, None))
     b = tr._run_job((job, TINY, None))

@@ -35,7 +35,7 @@ CHECKPOINT_FORMAT = 1
 class LeNet(nn.Module):
     """LeNet for ``channels`` x ``size`` x ``size`` grasp images (two logits)."""
 
-    def __init__(self, channels: int = 15, size: int = 20) -> None:
+    def __init__(self, channels: int = 12, size: int = 20) -> None:
         super().__init__()
         if size < 16:
             raise InvalidValueError(f"LeNet input size {size} must be >= 16")

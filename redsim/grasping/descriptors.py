@@ -4,17 +4,20 @@ The described volume is GPD's (10 x 6 x 2 cm there; here read from the hand):
 ``|x| <= hand_height / 2``, ``|y| <= outer_diameter / 2``, finger root <= z <= fingertip,
 in the tcp frame. Its points are projected along each of the three hand axes
 (along x: the closing plane; along y: the closing axis; along z: the approach),
-and each projection gives five channels, 15 in all, as in GPD:
+and each projection gives these channels:
 
 * the mean surface normal of the pixel's points, hand frame (3 channels, in [-1, 1]);
 * the mean depth of those points along the projection axis, ``1 - 0.75 t`` for the
   normalised depth ``t`` in [0, 1] (so an occupied pixel is in [0.25, 1], empty is 0);
-* occlusion: 1 where the volume is hidden from the camera behind an observed point
-  (the point's shadow, sampled along the viewing ray), else 0.
+* with ``occlusion``: 1 where the volume is hidden from the camera behind an observed
+  point (the point's shadow, sampled along the viewing ray), else 0.
 
-Images are ``image_size`` pixels square. GPD renders 60 x 60; the default here is
-20 x 20 (see docs/gpd.md for why: the 4 mm voxel cloud fills about one pixel in
-four at 60 x 60, and the LeNet on 20 x 20 costs a ninth of the time).
+With occlusion these are GPD's 15 channels; without, GPD 2.0's 12-channel variant,
+the default here: on the same training data the occlusion channels changed held-out
+accuracy by less than half a point and cost most of the descriptor time. Images are
+``image_size`` pixels square: GPD renders 60 x 60, the default is 20 x 20 (the 4 mm
+voxel cloud fills about one pixel in four at 60 x 60, and the LeNet on 20 x 20 costs
+a ninth of the time). docs/gpd.md has the numbers.
 """
 
 from __future__ import annotations
@@ -39,8 +42,8 @@ class DescriptorConfig:
 
     image_size: int = 20
     """Pixels per side of each image (GPD: 60)."""
-    occlusion: bool = True
-    """Include the occlusion channel of each projection (15 channels; 12 without)."""
+    occlusion: bool = False
+    """Include the occlusion channel of each projection (GPD's 15 channels; 12 without)."""
     shadow_length_m: float = 0.04
     """How far behind an observed point the hidden volume is sampled [m]."""
     shadow_samples: int = 8

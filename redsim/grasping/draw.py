@@ -45,3 +45,34 @@ def draw_grasps(
         mid = (uv[1] + uv[2]) // 2
         cv2.line(img, tuple(int(v) for v in mid), tuple(int(v) for v in uv[4]), colour, thickness)
     return img
+
+
+def top_grasps_figure(
+    scene_seed: int = 11,
+    names: Sequence[str] = ("cola", "box", "cup", "orange"),
+    elevation_deg: float = 50.0,
+    azimuth_deg: float = 60.0,
+    planners: Sequence[str] = ("gpd", "baseline"),
+    top: int = 5,
+    size: tuple[int, int] = (480, 640),
+) -> NDArray[np.uint8]:
+    """One rendered clutter view per planner with its ``top`` grasps on object 1 drawn on it."""
+    from redsim import render, scene
+    from redsim.grasping.base import PlanRequest, make_planner
+
+    sc = scene.sample_scene(scene_seed, names=list(names))
+    sm = scene.build_model(sc, with_robot=False)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, *size) as r:
+        view = r.render_viewpoint(data, geo.Viewpoint(elevation_deg, azimuth_deg), amodal=False)
+    assert view.rgb is not None and view.depth_m is not None and view.modal is not None
+    pts, rc = geo.unproject_depth(view.depth_m, view.intrinsics)
+    roi = view.modal[rc[:, 0], rc[:, 1]] == 1
+    panels = []
+    for name in planners:
+        result = make_planner(name).plan(PlanRequest(pts, view.world_T_cam, roi, seed=scene_seed))
+        img = draw_grasps(view.rgb, view.intrinsics, view.world_T_cam, result.grasps[:top])
+        label = f"{name}: top {min(top, len(result.grasps))} of {len(result.grasps)} on {sc.objects[0].name}"
+        cv2.putText(img, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
+        panels.append(img)
+    return np.concatenate(panels, axis=1)

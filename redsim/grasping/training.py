@@ -563,3 +563,35 @@ def train_gpd(
         json.dumps(meta, indent=2, sort_keys=True) + "\n"
     )
     return meta
+
+
+def ablate_occlusion(data_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
+    """Train a 12-channel LeNet (no occlusion channels) on 15-channel data saved by :func:`train_gpd`.
+
+    Same seed, epochs and augmentation; the 12-channel images are the 15-channel ones
+    without channels 4, 9 and 14. Returns accuracy, precision and recall on the saved
+    held-out candidates of each test split (no top-k: that needs the planner in the loop).
+    """
+    cfg = config or TrainConfig()
+    data_dir = Path(data_dir)
+    full = dataclasses.replace(cfg.descriptor, occlusion=True).channels
+    with np.load(data_dir / "train.npz") as peek:
+        if peek["images"].shape[1] != full:
+            raise InvalidValueError(
+                f"{data_dir}: the saved images have {peek['images'].shape[1]} channels; this needs "
+                f"the {full}-channel data of a run with DescriptorConfig(occlusion=True)"
+            )
+    keep = [c for c in range(full) if c % 5 != 4]
+    twelve = dataclasses.replace(
+        cfg, descriptor=dataclasses.replace(cfg.descriptor, occlusion=False)
+    )
+    with np.load(data_dir / "train.npz") as train:
+        net, _ = train_lenet(train["images"][:, keep], train["labels"], twelve, _no_progress)
+    clf = GraspClassifier(net, twelve.descriptor)
+    out: dict[str, Any] = {}
+    with np.load(data_dir / "test.npz") as test:
+        scores = clf.score(test["images"][:, keep].astype(np.float32))
+        for split in ("test_views", "test_objects"):
+            m = test["split"] == split
+            out[split] = classification_metrics(scores[m], test["labels"][m])
+    return out
