@@ -96,11 +96,11 @@ def cmd_run(args: argparse.Namespace) -> None:
                     todo.remove(key)
                 continue  # its expert is not trained yet
             todo.remove(key)
-            log = open(args.runs / f"{m}-s{s}.log", "ab")  # noqa: SIM115 (closed with the process)
             print(f"{time.strftime('%H:%M:%S')} start {m} seed {s}", flush=True)
-            running[key] = subprocess.Popen(
-                _command(args, m, s), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
-            )
+            with open(args.runs / f"{m}-s{s}.log", "ab") as log:  # the child keeps its own copy
+                running[key] = subprocess.Popen(
+                    _command(args, m, s), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
+                )
         time.sleep(2.0)
     if failed:
         sys.exit(f"failed runs: {failed}")

@@ -199,6 +199,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         seed=args.seed,
         steps=args.steps,
         size=args.size,
+        hparams=args.hparams,
         lstm=args.lstm,
         num_points=args.num_points,
         delta=args.delta,
@@ -379,6 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="A2C: env steps; IL: gradient steps")
     p.add_argument("--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)")
     p.add_argument("--size", default="default", help="network size: default (CPU) or paper")
+    p.add_argument(
+        "--hparams", default="default", help="A2C settings: default (CPU recipe) or paper (released)"
+    )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
     p.add_argument("--delta", type=float, default=None, help="success threshold on psi (0.9)")

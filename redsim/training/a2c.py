@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from redsim.envs.rewards import GRASP, NUM_ACTIONS, move
+from redsim.envs.rewards import GRASP, GRASP_FAILURE_OFFSET, NUM_ACTIONS, move
 from redsim.envs.viewpoint import BatchedViewpointEnv
 from redsim.errors import InvalidValueError
 from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
@@ -50,9 +50,15 @@ class A2CConfig:
     entropy_coef: float = 0.01
     value_coef: float = 0.5
     max_grad_norm: float = 20.0
+    timeout_as_failed_grasp: bool = False
+    """Score an episode that hits the step cap as a failed grasp at its last view (reward
+    psi - 1.5 added at the cap); False: the paper's reward, where never grasping costs
+    nothing and A2C tends to collapse onto it (see docs/viewpoint.md)."""
     timeout_penalty: float = 0.0
-    """Reward added when an episode hits the step cap without grasping (0: the paper's
-    reward). A negative value makes "never grasp" lose against grasping; see the docs."""
+    """A constant reward added when an episode hits the step cap (0: none)."""
+    policy_warmup_steps: int = 0
+    """Environment steps during which only the critic (and the auxiliary head) learn while
+    the policy keeps acting uniformly at random (0: none, the paper)."""
     aux_visibility_coef: float = 0.0
     """Weight of an auxiliary loss (0: none, the paper): a linear head on the trunk
     predicts the target's psi at the current view and after each move, regressed on the
@@ -66,6 +72,20 @@ class A2CConfig:
             raise InvalidValueError("need lr > 0 and gamma, gae_lambda in [0, 1]")
         if self.max_grad_norm <= 0:
             raise InvalidValueError("max_grad_norm must be > 0")
+
+
+CPU_RECIPE = A2CConfig(
+    lr=3e-4,
+    gae_lambda=0.9,
+    entropy_coef=0.1,
+    timeout_as_failed_grasp=True,
+    aux_visibility_coef=10.0,
+)
+"""The default recipe for a CPU budget (see docs/viewpoint.md for why each change):
+a larger learning rate, GAE 0.9, more entropy, a timeout scored as a failed grasp,
+and the auxiliary visibility loss. ``A2CConfig()`` is the released code's."""
+
+HPARAMS = {"default": CPU_RECIPE, "paper": A2CConfig()}
 
 
 def gae(
@@ -138,6 +158,8 @@ class A2CLearner:
             entropies.append(-(logp_all.exp() * logp_all).sum(-1))
             values.append(value)
             self.obs, r, done, info = env.step(action.squeeze(1).numpy())
+            if cfg.timeout_as_failed_grasp:
+                r = r + np.where(info["truncated"], info["psi"] + GRASP_FAILURE_OFFSET, 0.0)
             if cfg.timeout_penalty:
                 r = r + cfg.timeout_penalty * info["truncated"]
             rewards.append(torch.from_numpy(r.astype(np.float32)))
@@ -164,7 +186,10 @@ class A2CLearner:
         policy_loss = -(torch.stack(logps) * adv).sum(0).mean()
         value_loss = (0.5 * (returns - v).pow(2)).sum(0).mean()
         entropy = torch.stack(entropies).sum(0).mean()
-        loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+        warm = self.env_steps < cfg.policy_warmup_steps
+        loss = cfg.value_coef * value_loss
+        if not warm:
+            loss = loss + policy_loss - cfg.entropy_coef * entropy
         aux_loss = torch.stack(aux).sum(0) if aux else torch.zeros(())
         loss = loss + cfg.aux_visibility_coef * aux_loss
         self.optimizer.zero_grad(set_to_none=True)

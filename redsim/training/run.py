@@ -38,7 +38,7 @@ from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.policies.networks import ActorCritic, build_network, network_config
 from redsim.training import checkpoint as ckpt
-from redsim.training.a2c import A2CConfig, A2CLearner
+from redsim.training.a2c import CPU_RECIPE, HPARAMS, A2CConfig, A2CLearner
 from redsim.training.evaluate import EvalConfig, evaluate_network
 from redsim.training.imitation import BCLearner, ILConfig
 
@@ -62,20 +62,21 @@ class TrainConfig:
     data: str = ""
     """Dataset folder (RED format)."""
     seed: int = 0
-    steps: int = 400_000
+    steps: int = 300_000
     """A2C: environment steps; IL: gradient steps."""
     size: str = "default"
     """Network size: ``default`` (CPU) or ``paper``."""
     lstm: int = 0
     """LSTM units after the global feature (0: none; the released code: 1024)."""
-    num_points: int = 512
+    num_points: int = 256
     """Points per observation (paper: 3000)."""
     delta: float = DEFAULT_DELTA
     achievable_only: bool = True
     """Targets only among objects some viewpoint shows with psi > delta."""
-    a2c: A2CConfig = dataclasses.field(default_factory=A2CConfig)
+    a2c: A2CConfig = dataclasses.field(default_factory=lambda: CPU_RECIPE)
+    """A2C settings: the CPU recipe by default, ``HPARAMS["paper"]`` the released code's."""
     il: ILConfig = dataclasses.field(default_factory=ILConfig)
-    eval_every: int = 20_000
+    eval_every: int = 25_000
     """Validation every this many steps (env steps for A2C, gradient steps for IL)."""
     eval_episodes: int = 200
     eval_seed: int = 2020
@@ -142,6 +143,7 @@ def make_config(
     seed: int = 0,
     steps: int | None = None,
     size: str = "default",
+    hparams: str = "default",
     lstm: int = 0,
     num_points: int | None = None,
     delta: float | None = None,
@@ -166,7 +168,9 @@ def make_config(
     ):
         if value is not None:
             over[key] = value
-    a2c, il = base.a2c, base.il
+    if hparams not in HPARAMS:
+        raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
+    a2c, il = HPARAMS[hparams], base.il
     if algo == "a2c":
         if expert or trajectories is not None:
             raise InvalidValueError(
