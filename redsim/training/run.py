@@ -62,7 +62,7 @@ class TrainConfig:
     data: str = ""
     """Dataset folder (RED format)."""
     seed: int = 0
-    steps: int = 300_000
+    steps: int = 400_000
     """A2C: environment steps; IL: gradient steps."""
     size: str = "default"
     """Network size: ``default`` (CPU) or ``paper``."""
