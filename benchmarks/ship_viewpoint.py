@@ -21,7 +21,9 @@ ROOT = HERE.parent
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--run", type=Path, required=True, help="a finished pointnet-a2c run folder")
+    parser.add_argument(
+        "--run", type=Path, required=True, help="a finished pointnet-a2c run folder"
+    )
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--eval-seed", type=int, default=2020)

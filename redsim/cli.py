@@ -318,7 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="dataset folder (resumes if it exists)")
     p.add_argument("--scenes", type=int, default=173, help="number of scenes (RED: 173)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes")
+    p.add_argument(
+        "--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes"
+    )
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_dataset_generate)
@@ -339,16 +341,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset_export)
 
-    p = sub.add_parser("bench", help="the end-to-end benchmark (with no arguments: a small default run)")
+    p = sub.add_parser(
+        "bench", help="the end-to-end benchmark (with no arguments: a small default run)"
+    )
     p.add_argument("--task", default="red_clutter", help="task name (tasks/*.toml) or a spec file")
-    p.add_argument("--policy", default="oracle-greedy,initial,random", help="comma-separated policies")
+    p.add_argument(
+        "--policy", default="oracle-greedy,initial,random", help="comma-separated policies"
+    )
     p.add_argument("--detector", default="oracle", help="comma-separated detectors")
-    p.add_argument("--planner", default=None, help="comma-separated planners (default: gpd, else baseline)")
+    p.add_argument(
+        "--planner", default=None, help="comma-separated planners (default: gpd, else baseline)"
+    )
     p.add_argument("--trials", type=int, default=10, help="trials per policy x detector x planner")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)))
-    p.add_argument("--data", type=Path, default=None, help="dataset folder for the views (default: live render)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="dataset folder for the views (default: live render)",
+    )
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS of live renders")
-    p.add_argument("--out", type=Path, default=Path("results/default"), help="output folder (resumes)")
+    p.add_argument(
+        "--out", type=Path, default=Path("results/default"), help="output folder (resumes)"
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
 
@@ -378,10 +393,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, required=True, help="RED-format dataset folder")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="A2C: env steps; IL: gradient steps")
-    p.add_argument("--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"
+    )
     p.add_argument("--size", default="default", help="network size: default (CPU) or paper")
     p.add_argument(
-        "--hparams", default="default", help="A2C settings: default (CPU recipe) or paper (released)"
+        "--hparams",
+        default="default",
+        help="A2C settings: default (CPU recipe) or paper (released)",
     )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
