@@ -30,6 +30,7 @@ from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
 from redsim.grasping.candidates import hands_collide
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
+from redsim.grasping.corridor import CorridorConfig, corridor_check
 from redsim.grasping.hand import HandModel, hand_model
 
 FloatArray = NDArray[np.float64]
@@ -50,6 +51,8 @@ class BaselineConfig:
     """Depth of the gripper body behind the finger roots checked for collision [m]."""
     min_points: int = 3
     """Collision points the closing region must hold."""
+    corridor: CorridorConfig = dataclasses.field(default_factory=CorridorConfig)
+    """The executor's way in must be free in the view's cloud, as for ``gpd``."""
 
     def __post_init__(self) -> None:
         if not self.yaw_steps_deg:
@@ -166,9 +169,19 @@ class BaselinePlanner:
                 time.perf_counter() - t0,
                 info,
             )
+        corridor = corridor_check(request, self.hand, self.config.corridor)
+        free = ~corridor.blocked(poses) if corridor is not None else np.ones(len(poses), bool)
+        if not free.any():
+            return PlanResult(
+                [],
+                "no top-down grasp of the target has a free way in",
+                time.perf_counter() - t0,
+                info,
+            )
         grasps = [
             Grasp(p, self.hand.max_aperture_m, float(s), i)
-            for p, s, i in zip(poses, scores, infos, strict=True)
+            for p, s, i, f in zip(poses, scores, infos, free, strict=True)
+            if f
         ]
         return PlanResult(grasps, None, time.perf_counter() - t0, info)
 

@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.cloud import Cloud
+from redsim.grasping.corridor import poses_hit_boxes
 from redsim.grasping.hand import HandModel
 
 FloatArray = NDArray[np.float64]
@@ -344,24 +345,5 @@ def hands_collide(
     The exact test on the given points (e.g. the raw cloud), used to check the
     planner's final grasps; :func:`generate_candidates` tests the coarse cloud.
     """
-    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    out = np.zeros(len(poses), dtype=bool)
-    if len(poses) == 0 or len(points) == 0:
-        return out
-    tree = tree if tree is not None else cKDTree(points)
     boxes = (*hand.finger_boxes(), hand.palm_box(palm_depth_m))
-    lo = np.min([b.lo for b in boxes], axis=0)
-    hi = np.max([b.hi for b in boxes], axis=0)
-    centre = (lo + hi) / 2.0
-    rot = poses[:, :3, :3]
-    centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
-    pairs = cKDTree(centres).sparse_distance_matrix(
-        tree, float(np.linalg.norm(hi - lo) / 2.0), output_type="ndarray"
-    )
-    h = pairs["i"].astype(np.intp)
-    local = np.einsum("nji,nj->ni", rot[h], points[pairs["j"]] - poses[h, :3, 3])
-    inside = np.zeros(len(h), dtype=bool)
-    for b in boxes:
-        inside |= b.contains(local)
-    out[h[inside]] = True
-    return out
+    return poses_hit_boxes(world_T_tcp, points, boxes, tree)

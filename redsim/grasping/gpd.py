@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +31,9 @@ from redsim.grasping.candidates import (
 )
 from redsim.grasping.classifier import GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
+from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, points_in_box
 from redsim.grasping.descriptors import grasp_images
-from redsim.grasping.hand import HandModel, hand_model
+from redsim.grasping.hand import Box, HandModel, hand_model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +44,10 @@ class GPDConfig:
     candidates: CandidateConfig = dataclasses.field(default_factory=CandidateConfig)
     max_grasps: int = 100
     """Grasps returned at most, best first."""
+    corridor: CorridorConfig = dataclasses.field(default_factory=CorridorConfig)
+    """The executor's way in (descent and approach) must be free in the view's cloud
+    (:mod:`~redsim.grasping.corridor`); ``CorridorConfig(approach_m=0, rise_m=0)``: GPD's
+    hand-only test."""
 
     def __post_init__(self) -> None:
         if self.max_grasps < 1:
@@ -73,12 +79,14 @@ def rank_candidates(
     hand: HandModel,
     limit: int,
     palm_depth_m: float,
+    blocked: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
 ) -> NDArray[np.intp]:
     """Indices of the ``limit`` best-scoring candidates that are collision-free on the full cloud.
 
     Candidates were grown on the coarse collision grid; here they are checked in rank
     order (stable for ties), in blocks, against every voxel of the planner's cloud, so
-    no returned hand has a point of it in a finger or the palm.
+    no returned hand has a point of it in a finger or the palm. ``blocked`` (poses ->
+    mask) drops more, e.g. grasps whose motion corridor is not free.
     """
     order = np.argsort(-scores, kind="stable")
     raw = cloud.points
@@ -90,6 +98,8 @@ def rank_candidates(
     for start in range(0, len(order), block):
         idx = order[start : start + block]
         ok = idx[~hands_collide(cands.world_T_tcp[idx], raw, hand, palm_depth_m, tree)]
+        if blocked is not None and len(ok):
+            ok = ok[~blocked(cands.world_T_tcp[ok])]
         keep.append(ok)
         found += len(ok)
         if found >= limit:
@@ -119,6 +129,35 @@ def to_grasps(
         )
         for i in order
     ]
+
+
+def lift_candidates(
+    cloud: Cloud,
+    cands: Candidates,
+    corridor: Corridor,
+    hand: HandModel,
+    config: CandidateConfig,
+) -> Candidates:
+    """Back hands that reach below the support out along their approach
+    (:meth:`Corridor.lift`, ``deepen_clearance_m`` above it); keep those that still hold
+    ``min_points`` cloud points between the fingers."""
+    poses, ok = corridor.lift(cands.world_T_tcp, config.deepen_clearance_m)
+    moved = np.flatnonzero(ok & np.any(poses[:, :3, 3] != cands.world_T_tcp[:, :3, 3], axis=1))
+    keep = ok.copy()
+    inside = cands.points_inside.copy()
+    if len(moved):
+        left, _ = hand.finger_boxes()
+        closing = Box(
+            (-hand.hand_height_m / 2.0, -hand.max_aperture_m / 2.0, hand.finger_root_z_m),
+            (hand.hand_height_m / 2.0, hand.max_aperture_m / 2.0, left.hi[2]),
+        )
+        inside[moved] = points_in_box(poses[moved], cloud.points, closing)
+        keep[moved] = inside[moved] >= config.min_points
+    idx = np.flatnonzero(keep)
+    out = cands.subset(idx)
+    out.world_T_tcp = poses[idx]
+    out.points_inside = inside[idx]
+    return out
 
 
 class GPDPlanner:
@@ -162,6 +201,17 @@ class GPDPlanner:
             return PlanResult(
                 [], "no collision-free hand encloses the target", time.perf_counter() - t0, info
             )
+        corridor = corridor_check(request, self.hand, self.config.corridor)
+        if corridor is not None:
+            cands = lift_candidates(cloud, cands, corridor, self.hand, self.config.candidates)
+            info["lifted_candidates"] = len(cands)
+            if len(cands) == 0:
+                return PlanResult(
+                    [],
+                    "no hand encloses the target above its support",
+                    time.perf_counter() - t0,
+                    info,
+                )
         images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
         scores = self.classifier.score(images)
         order = rank_candidates(
@@ -171,11 +221,12 @@ class GPDPlanner:
             self.hand,
             self.config.max_grasps,
             self.config.candidates.palm_depth_m,
+            corridor.blocked if corridor is not None else None,
         )
         if len(order) == 0:
             return PlanResult(
                 [],
-                "every candidate touches the full-resolution cloud",
+                "every candidate touches the full-resolution cloud or has no free way in",
                 time.perf_counter() - t0,
                 info,
             )

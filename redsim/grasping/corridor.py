@@ -1,0 +1,340 @@
+"""The motion corridor of a grasp: is the path the executor takes to it free in the cloud?
+
+A grasp is reached the way :func:`redsim.control.executor.execute` moves
+(``ExecutionSettings``): down from above to the pre-grasp, ``pregrasp_distance_m``
+back along the approach axis, then straight along the approach to the grasp. A
+hand whose fingers are clear at the grasp can still sweep through a neighbour on
+the way in, and the wrist camera and housing, which GPD's own collision test does
+not model, can hit one at the grasp itself. Those were most of the
+``collision_before_grasp`` failures of the benchmark's clutter trials.
+
+:func:`corridor_collides` checks, against the observed cloud of the whole view
+(not only the target's neighbourhood: the corridor reaches 30 cm and more):
+
+1. the **approach**: the fingers and every collision box of the gripper body,
+   swept exactly along the approach axis from the pre-grasp to the grasp (in the
+   tcp frame a sweep along ``z`` is a box grown along ``-z``);
+2. the **descent**: the whole hand at the pre-grasp raised by ``step_m`` steps up
+   to ``rise_m`` along the world ``+z`` (sampled);
+3. the **support**: no corner of the hand, at the grasp or anywhere on the
+   approach, may go below the supporting surface. Its height is the densest
+   ``support_bin_m`` slab of the view's non-target points at or below the target's
+   lowest point (the turntable top; the world's support is horizontal). This one
+   also covers what the camera did not see: a finger placed in the shadow of a
+   neighbour, where the cloud has no point of the table to collide with.
+
+Only what the camera saw can be checked (and the support below it); the rest of
+the arm is left to the executor's IK and contact monitor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from redsim import geometry as geo
+from redsim.errors import InvalidValueError
+from redsim.grasping.base import PlanRequest
+from redsim.grasping.cloud import check_request, finite_rows, voxelize
+from redsim.grasping.hand import Box, HandModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclasses.dataclass(frozen=True)
+class CorridorConfig:
+    """The corridor checked in front of each grasp (0 lengths switch parts off)."""
+
+    approach_m: float = 0.10
+    """Approach length: the executor's ``ExecutionSettings.pregrasp_distance_m`` [m]."""
+    rise_m: float = 0.10
+    """How far above the pre-grasp the descent is checked [m]."""
+    step_m: float = 0.01
+    """Sampling step of the descent [m]."""
+    margin_m: float = 0.35
+    """The view's points within this distance of the target's box are checked [m]."""
+    voxel_size_m: float = 0.008
+    """Voxel size of the corridor cloud [m]."""
+    pad_m: float = 0.005
+    """Clearance kept from other objects' points [m]: a voxel centroid lies up to half a
+    voxel off the surface, and the objects' convex collision pieces stand out of their
+    visual surface in concave places. The target's own points are checked exactly."""
+    support: bool = True
+    """Keep the hand above the estimated supporting surface."""
+    support_bin_m: float = 0.004
+    """Slab thickness of the support-height histogram [m]."""
+    support_min_points: int = 30
+    """Voxels the densest slab needs to count as the support (else: no support test)."""
+    support_radius_m: float = 0.06
+    """The support is looked for within this distance of the target's footprint (box in
+    world x, y) [m]."""
+
+    def __post_init__(self) -> None:
+        if self.support_bin_m <= 0 or self.support_min_points < 1:
+            raise InvalidValueError("CorridorConfig: support_bin_m > 0, support_min_points >= 1")
+        if min(self.approach_m, self.rise_m, self.margin_m, self.pad_m) < 0:
+            raise InvalidValueError("CorridorConfig: lengths and margin must be >= 0")
+        if self.step_m <= 0 or self.voxel_size_m <= 0:
+            raise InvalidValueError("CorridorConfig: step_m and voxel_size_m must be > 0")
+
+    @property
+    def enabled(self) -> bool:
+        return self.approach_m > 0 or self.rise_m > 0 or self.support
+
+
+def corridor_cloud(
+    points_cam: NDArray[np.floating],
+    world_T_cam: NDArray[np.floating],
+    roi: NDArray[np.bool_] | None,
+    config: CorridorConfig,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """World voxel centroids (n, 3) of the view within ``margin_m`` of the ROI's box (in
+    the camera frame), and which of them are the target's."""
+    pts, mask = check_request(points_cam, roi)
+    finite = finite_rows(pts)
+    pts, mask = pts[finite], mask[finite]
+    roi_pts = pts[mask]
+    if len(roi_pts) == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    lo = roi_pts.min(axis=0) - config.margin_m
+    hi = roi_pts.max(axis=0) + config.margin_m
+    keep = np.all((pts >= lo) & (pts <= hi), axis=1)
+    grid = voxelize(pts[keep], mask[keep], config.voxel_size_m)
+    world = geo.transform_points(np.asarray(world_T_cam, dtype=np.float64), grid.centroids)
+    return world, grid.roi
+
+
+def support_height(
+    points: FloatArray, roi: NDArray[np.bool_], config: CorridorConfig
+) -> float | None:
+    """Height [m] of the surface the target stands on, or None when none is seen.
+
+    The densest ``support_bin_m`` slab (then the mean height of its points) of the
+    non-target points around the target's footprint (``support_radius_m``) no higher
+    than one slab above the target's lowest point.
+    """
+    if not roi.any():
+        return None
+    target = points[roi]
+    floor = float(target[:, 2].min()) + config.support_bin_m
+    lo = target[:, :2].min(axis=0) - config.support_radius_m
+    hi = target[:, :2].max(axis=0) + config.support_radius_m
+    near = ~roi & np.all((points[:, :2] >= lo) & (points[:, :2] <= hi), axis=1)
+    z = points[near, 2]
+    z = z[z <= floor]
+    if len(z) < config.support_min_points:
+        return None
+    bins = np.floor((z - z.min()) / config.support_bin_m).astype(np.int64)
+    counts = np.bincount(bins)
+    best = int(np.argmax(counts))
+    if counts[best] < config.support_min_points:
+        return None
+    return float(z[bins == best].mean())
+
+
+def below_support(
+    world_T_tcp: FloatArray,
+    boxes: tuple[Box, ...],
+    support_z: float,
+) -> NDArray[np.bool_]:
+    """(M,) whether a corner of one of the tcp-frame ``boxes`` at each pose is below
+    ``support_z`` (a box is above a horizontal plane when all its corners are)."""
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    corners = np.array(
+        [
+            [x, y, z]
+            for b in boxes
+            for x in (b.lo[0], b.hi[0])
+            for y in (b.lo[1], b.hi[1])
+            for z in (b.lo[2], b.hi[2])
+        ]
+    )
+    heights = np.einsum("kj,mj->mk", corners, poses[:, 2, :3]) + poses[:, 2, 3:4]
+    return np.asarray(heights.min(axis=1) < support_z, dtype=bool)
+
+
+def _hits(
+    poses: FloatArray, points: FloatArray, boxes: tuple[Box, ...], tree: cKDTree
+) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Candidate (pose, point) pairs near each pose and whether the point is in a box."""
+    lo = np.min([b.lo for b in boxes], axis=0)
+    hi = np.max([b.hi for b in boxes], axis=0)
+    centre = (lo + hi) / 2.0
+    rot = poses[:, :3, :3]
+    centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
+    pairs = cKDTree(centres).sparse_distance_matrix(
+        tree, float(np.linalg.norm(hi - lo) / 2.0), output_type="ndarray"
+    )
+    h = pairs["i"].astype(np.intp)
+    local = np.einsum("nji,nj->ni", rot[h], points[pairs["j"]] - poses[h, :3, 3])
+    inside = np.zeros(len(h), dtype=bool)
+    for b in boxes:
+        inside |= b.contains(local)
+    return h, inside
+
+
+def poses_hit_boxes(
+    world_T_tcp: FloatArray,
+    points: FloatArray,
+    boxes: tuple[Box, ...],
+    tree: cKDTree | None = None,
+) -> NDArray[np.bool_]:
+    """(M,) whether any of ``points`` (world) lies inside one of the tcp-frame ``boxes``
+    placed at each pose."""
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    out = np.zeros(len(poses), dtype=bool)
+    if len(poses) == 0 or len(points) == 0:
+        return out
+    h, inside = _hits(poses, points, boxes, tree if tree is not None else cKDTree(points))
+    out[h[inside]] = True
+    return out
+
+
+def points_in_box(
+    world_T_tcp: FloatArray, points: FloatArray, box: Box, tree: cKDTree | None = None
+) -> NDArray[np.int64]:
+    """(M,) how many of ``points`` lie inside the tcp-frame ``box`` at each pose."""
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    if len(poses) == 0 or len(points) == 0:
+        return np.zeros(len(poses), dtype=np.int64)
+    h, inside = _hits(poses, points, (box,), tree if tree is not None else cKDTree(points))
+    return np.bincount(h[inside], minlength=len(poses)).astype(np.int64)
+
+
+def lift_above_support(
+    world_T_tcp: FloatArray,
+    hand: HandModel,
+    support_z: float,
+    clearance_m: float,
+    min_down: float = 0.3,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Back each hand out along its approach until no corner of it is within
+    ``clearance_m`` of the support; (moved poses, which could be moved).
+
+    A hand that reaches below the support (a finger placed where the view saw no
+    table, in a neighbour's shadow) is retracted along its approach axis; one whose
+    approach points down less than ``min_down`` (cosine with world -z) cannot be.
+    """
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    solid = (*hand.finger_boxes(), *hand.body_boxes)
+    corners = np.array(
+        [
+            [x, y, z]
+            for b in solid
+            for x in (b.lo[0], b.hi[0])
+            for y in (b.lo[1], b.hi[1])
+            for z in (b.lo[2], b.hi[2])
+        ]
+    )
+    lowest = (np.einsum("kj,mj->mk", corners, poses[:, 2, :3]) + poses[:, 2, 3:4]).min(axis=1)
+    need = support_z + clearance_m - lowest
+    down = -poses[:, 2, 2]
+    ok = (need <= 0) | (down >= min_down)
+    back = np.where((need > 0) & ok, need / np.maximum(down, min_down), 0.0)
+    moved = poses.copy()
+    moved[:, :3, 3] -= back[:, None] * poses[:, :3, 2]
+    return moved, np.asarray(ok, dtype=bool)
+
+
+def _grow(box: Box, pad_m: float, back_m: float = 0.0) -> Box:
+    """``box`` grown by ``pad_m`` on every side and by ``back_m`` more along ``-z``."""
+    return Box(
+        (box.lo[0] - pad_m, box.lo[1] - pad_m, box.lo[2] - back_m - pad_m),
+        (box.hi[0] + pad_m, box.hi[1] + pad_m, box.hi[2] + pad_m),
+    )
+
+
+def corridor_collides(
+    world_T_tcp: FloatArray,
+    points: FloatArray,
+    hand: HandModel,
+    config: CorridorConfig,
+    target: NDArray[np.bool_] | None = None,
+    support_z: float | None = None,
+    trees: tuple[cKDTree | None, cKDTree | None] | None = None,
+) -> NDArray[np.bool_]:
+    """(M,) whether the approach or the descent of each grasp meets a point of ``points``
+    (the ``target`` ones exactly, the others with ``pad_m`` to spare), or the hand goes
+    below ``support_z`` (None: no support test). ``trees``: KD-trees of the other and
+    the target points, if already built."""
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    out = np.zeros(len(poses), dtype=bool)
+    if len(poses) == 0 or not config.enabled:
+        return out
+    solid = (*hand.finger_boxes(), *hand.body_boxes)
+    swept = tuple(_grow(b, 0.0, config.approach_m) for b in solid)
+    if config.support and support_z is not None:
+        out |= below_support(poses, swept, support_z)
+    is_target = np.zeros(len(points), bool) if target is None else np.asarray(target, bool)
+    groups = []
+    for k, (sel, pad) in enumerate(((~is_target, config.pad_m), (is_target, 0.0))):
+        pts = points[sel]
+        if len(pts):
+            tree = trees[k] if trees is not None and trees[k] is not None else cKDTree(pts)
+            groups.append((pts, tree, pad))
+
+    def hit(p: FloatArray, boxes: tuple[Box, ...], back_m: float) -> NDArray[np.bool_]:
+        res = np.zeros(len(p), dtype=bool)
+        for pts, tree, pad in groups:
+            res |= poses_hit_boxes(p, pts, tuple(_grow(b, pad, back_m) for b in boxes), tree)
+        return res
+
+    if config.approach_m > 0:
+        todo = np.flatnonzero(~out)
+        out[todo[hit(poses[todo], solid, config.approach_m)]] = True
+    if config.rise_m > 0:
+        pre = poses.copy()
+        pre[:, :3, 3] -= config.approach_m * poses[:, :3, 2]
+        for k in range(1, math.ceil(config.rise_m / config.step_m - 1e-9) + 1):
+            todo = np.flatnonzero(~out)
+            if len(todo) == 0:
+                break
+            up = pre[todo].copy()
+            up[:, 2, 3] += min(k * config.step_m, config.rise_m)
+            out[todo[hit(up, solid, 0.0)]] = True
+    return out
+
+
+@dataclasses.dataclass
+class Corridor:
+    """The corridor test of one request: its cloud, support height and settings."""
+
+    points: FloatArray
+    roi: NDArray[np.bool_]
+    support_z: float | None
+    hand: HandModel
+    config: CorridorConfig
+    trees: tuple[cKDTree | None, cKDTree | None] = (None, None)
+
+    @classmethod
+    def from_request(
+        cls, request: PlanRequest, hand: HandModel, config: CorridorConfig
+    ) -> Corridor:
+        points, roi = corridor_cloud(request.points_cam, request.world_T_cam, request.roi, config)
+        support_z = support_height(points, roi, config) if config.support else None
+        trees = tuple(cKDTree(points[m]) if m.any() else None for m in (~roi, roi))
+        return cls(points, roi, support_z, hand, config, trees)  # type: ignore[arg-type]
+
+    def blocked(self, poses: FloatArray) -> NDArray[np.bool_]:
+        """(M,) grasps whose way in is not free (see :func:`corridor_collides`)."""
+        return corridor_collides(
+            poses, self.points, self.hand, self.config, self.roi, self.support_z, self.trees
+        )
+
+    def lift(self, poses: FloatArray, clearance_m: float) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """:func:`lift_above_support` (unchanged poses when no support was found)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        if self.support_z is None or not self.config.support:
+            return poses, np.ones(len(poses), dtype=bool)
+        return lift_above_support(poses, self.hand, self.support_z, clearance_m)
+
+
+def corridor_check(
+    request: PlanRequest, hand: HandModel, config: CorridorConfig
+) -> Corridor | None:
+    """The request's :class:`Corridor` (None: the corridor test is off)."""
+    return Corridor.from_request(request, hand, config) if config.enabled else None

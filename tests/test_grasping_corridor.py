@@ -1,0 +1,115 @@
+"""The motion-corridor test of planned grasps (redsim/grasping/corridor.py)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from redsim import geometry as geo
+from redsim.control.executor import ExecutionSettings
+from redsim.errors import InvalidValueError
+from redsim.grasping import PlanRequest, make_planner
+from redsim.grasping.corridor import (
+    CorridorConfig,
+    corridor_collides,
+    lift_above_support,
+    support_height,
+)
+from redsim.grasping.gpd import GPDConfig
+from redsim.grasping.hand import hand_model
+from redsim.grasping.synthetic import cylinder_view
+
+
+def _top_down(x: float, y: float, tcp_z: float) -> np.ndarray:
+    """A tcp pose approaching straight down (-z), closing along world y."""
+    rot = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+    return geo.make_transform(rot, np.array([x, y, tcp_z]))
+
+
+def _slab(x0: float, x1: float, y0: float, y1: float, z: float, step: float = 0.004) -> np.ndarray:
+    xs, ys = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step))
+    return np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, z)], axis=1)
+
+
+def test_defaults_follow_the_executor() -> None:
+    assert CorridorConfig().approach_m == ExecutionSettings().pregrasp_distance_m
+    with pytest.raises(InvalidValueError, match=r"lengths and margin"):
+        CorridorConfig(pad_m=-1.0)
+
+
+def test_an_obstacle_on_the_way_in_blocks_the_grasp_and_the_target_does_not() -> None:
+    """A point 6 cm above a finger (on the approach, outside the hand at the grasp) blocks
+    the grasp; the same point flagged as the target's, inside the closing region, does not;
+    a point beside the corridor does not."""
+    hand = hand_model()
+    pose = _top_down(0.0, 0.0, 0.10)
+    finger_y = hand.max_aperture_m / 2 + hand.finger_width_m / 2
+    cfg = CorridorConfig(support=False)
+    tip_z = 0.10 - hand.fingertip_z_m
+    on_way = np.array([[0.0, finger_y, tip_z + hand.hand_depth_m + 0.06]])
+    beside = np.array([[0.0, finger_y + 0.10, tip_z + 0.03]])
+    between = np.array([[0.0, 0.0, tip_z + 0.01]])
+    assert corridor_collides(pose, on_way, hand, cfg)[0]
+    assert not corridor_collides(pose, beside, hand, cfg)[0]
+    assert not corridor_collides(pose, between, hand, cfg, target=np.array([True]))[0]
+    # the same obstacle is missed when the approach check is off, caught again by the descent
+    assert not corridor_collides(pose, on_way, hand, CorridorConfig(approach_m=0, rise_m=0))[0]
+
+
+def test_support_height_and_lifting_out_of_it() -> None:
+    """The support is the plane under the target, not a larger lower one; a downward hand
+    below it is backed out to clear it, a horizontal one cannot be."""
+    cfg = CorridorConfig()
+    table = _slab(-0.4, 0.4, -0.4, 0.4, 0.72, step=0.01)
+    platter = _slab(-0.15, 0.15, -0.15, 0.15, 0.75)
+    target = _slab(-0.02, 0.02, -0.01, 0.01, 0.76)
+    pts = np.concatenate([table, platter, target])
+    roi = np.r_[np.zeros(len(table) + len(platter), bool), np.ones(len(target), bool)]
+    z = support_height(pts, roi, cfg)
+    assert z is not None and abs(z - 0.75) < 1e-6
+    hand = hand_model()
+    low = _top_down(0.0, 0.0, 0.75 + hand.fingertip_z_m - 0.01)  # fingertips 1 cm into it
+    side = geo.make_transform(
+        np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]), np.array([0, 0, 0.755])
+    )
+    moved, ok = lift_above_support(np.stack([low, side]), hand, 0.75, 0.003)
+    assert ok.tolist() == [True, False]
+    tips = moved[0, 2, 3] - hand.fingertip_z_m
+    assert tips == pytest.approx(0.753, abs=1e-9)
+    assert corridor_collides(low, np.zeros((0, 3)), hand, cfg, support_z=0.75)[0]
+    assert not corridor_collides(moved[0], np.zeros((0, 3)), hand, cfg, support_z=0.75)[0]
+
+
+@functools.lru_cache(maxsize=1)
+def _cylinder_with_wall() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The synthetic standing cylinder plus a tall wall of points 7 cm to one side."""
+    v = cylinder_view(yaw_deg=20.0)
+    world = geo.transform_points(v.world_T_cam, v.points_cam)
+    ys, zs = np.meshgrid(np.arange(-0.1, 0.1, 0.004), np.arange(0.0, 0.25, 0.004))
+    wall = np.stack([np.full(ys.size, 0.07), ys.ravel(), zs.ravel()], axis=1)
+    wall[:, :2] += v.centre[:2]
+    pts = np.concatenate([world, wall])
+    cam = geo.transform_points(geo.invert_transform(v.world_T_cam), pts)
+    roi = np.r_[v.roi, np.zeros(len(wall), bool)]
+    return cam, roi, v.world_T_cam
+
+
+def test_planned_grasps_have_a_free_way_in_and_stay_above_the_support() -> None:
+    """With a wall beside the cylinder, no returned gpd grasp's corridor meets the wall or
+    goes below the plane; without the corridor test some do."""
+    pts, roi, pose = _cylinder_with_wall()
+    hand = hand_model()
+    on = make_planner("gpd").plan(PlanRequest(pts, pose, roi, seed=0))
+    off = make_planner(
+        "gpd", config=GPDConfig(corridor=CorridorConfig(approach_m=0, rise_m=0, support=False))
+    ).plan(PlanRequest(pts, pose, roi, seed=0))
+    assert on.grasps and off.grasps
+    world = geo.transform_points(pose, pts)
+    others = world[~roi]
+    strict = CorridorConfig(pad_m=0.0)
+    poses_on = np.stack([g.world_T_tcp for g in on.grasps])
+    poses_off = np.stack([g.world_T_tcp for g in off.grasps])
+    assert not corridor_collides(poses_on, others, hand, strict, support_z=0.0).any()
+    assert corridor_collides(poses_off, others, hand, strict, support_z=0.0).any()
