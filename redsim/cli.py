@@ -167,9 +167,15 @@ def _cmd_dataset_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_gpd(args: argparse.Namespace) -> int:
+    from redsim.grasping.descriptors import DescriptorConfig
     from redsim.grasping.training import TrainConfig, tqdm_progress, train_gpd
 
-    config = TrainConfig(seed=args.seed, workers=args.workers, threads=args.threads)
+    config = TrainConfig(
+        seed=args.seed,
+        workers=args.workers,
+        threads=args.threads,
+        descriptor=DescriptorConfig(occlusion=args.occlusion),
+    )
     meta = train_gpd(
         args.out,
         config,
@@ -381,6 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, default=2, help="data processes (results do not depend on it)"
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    p.add_argument(
+        "--occlusion",
+        action="store_true",
+        help="GPD's 15-channel descriptor (with occlusion); default: the 12-channel one",
+    )
     p.add_argument(
         "--save-data", type=Path, default=None, help="also write the labelled images here (npz)"
     )
