@@ -117,7 +117,7 @@ def _curves(runs: Path, seeds: list[int], method: str) -> dict[str, Any] | None:
     per_seed = []
     for s in seeds:
         p = run_dir(runs, method, s) / "eval.csv"
-        if p.is_file():
+        if p.is_file() and p.with_name("summary.json").is_file():  # finished runs only
             per_seed.append(_eval_rows(p))
     if not per_seed:
         return None

@@ -133,7 +133,7 @@ class TrainConfig:
 
 
 # Defaults per algorithm where they differ from TrainConfig's (A2C: env steps; IL: grads).
-_IL_DEFAULTS = {"steps": 500, "eval_every": 250}
+_IL_DEFAULTS = {"steps": 250, "eval_every": 250}
 
 
 def make_config(
