@@ -209,10 +209,15 @@ def cmd_report(args: argparse.Namespace) -> None:
             if not (d / "summary.json").is_file():
                 continue
             summary = json.loads((d / "summary.json").read_text())
-            payload = ckpt.load(d / "best.pt")
-            net = ckpt.network_from_payload(payload, source=str(d / "best.pt"))
-            sim = sim_for(int(payload["observation"]["num_points"]))
-            r = evaluate_network(net, sim, test_cfg).summary()
+            cache = d / f"test_eval_{args.episodes}_{args.eval_seed}.json"
+            if cache.is_file() and cache.stat().st_mtime >= (d / "best.pt").stat().st_mtime:
+                r = json.loads(cache.read_text())  # deterministic: same episodes, same weights
+            else:
+                payload = ckpt.load(d / "best.pt")
+                net = ckpt.network_from_payload(payload, source=str(d / "best.pt"))
+                sim = sim_for(int(payload["observation"]["num_points"]))
+                r = evaluate_network(net, sim, test_cfg).summary()
+                cache.write_text(json.dumps(r, indent=1) + "\n")
             rows.append({"seed": s, "test": r, "wall_s": summary["wall_s"], "steps": summary["steps"],
                          "best_val": summary["best_val"], "parameters": summary["parameters"]})  # fmt: skip
             configs[m] = summary["config"]
