@@ -185,3 +185,37 @@ def test_wilson_interval() -> None:
         1
     ] == pytest.approx(1.0)
     assert report.wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """When the drop-and-settle cannot place the objects (SceneError), the trial's scene is
+    sampled again with seeds derived from its own, the same ones every time, keeping the
+    objects; after SCENE_ATTEMPTS failures the error says so."""
+    from redsim.benchmark import trial
+    from redsim.errors import SceneError
+
+    calls: list[tuple[int, tuple[str, ...]]] = []
+
+    def fake(seed: int, *, names: list[str]) -> str:
+        calls.append((seed, tuple(names)))
+        if len(calls) < 3:
+            raise SceneError("object 1 touches table_top")
+        return f"scene {seed}"
+
+    monkeypatch.setattr(trial, "sample_scene", fake)
+    assert trial._sample_with_retries(123, ["cola", "cup"]) == f"scene {calls[-1][0]}"
+    seeds = [s for s, _ in calls]
+    assert seeds[0] == 123 and len(set(seeds)) == 3 and {n for _, n in calls} == {("cola", "cup")}
+    first = list(calls)
+    calls.clear()
+    trial._sample_with_retries(123, ["cola", "cup"])
+    assert calls == first
+
+    def never(seed: int, *, names: list[str]) -> str:
+        raise SceneError("object 1 touches table_top")
+
+    monkeypatch.setattr(trial, "sample_scene", never)
+    with pytest.raises(SceneError, match=f"after {trial.SCENE_ATTEMPTS} seeds"):
+        trial._sample_with_retries(123, ["cola"])

@@ -113,3 +113,35 @@ def test_planned_grasps_have_a_free_way_in_and_stay_above_the_support() -> None:
     poses_off = np.stack([g.world_T_tcp for g in off.grasps])
     assert not corridor_collides(poses_on, others, hand, strict, support_z=0.0).any()
     assert corridor_collides(poses_off, others, hand, strict, support_z=0.0).any()
+
+
+def test_hands_that_would_squeeze_a_neighbour_are_dropped() -> None:
+    """A wall of another object's points between the fingers of the cylinder's grasps: the
+    planner keeps none of the hands that enclose it (at most ``max_other_points``)."""
+    from redsim.grasping.candidates import others_between_fingers
+    from redsim.grasping.cloud import preprocess
+
+    v = cylinder_view(yaw_deg=20.0)
+    world = geo.transform_points(v.world_T_cam, v.points_cam)
+    # a thin upright plate of another object touching the cylinder's side
+    ys, zs = np.meshgrid(np.arange(-0.02, 0.02, 0.003), np.arange(0.0, 0.10, 0.003))
+    plate = np.stack([np.full(ys.size, 0.036), ys.ravel(), zs.ravel()], axis=1)
+    plate[:, :2] += v.centre[:2]
+    pts = geo.transform_points(geo.invert_transform(v.world_T_cam), np.concatenate([world, plate]))
+    roi = np.r_[v.roi, np.zeros(len(plate), bool)]
+    req = PlanRequest(pts, v.world_T_cam, roi, seed=0)
+    planner = make_planner("gpd")
+    result = planner.plan(req)
+    loose = make_planner("gpd", config=GPDConfig(max_other_points=None)).plan(req)
+    cloud = preprocess(pts, v.world_T_cam, roi, planner.config.cloud)
+    hand = hand_model()
+    if result.grasps:
+        kept = others_between_fingers(np.stack([g.world_T_tcp for g in result.grasps]), cloud, hand)
+        assert kept.max() <= planner.config.max_other_points
+    assert loose.grasps
+    loose_counts = others_between_fingers(
+        np.stack([g.world_T_tcp for g in loose.grasps]), cloud, hand
+    )
+    assert loose_counts.max() > 3
+    with pytest.raises(InvalidValueError, match="max_other_points"):
+        GPDConfig(max_other_points=-1)

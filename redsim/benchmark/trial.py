@@ -40,7 +40,7 @@ from redsim.benchmark.views import DatasetViewSource, LiveViewSource, ViewSource
 from redsim.detection import DetectionInput, make_detector
 from redsim.embodied import ObservationConfig, cloud_observation, grid_images
 from redsim.envs import rewards
-from redsim.errors import RedsimError
+from redsim.errors import RedsimError, SceneError
 from redsim.grasping import PlanRequest, make_planner
 from redsim.policies import make_policy
 from redsim.scene import Scene, sample_scene
@@ -105,14 +105,14 @@ def trial_scene(
     lo, hi = task.scenes.num_objects
     seed = scene_seed(task, index)
     if task.scenes.cycle_objects:
-        scene = sample_scene(seed, names=[names[slot % len(names)]])
+        chosen = [names[slot % len(names)]]
     else:
         rng = np.random.default_rng(seed)
         n = int(rng.integers(lo, hi + 1))
         chosen = [
             names[i] for i in sorted(rng.choice(len(names), size=min(n, len(names)), replace=False))
         ]
-        scene = sample_scene(seed, names=chosen)
+    scene = _sample_with_retries(seed, chosen)
     table = visibility_table(scene)
     if path is not None:
         io.atomic_write_json(
@@ -124,6 +124,27 @@ def trial_scene(
             },
         )
     return scene, table
+
+
+SCENE_ATTEMPTS = 8
+"""Placement seeds tried for a trial's scene before the trial fails."""
+
+
+def _sample_with_retries(seed: int, names: list[str]) -> Scene:
+    """Sample ``names`` with ``seed``, then with seeds derived from it (deterministic) while
+    the drop-and-settle cannot place them (an object rolling off the platter, say)."""
+    last: SceneError | None = None
+    for attempt in range(SCENE_ATTEMPTS):
+        s = (
+            seed
+            if attempt == 0
+            else int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
+        )
+        try:
+            return sample_scene(s, names=names)
+        except SceneError as err:
+            last = err
+    raise SceneError(f"no placement of {names} settles after {SCENE_ATTEMPTS} seeds; last: {last}")
 
 
 def visibility_table(

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
-from redsim.grasping.candidates import hands_collide
+from redsim.grasping.candidates import hands_collide, others_between_fingers
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import CorridorConfig, corridor_check
 from redsim.grasping.hand import HandModel, hand_model
@@ -51,6 +51,9 @@ class BaselineConfig:
     """Depth of the gripper body behind the finger roots checked for collision [m]."""
     min_points: int = 3
     """Collision points the closing region must hold."""
+    max_other_points: int | None = 3
+    """Hands with more voxels of other objects between the fingers are dropped, as for
+    ``gpd`` (None: keep them)."""
     corridor: CorridorConfig = dataclasses.field(default_factory=CorridorConfig)
     """The executor's way in must be free in the view's cloud, as for ``gpd``."""
 
@@ -170,7 +173,11 @@ class BaselinePlanner:
                 info,
             )
         corridor = corridor_check(request, self.hand, self.config.corridor)
-        free = ~corridor.blocked(poses) if corridor is not None else np.ones(len(poses), bool)
+        free = np.ones(len(poses), dtype=bool)
+        if self.config.max_other_points is not None:
+            free &= others_between_fingers(poses, cloud, self.hand) <= self.config.max_other_points
+        if corridor is not None:
+            free &= ~corridor.blocked(poses)
         if not free.any():
             return PlanResult(
                 [],

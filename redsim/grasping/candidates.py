@@ -34,8 +34,8 @@ from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.cloud import Cloud
-from redsim.grasping.corridor import poses_hit_boxes
-from redsim.grasping.hand import HandModel
+from redsim.grasping.corridor import points_in_box, poses_hit_boxes
+from redsim.grasping.hand import Box, HandModel
 
 FloatArray = NDArray[np.float64]
 
@@ -347,3 +347,19 @@ def hands_collide(
     """
     boxes = (*hand.finger_boxes(), hand.palm_box(palm_depth_m))
     return poses_hit_boxes(world_T_tcp, points, boxes, tree)
+
+
+def closing_region_box(hand: HandModel) -> Box:
+    """The volume between the open fingers, in the tcp frame."""
+    return Box(
+        (-hand.hand_height_m / 2.0, -hand.max_aperture_m / 2.0, hand.finger_root_z_m),
+        (hand.hand_height_m / 2.0, hand.max_aperture_m / 2.0, hand.fingertip_z_m),
+    )
+
+
+def others_between_fingers(
+    world_T_tcp: NDArray[np.float64], cloud: Cloud, hand: HandModel
+) -> NDArray[np.int64]:
+    """(M,) voxels of the cloud outside the ROI (other objects, the table) between the open
+    fingers of each hand: what the hand would squeeze besides the target."""
+    return points_in_box(world_T_tcp, cloud.points[~cloud.roi], closing_region_box(hand))

@@ -62,7 +62,9 @@ class CorridorConfig:
     pad_m: float = 0.005
     """Clearance kept from other objects' points [m]: a voxel centroid lies up to half a
     voxel off the surface, and the objects' convex collision pieces stand out of their
-    visual surface in concave places. The target's own points are checked exactly."""
+    visual surface in concave places. The target's own points are checked exactly.
+    (4 mm voxels with a 1 cm pad blocked more collisions but left so few grasps that
+    fewer trials succeeded in a 25-trial comparison.)"""
     support: bool = True
     """Keep the hand above the estimated supporting surface."""
     support_bin_m: float = 0.004

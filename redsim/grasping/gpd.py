@@ -26,14 +26,16 @@ from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
 from redsim.grasping.candidates import (
     CandidateConfig,
     Candidates,
+    closing_region_box,
     generate_candidates,
     hands_collide,
+    others_between_fingers,
 )
 from redsim.grasping.classifier import GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, points_in_box
 from redsim.grasping.descriptors import grasp_images
-from redsim.grasping.hand import Box, HandModel, hand_model
+from redsim.grasping.hand import HandModel, hand_model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +46,10 @@ class GPDConfig:
     candidates: CandidateConfig = dataclasses.field(default_factory=CandidateConfig)
     max_grasps: int = 100
     """Grasps returned at most, best first."""
+    max_other_points: int | None = 3
+    """Hands with more than this many voxels of other objects (or the table) between
+    their open fingers are dropped: they would close on a neighbour too and lift it
+    with the target (``wrong_object``). None: keep them (GPD)."""
     corridor: CorridorConfig = dataclasses.field(default_factory=CorridorConfig)
     """The executor's way in (descent and approach) must be free in the view's cloud
     (:mod:`~redsim.grasping.corridor`); ``CorridorConfig(approach_m=0, rise_m=0)``: GPD's
@@ -52,6 +58,8 @@ class GPDConfig:
     def __post_init__(self) -> None:
         if self.max_grasps < 1:
             raise InvalidValueError("GPDConfig.max_grasps must be >= 1")
+        if self.max_other_points is not None and self.max_other_points < 0:
+            raise InvalidValueError("GPDConfig.max_other_points must be >= 0 or None")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -146,11 +154,7 @@ def lift_candidates(
     keep = ok.copy()
     inside = cands.points_inside.copy()
     if len(moved):
-        left, _ = hand.finger_boxes()
-        closing = Box(
-            (-hand.hand_height_m / 2.0, -hand.max_aperture_m / 2.0, hand.finger_root_z_m),
-            (hand.hand_height_m / 2.0, hand.max_aperture_m / 2.0, left.hi[2]),
-        )
+        closing = closing_region_box(hand)
         inside[moved] = points_in_box(poses[moved], cloud.points, closing)
         keep[moved] = inside[moved] >= config.min_points
     idx = np.flatnonzero(keep)
@@ -158,6 +162,26 @@ def lift_candidates(
     out.world_T_tcp = poses[idx]
     out.points_inside = inside[idx]
     return out
+
+
+def grasp_filter(
+    cloud: Cloud, hand: HandModel, corridor: Corridor | None, max_other_points: int | None
+) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None:
+    """``blocked(poses)``: hands with too many other points between the fingers, or whose
+    way in is not free (None when both tests are off)."""
+    if corridor is None and max_other_points is None:
+        return None
+
+    def blocked(poses: NDArray[np.float64]) -> NDArray[np.bool_]:
+        out = np.zeros(len(poses), dtype=bool)
+        if max_other_points is not None:
+            out |= others_between_fingers(poses, cloud, hand) > max_other_points
+        if corridor is not None and not out.all():
+            todo = np.flatnonzero(~out)
+            out[todo] = corridor.blocked(poses[todo])
+        return out
+
+    return blocked
 
 
 class GPDPlanner:
@@ -221,7 +245,7 @@ class GPDPlanner:
             self.hand,
             self.config.max_grasps,
             self.config.candidates.palm_depth_m,
-            corridor.blocked if corridor is not None else None,
+            grasp_filter(cloud, self.hand, corridor, self.config.max_other_points),
         )
         if len(order) == 0:
             return PlanResult(
