@@ -98,6 +98,8 @@ masks); the baselines and the 5-seed comparison are in benchmarks/RESULTS.md
 (section `train_viewpoint`) and docs/viewpoint.md.
 """
     io.atomic_write_text(dst.parent / "MODEL_CARD.md", card)
+    for path in (dst, dst.parent / "MODEL_CARD.md"):
+        path.chmod(0o644)  # atomic writes are private (0600); package data is world-readable
     print(f"wrote {dst} ({size / 2**20:.2f} MB) and {dst.parent / 'MODEL_CARD.md'}")
 
 
