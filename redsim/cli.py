@@ -240,7 +240,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     planner = args.planner or _default_planner()
     config = BenchConfig(
         task=args.task,
-        policies=_split(args.policy),
+        policies=_split(args.policy or _default_policies()),
         detectors=_split(args.detector),
         planners=_split(planner),
         trials=args.trials,
@@ -256,6 +256,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"{args.out}/summary.json and summary.md, chart {args.out}/success.png"
     )
     return 0
+
+
+def _default_policies() -> str:
+    """The learned policy, no viewpoint change and the privileged upper bound; the random
+    walk instead of the learned one when its weights are not shipped."""
+    from redsim.policies.learned import SHIPPED
+
+    if SHIPPED["pointnet-a2c"].is_file():
+        return "pointnet-a2c,initial,oracle-greedy"
+    return "oracle-greedy,initial,random"
 
 
 def _default_planner() -> str:
@@ -352,7 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--task", default="red_clutter", help="task name (tasks/*.toml) or a spec file")
     p.add_argument(
-        "--policy", default="oracle-greedy,initial,random", help="comma-separated policies"
+        "--policy",
+        default=None,
+        help="comma-separated policies (default: pointnet-a2c,initial,oracle-greedy with the "
+        "shipped weights, else oracle-greedy,initial,random)",
     )
     p.add_argument("--detector", default="oracle", help="comma-separated detectors")
     p.add_argument(
