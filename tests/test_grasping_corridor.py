@@ -145,3 +145,14 @@ def test_hands_that_would_squeeze_a_neighbour_are_dropped() -> None:
     assert loose_counts.max() > 3
     with pytest.raises(InvalidValueError, match="max_other_points"):
         GPDConfig(max_other_points=-1)
+
+
+def test_the_support_just_under_the_fingertips_does_not_block() -> None:
+    """A top-down hand with its fingertips 3 mm above the table (non-target points) has a
+    free way in: the clearance pad is sideways and behind, never past the fingertips."""
+    hand = hand_model()
+    pose = _top_down(0.0, 0.0, 0.75 + 0.003 + hand.fingertip_z_m)
+    table = _slab(-0.2, 0.2, -0.2, 0.2, 0.75)
+    assert not corridor_collides(pose, table, hand, CorridorConfig(), support_z=0.75)[0]
+    lower = _top_down(0.0, 0.0, 0.75 - 0.002 + hand.fingertip_z_m)
+    assert corridor_collides(lower, table, hand, CorridorConfig(), support_z=0.75)[0]

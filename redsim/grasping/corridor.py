@@ -243,10 +243,14 @@ def lift_above_support(
 
 
 def _grow(box: Box, pad_m: float, back_m: float = 0.0) -> Box:
-    """``box`` grown by ``pad_m`` on every side and by ``back_m`` more along ``-z``."""
+    """``box`` grown by ``pad_m`` sideways and behind, and by ``back_m`` more along ``-z``.
+
+    Not ahead (``+z``): the hand never moves past the grasp, and what lies just ahead of
+    the fingertips is the support (tested on its own) or, ahead of the palm, the closing
+    region (the neighbour rule)."""
     return Box(
         (box.lo[0] - pad_m, box.lo[1] - pad_m, box.lo[2] - back_m - pad_m),
-        (box.hi[0] + pad_m, box.hi[1] + pad_m, box.hi[2] + pad_m),
+        (box.hi[0] + pad_m, box.hi[1] + pad_m, box.hi[2]),
     )
 
 
