@@ -233,10 +233,6 @@ def test_wrong_architecture_fails_clearly(tmp_path: Path) -> None:
         make_policy("cnn-il")
 
 
-@pytest.mark.skipif(
-    not SHIPPED["pointnet-a2c"].is_file(),
-    reason="no shipped checkpoint yet (benchmarks/ship_viewpoint.py writes it)",
-)
 def test_shipped_pointnet_a2c_loads_without_training(sim: EmbodiedSimulator) -> None:
     """make_policy("pointnet-a2c") loads the packaged weights (<= 20 MB, with a model card)
     and acts on environment observations."""
