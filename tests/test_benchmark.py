@@ -219,3 +219,16 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
     monkeypatch.setattr(trial, "sample_scene", never)
     with pytest.raises(SceneError, match=f"after {trial.SCENE_ATTEMPTS} seeds"):
         trial._sample_with_retries(123, ["cola"])
+
+
+def test_a_learned_policy_gets_the_observation_it_was_trained_with() -> None:
+    """The shipped pointnet-a2c sees clouds of its own size in a trial (not the spec's
+    default 1024 points), and the record says which observation it got."""
+    from redsim.benchmark.trial import TrialSpec, run_trial
+    from redsim.policies import make_policy
+
+    trained = make_policy("pointnet-a2c").observation_config
+    spec = TrialSpec("single_object", 0, "pointnet-a2c", "oracle", "baseline", **SMALL)
+    record = run_trial(spec, load_task("single_object"))
+    assert record["observation"]["num_points"] == trained.num_points != spec.num_points
+    assert record["observation"]["stride"] == trained.stride

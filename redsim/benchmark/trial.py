@@ -65,7 +65,8 @@ class TrialSpec:
     data: str | None = None
     """A dataset folder for the views; live rendering when None."""
     num_points: int = 1024
-    """Points of the policy's observation."""
+    """Points of the policy's observation (a learned policy gets the observation it was
+    trained with instead: its ``observation_config``)."""
 
     @property
     def key(self) -> str:
@@ -348,7 +349,9 @@ def run_trial(
     target = scene.objects[col].instance_id
     target_name = scene.objects[col].name
     policy = make_policy(spec.policy, seed=seed)
-    obs_cfg = ObservationConfig(num_points=spec.num_points)
+    obs_cfg = getattr(policy, "observation_config", None) or ObservationConfig(
+        num_points=spec.num_points
+    )
     rng = np.random.default_rng([seed, 1])
     ctx = _Context(source, target)
     view = start
@@ -439,6 +442,7 @@ def run_trial(
             for v in visited
         ],
         "views": len(visited),
+        "observation": dataclasses.asdict(obs_cfg),
         "policy_grasped": grasped,
         "invalid_moves": invalid_moves,
         "psi_start": psi_start,
