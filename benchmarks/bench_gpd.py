@@ -17,6 +17,7 @@ the machine, and CPU time is what one core spends.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import statistics
@@ -352,6 +353,7 @@ def main() -> None:
     from redsim.grasping import descriptors as ds
     from redsim.grasping.base import PlanRequest
     from redsim.grasping.cloud import preprocess
+    from redsim.grasping.corridor import CorridorConfig
     from redsim.grasping.gpd import GPDPlanner, rank_candidates
 
     sc = scene.sample_scene(args.seed, num_objects=8)
@@ -368,8 +370,16 @@ def main() -> None:
     request = PlanRequest(pts, view.world_T_cam, ids == target, seed=args.seed)
     planner = GPDPlanner(weights=args.weights)
     cfg = planner.config
+    # GPD's own pipeline, as the unvectorised baseline implements it: no neighbour rule,
+    # no way-in test (the default planner adds both; timed separately)
+    core_cfg = dataclasses.replace(
+        cfg, max_other_points=None, corridor=CorridorConfig(approach_m=0, rise_m=0, support=False)
+    )
+    core = GPDPlanner(config=core_cfg, classifier=planner.classifier)
 
-    fast = _timed(lambda: planner.plan(request), args.repeats)
+    full = _timed(lambda: planner.plan(request), args.repeats)
+    full.pop("result")
+    fast = _timed(lambda: core.plan(request), args.repeats)
     result = fast.pop("result")
     # stage breakdown (CPU time, median of the repeats)
     stages: dict[str, list[float]] = {
@@ -418,7 +428,7 @@ def main() -> None:
     commit = git_commit()
     load = os.getloadavg()
     ms = {k: 1000 * statistics.median(v) for k, v in stages.items()}
-    goal = "reached" if fast["wall_median_s"] <= 0.1 else "not reached"
+    goal = "reached" if full["wall_median_s"] <= 0.1 else "not reached"
     ratio_wall = slow["wall_median_s"] / fast["wall_median_s"]
     ratio_cpu = slow["cpu_median_s"] / fast["cpu_median_s"]
     lines = [
@@ -435,18 +445,20 @@ def main() -> None:
         "",
         "| implementation | wall median [ms] | wall min [ms] | CPU median [ms] | ratio (wall / CPU) |",
         "|---|---:|---:|---:|---:|",
-        f"| redsim `gpd` (vectorised) | {1000 * fast['wall_median_s']:.0f} | {1000 * fast['wall_min_s']:.0f} | "
+        f"| redsim `gpd`, default (with the neighbour rule and the way-in test) | {1000 * full['wall_median_s']:.0f} | "
+        f"{1000 * full['wall_min_s']:.0f} | {1000 * full['cpu_median_s']:.0f} | - |",
+        f"| redsim `gpd`, GPD's pipeline only (vectorised) | {1000 * fast['wall_median_s']:.0f} | {1000 * fast['wall_min_s']:.0f} | "
         f"{1000 * fast['cpu_median_s']:.0f} | 1 |",
         f"| unvectorised baseline (in this script) | {1000 * slow['wall_median_s']:.0f} | {1000 * slow['wall_min_s']:.0f} | "
         f"{1000 * slow['cpu_median_s']:.0f} | {ratio_wall:.1f}x / {ratio_cpu:.1f}x |",
         "",
-        "Vectorised stages (CPU median [ms]): "
+        "Stages of GPD's pipeline (CPU median [ms]): "
         + ", ".join(f"{k} {v:.0f}" for k, v in ms.items())
         + f"; per candidate {1000 * fast['cpu_median_s'] / max(1, len(cands)):.3f} ms.",
         f"Agreement: {common} of {len(fast_keys)} vectorised candidates are among the baseline's {len(slow_keys)} "
         f"(float32 vs float64 at interval edges); {same_top} of the top 10 grasps identical, top-10 scores within "
         f"{top_score_diff:.1e}.",
-        f"Goal (<= 100 ms per view on one core): **{goal}** ({1000 * fast['wall_median_s']:.0f} ms wall). "
+        f"Goal (<= 100 ms per view on one core): **{goal}** ({1000 * full['wall_median_s']:.0f} ms wall, default planner). "
         "For scale: GPD's C++ takes about 0.35 s for 100 samples in a public log.",
     ]
     markdown = "\n".join(lines)
@@ -471,6 +483,7 @@ def main() -> None:
                     "descriptor": planner.classifier.descriptor.__dict__,
                 },
                 "vectorised": fast,
+                "default_planner": full,
                 "unvectorised": slow,
                 "stages_cpu_ms": ms,
                 "candidates": len(cands),
