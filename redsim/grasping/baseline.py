@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
-from redsim.grasping.candidates import hands_collide, others_between_fingers
+from redsim.grasping.candidates import grasp_filter, hands_collide
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import CorridorConfig, corridor_check
 from redsim.grasping.hand import HandModel, hand_model
@@ -173,11 +173,8 @@ class BaselinePlanner:
                 info,
             )
         corridor = corridor_check(request, self.hand, self.config.corridor)
-        free = np.ones(len(poses), dtype=bool)
-        if self.config.max_other_points is not None:
-            free &= others_between_fingers(poses, cloud, self.hand) <= self.config.max_other_points
-        if corridor is not None:
-            free &= ~corridor.blocked(poses)
+        blocked = grasp_filter(cloud, self.hand, corridor, self.config.max_other_points)
+        free = ~blocked(poses) if blocked is not None else np.ones(len(poses), dtype=bool)
         if not free.any():
             return PlanResult(
                 [],

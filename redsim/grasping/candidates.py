@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.cloud import Cloud
-from redsim.grasping.corridor import points_in_box, poses_hit_boxes
+from redsim.grasping.corridor import Corridor, points_in_box, poses_hit_boxes
 from redsim.grasping.hand import Box, HandModel
 
 FloatArray = NDArray[np.float64]
@@ -363,3 +364,23 @@ def others_between_fingers(
     """(M,) voxels of the cloud outside the ROI (other objects, the table) between the open
     fingers of each hand: what the hand would squeeze besides the target."""
     return points_in_box(world_T_tcp, cloud.points[~cloud.roi], closing_region_box(hand))
+
+
+def grasp_filter(
+    cloud: Cloud, hand: HandModel, corridor: Corridor | None, max_other_points: int | None
+) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None:
+    """``blocked(poses)``: hands with too many other points between the fingers, or whose
+    way in is not free (None when both tests are off)."""
+    if corridor is None and max_other_points is None:
+        return None
+
+    def blocked(poses: NDArray[np.float64]) -> NDArray[np.bool_]:
+        out = np.zeros(len(poses), dtype=bool)
+        if max_other_points is not None:
+            out |= others_between_fingers(poses, cloud, hand) > max_other_points
+        if corridor is not None and not out.all():
+            todo = np.flatnonzero(~out)
+            out[todo] = corridor.blocked(poses[todo])
+        return out
+
+    return blocked

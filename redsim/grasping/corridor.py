@@ -138,13 +138,9 @@ def support_height(
     return float(z[bins == best].mean())
 
 
-def below_support(
-    world_T_tcp: FloatArray,
-    boxes: tuple[Box, ...],
-    support_z: float,
-) -> NDArray[np.bool_]:
-    """(M,) whether a corner of one of the tcp-frame ``boxes`` at each pose is below
-    ``support_z`` (a box is above a horizontal plane when all its corners are)."""
+def lowest_point(world_T_tcp: FloatArray, boxes: tuple[Box, ...]) -> FloatArray:
+    """(M,) world height of the lowest corner of the tcp-frame ``boxes`` at each pose (a
+    box is above a horizontal plane when all its corners are)."""
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
     corners = np.array(
         [
@@ -156,7 +152,17 @@ def below_support(
         ]
     )
     heights = np.einsum("kj,mj->mk", corners, poses[:, 2, :3]) + poses[:, 2, 3:4]
-    return np.asarray(heights.min(axis=1) < support_z, dtype=bool)
+    return np.asarray(heights.min(axis=1), dtype=np.float64)
+
+
+def below_support(
+    world_T_tcp: FloatArray,
+    boxes: tuple[Box, ...],
+    support_z: float,
+) -> NDArray[np.bool_]:
+    """(M,) whether a corner of one of the tcp-frame ``boxes`` at each pose is below
+    ``support_z``."""
+    return np.asarray(lowest_point(world_T_tcp, boxes) < support_z, dtype=bool)
 
 
 def _hits(
@@ -222,17 +228,7 @@ def lift_above_support(
     approach points down less than ``min_down`` (cosine with world -z) cannot be.
     """
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    solid = (*hand.finger_boxes(), *hand.body_boxes)
-    corners = np.array(
-        [
-            [x, y, z]
-            for b in solid
-            for x in (b.lo[0], b.hi[0])
-            for y in (b.lo[1], b.hi[1])
-            for z in (b.lo[2], b.hi[2])
-        ]
-    )
-    lowest = (np.einsum("kj,mj->mk", corners, poses[:, 2, :3]) + poses[:, 2, 3:4]).min(axis=1)
+    lowest = lowest_point(poses, (*hand.finger_boxes(), *hand.body_boxes))
     need = support_z + clearance_m - lowest
     down = -poses[:, 2, 2]
     ok = (need <= 0) | (down >= min_down)

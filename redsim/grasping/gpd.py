@@ -28,8 +28,8 @@ from redsim.grasping.candidates import (
     Candidates,
     closing_region_box,
     generate_candidates,
+    grasp_filter,
     hands_collide,
-    others_between_fingers,
 )
 from redsim.grasping.classifier import GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
@@ -162,26 +162,6 @@ def lift_candidates(
     out.world_T_tcp = poses[idx]
     out.points_inside = inside[idx]
     return out
-
-
-def grasp_filter(
-    cloud: Cloud, hand: HandModel, corridor: Corridor | None, max_other_points: int | None
-) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None:
-    """``blocked(poses)``: hands with too many other points between the fingers, or whose
-    way in is not free (None when both tests are off)."""
-    if corridor is None and max_other_points is None:
-        return None
-
-    def blocked(poses: NDArray[np.float64]) -> NDArray[np.bool_]:
-        out = np.zeros(len(poses), dtype=bool)
-        if max_other_points is not None:
-            out |= others_between_fingers(poses, cloud, hand) > max_other_points
-        if corridor is not None and not out.all():
-            todo = np.flatnonzero(~out)
-            out[todo] = corridor.blocked(poses[todo])
-        return out
-
-    return blocked
 
 
 class GPDPlanner:
