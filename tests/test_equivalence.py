@@ -1,0 +1,68 @@
+"""Refactors and optimisations must not change outcomes: a small recorded run is replayed.
+
+``tests/data/golden_red_clutter.jsonl`` was written by
+
+    redsim bench --task red_clutter --policy initial,oracle-greedy,pointnet-a2c \
+        --planner gpd --trials 2 --workers 1 --resolution 120x160
+
+(commit dc677d2, before the episode-layer refactor). Rerunning the same trials must
+give the same records, wall times aside: the same scenes, start views, targets,
+visited viewpoints, psi, planner output and physical outcome.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
+
+GOLDEN = Path(__file__).parent / "data" / "golden_red_clutter.jsonl"
+WALL_CLOCK = {"timing", "wall_seconds"}
+
+
+def _stable(value: Any) -> Any:
+    """A record without wall-clock fields (everything else must be reproducible)."""
+    if isinstance(value, dict):
+        return {k: _stable(v) for k, v in value.items() if k not in WALL_CLOCK}
+    if isinstance(value, list):
+        return [_stable(v) for v in value]
+    return value
+
+
+def _assert_same(a: Any, b: Any, where: str) -> None:
+    if isinstance(a, float) or isinstance(b, float):
+        assert isinstance(a, int | float) and isinstance(b, int | float), where
+        assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a} != {b}"
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{where}: keys {set(a) ^ set(b)}"
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), f"{where}: {a} != {b}"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+def test_recorded_trials_are_reproduced(tmp_path: Path) -> None:
+    """The golden run's six red_clutter trials (three policies, gpd, physical execution)
+    come out the same, field by field, as when they were recorded."""
+    golden = {r["key"]: _stable(r) for r in map(json.loads, GOLDEN.read_text().splitlines())}
+    config = BenchConfig(
+        "red_clutter",
+        ("initial", "oracle-greedy", "pointnet-a2c"),
+        ("oracle",),
+        ("gpd",),
+        2,
+        height=120,
+        width=160,
+    )
+    run_benchmark(config, tmp_path / "run", workers=1, progress=False)
+    now = {r["key"]: _stable(r) for r in read_records(tmp_path / "run" / "trials.jsonl")}
+    assert set(now) == set(golden)
+    for key in sorted(golden):
+        _assert_same(now[key], golden[key], key)
