@@ -168,7 +168,7 @@ def _cmd_dataset_export(args: argparse.Namespace) -> int:
 
 def _cmd_train_gpd(args: argparse.Namespace) -> int:
     from redsim.grasping.descriptors import DescriptorConfig
-    from redsim.grasping.training import TrainConfig, tqdm_progress, train_gpd
+    from redsim.training.gpd import TrainConfig, tqdm_progress, train_gpd
 
     config = TrainConfig(
         seed=args.seed,

@@ -59,11 +59,6 @@ def objects_dir() -> Path:
     return assets_dir() / "objects"
 
 
-def scene_xml() -> Path:
-    """The world model: table, turntable, robot with gripper and camera."""
-    return robot_dir() / "scene.xml"
-
-
 def data_dir() -> Path:
     """Root for large generated data (datasets, caches). Not created here."""
     override = os.environ.get("REDSIM_DATA")

@@ -26,9 +26,21 @@ def main() -> None:
         for el, az in DEMO_VIEWPOINTS:
             view = r.render_viewpoint(data, geometry.Viewpoint(el, az))
             panel = viz.view_panels(view, labels)
-            cv2.putText(panel, f"elevation {el:g}, azimuth {az:g}", (12, 28), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.8, (20, 20, 20), 2, cv2.LINE_AA)
-            rows.append(cv2.resize(panel, (panel.shape[1] // 2, panel.shape[0] // 2), interpolation=cv2.INTER_AREA))
+            cv2.putText(
+                panel,
+                f"elevation {el:g}, azimuth {az:g}",
+                (12, 28),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.8,
+                (20, 20, 20),
+                2,
+                cv2.LINE_AA,
+            )
+            rows.append(
+                cv2.resize(
+                    panel, (panel.shape[1] // 2, panel.shape[0] // 2), interpolation=cv2.INTER_AREA
+                )
+            )
     viz.save_png(OUT, np.concatenate(rows, axis=0))
     print(f"wrote {OUT}")
 

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from synthetic import cylinder_view
 
 from redsim import geometry as geo
 from redsim.grasping import candidates as cd
@@ -15,7 +16,6 @@ from redsim.grasping import descriptors as ds
 from redsim.grasping.cloud import Cloud, preprocess
 from redsim.grasping.hand import hand_model
 from redsim.grasping.labels import SceneSurface, antipodal_labels
-from redsim.grasping.synthetic import cylinder_view
 
 
 @functools.lru_cache(maxsize=2)

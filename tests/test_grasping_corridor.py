@@ -6,6 +6,7 @@ import functools
 
 import numpy as np
 import pytest
+from synthetic import cylinder_view
 
 from redsim import geometry as geo
 from redsim.control.executor import ExecutionSettings
@@ -19,7 +20,6 @@ from redsim.grasping.corridor import (
 )
 from redsim.grasping.gpd import GPDConfig
 from redsim.grasping.hand import hand_model
-from redsim.grasping.synthetic import cylinder_view
 
 
 def _top_down(x: float, y: float, tcp_z: float) -> np.ndarray:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic import SyntheticView, cylinder_view
 
 from redsim import geometry as geo
 from redsim.errors import AssetError, UnknownNameError
@@ -17,7 +18,6 @@ from redsim.grasping.classifier import DEFAULT_WEIGHTS, load_classifier
 from redsim.grasping.gpd import GPDPlanner
 from redsim.grasping.hand import hand_model
 from redsim.grasping.labels import SceneSurface, antipodal_labels
-from redsim.grasping.synthetic import SyntheticView, cylinder_view
 
 
 @functools.lru_cache(maxsize=4)

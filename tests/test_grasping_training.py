@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from redsim.errors import InvalidValueError
-from redsim.grasping import training as tr
 from redsim.grasping.classifier import load_classifier
+from redsim.training import gpd as tr
 
 # a small but real configuration: real scenes, renders, labels and training
 TINY = tr.TrainConfig(

@@ -29,9 +29,8 @@ from redsim.benchmark.tasks import TaskSpec, load_task
 from redsim.benchmark.trial import TrialSpec, run_trial
 from redsim.detection import DETECTORS
 from redsim.errors import InvalidValueError, RedsimError
-from redsim.grasping import make_planner
-from redsim.grasping.base import PLANNERS
-from redsim.policies import POLICIES, policy_names
+from redsim.grasping import PLANNERS
+from redsim.policies import POLICIES
 
 RECORDS = "trials.jsonl"
 
@@ -143,17 +142,9 @@ def validate_names(
     policies: Iterable[str], detectors: Iterable[str], planners: Iterable[str]
 ) -> None:
     """Unknown names fail before any work, listing the valid ones."""
-    from redsim.errors import UnknownNameError
-
-    valid_policies = policy_names()
-    for p in policies:
-        if p not in valid_policies:
-            raise UnknownNameError("policy", p, valid_policies)
-    for d in detectors:
-        DETECTORS.factory(d)
-    for g in planners:
-        if g not in PLANNERS:
-            make_planner(g)  # imports the built-in planners, then raises with the valid names
+    for registry, names in ((POLICIES, policies), (DETECTORS, detectors), (PLANNERS, planners)):
+        for name in names:
+            registry.factory(name)
 
 
 def run_benchmark(

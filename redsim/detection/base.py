@@ -42,7 +42,7 @@ class Detector(abc.ABC):
 DETECTORS: Registry[Detector] = Registry("detector")
 
 
-@DETECTORS.register("oracle")
+@DETECTORS.register
 class OracleDetector(Detector):
     """The ground-truth modal mask of the target instance."""
 

@@ -9,8 +9,6 @@ between the finger pads to use before closing.
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import importlib.util
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -18,13 +16,6 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.registry import Registry
-
-# Modules that register the built-in planners when imported.
-_BUILTIN_PLANNER_MODULES: tuple[str, ...] = (
-    "redsim.grasping.oracle",  # reference grasps from known object pose and geometry
-    "redsim.grasping.gpd",  # GPD: candidates, descriptors, LeNet
-    "redsim.grasping.baseline",  # geometric baseline, no learning
-)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,12 +99,16 @@ class GraspPlanner(Protocol):
     def plan(self, request: PlanRequest) -> PlanResult: ...
 
 
-PLANNERS: Registry[GraspPlanner] = Registry("planner")
+PLANNERS: Registry[GraspPlanner] = Registry(
+    "planner",
+    builtins=(
+        "redsim.grasping.oracle",  # reference grasps from known object pose and geometry
+        "redsim.grasping.gpd",  # GPD: candidates, descriptors, LeNet
+        "redsim.grasping.baseline",  # geometric baseline, no learning
+    ),
+)
 
 
 def make_planner(name: str, **kwargs: Any) -> GraspPlanner:
     """Build a registered planner (``oracle``, ``gpd``, ...) by name."""
-    for module in _BUILTIN_PLANNER_MODULES:
-        if importlib.util.find_spec(module) is not None:
-            importlib.import_module(module)
     return PLANNERS.make(name, **kwargs)

@@ -144,6 +144,7 @@ def top_down_grasps(
     )
 
 
+@PLANNERS.register
 class BaselinePlanner:
     """Top-down grasp across the target's minor axis (see module doc)."""
 
@@ -188,8 +189,3 @@ class BaselinePlanner:
             if f
         ]
         return PlanResult(grasps, None, time.perf_counter() - t0, info)
-
-
-@PLANNERS.register("baseline")
-def _make_baseline(**kwargs: Any) -> BaselinePlanner:
-    return BaselinePlanner(**kwargs)

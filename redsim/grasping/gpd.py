@@ -164,6 +164,7 @@ def lift_candidates(
     return out
 
 
+@PLANNERS.register
 class GPDPlanner:
     """GPD on the request's cloud and ROI (uses no privileged simulator state)."""
 
@@ -236,8 +237,3 @@ class GPDPlanner:
             )
         grasps = to_grasps(cands, scores, self.hand, order, self.name)
         return PlanResult(grasps, None, time.perf_counter() - t0, info)
-
-
-@PLANNERS.register("gpd")
-def _make_gpd(**kwargs: Any) -> GPDPlanner:
-    return GPDPlanner(**kwargs)

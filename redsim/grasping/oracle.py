@@ -178,6 +178,7 @@ def object_cloud(
     return _Cloud(np.concatenate(pts), np.concatenate(nrms), np.concatenate(owners))
 
 
+@PLANNERS.register
 class OraclePlanner:
     """Reference grasps from privileged object pose and geometry (see module docstring)."""
 
@@ -511,9 +512,3 @@ def _dedupe(grasps: list[Grasp], limit: int) -> list[Grasp]:
                 break
     kept.sort(key=lambda g: -g.score)
     return kept
-
-
-@PLANNERS.register("oracle")
-def make_oracle(**kwargs: Any) -> OraclePlanner:
-    """The oracle planner; keyword arguments are :class:`OracleSettings` fields."""
-    return OraclePlanner(**kwargs)

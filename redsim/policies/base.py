@@ -11,8 +11,6 @@ the neighbouring viewpoints, the current viewpoint) read it from the
 from __future__ import annotations
 
 import abc
-import importlib
-import importlib.util
 from collections.abc import Mapping
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -23,12 +21,6 @@ from redsim import geometry as geo
 from redsim.registry import Registry
 
 Observation = Mapping[str, NDArray[Any]]
-
-# Modules that register the built-in policies when imported.
-_BUILTIN_POLICY_MODULES: tuple[str, ...] = (
-    "redsim.policies.baselines",
-    "redsim.policies.learned",
-)
 
 
 @runtime_checkable
@@ -74,19 +66,16 @@ class ViewpointPolicy(abc.ABC):
         return self.context
 
 
-POLICIES: Registry[ViewpointPolicy] = Registry("policy")
+POLICIES: Registry[ViewpointPolicy] = Registry(
+    "policy", builtins=("redsim.policies.baselines", "redsim.policies.learned")
+)
 
 
 def make_policy(name: str, **kwargs: Any) -> ViewpointPolicy:
     """Build a registered policy by name (``initial``, ``random``, ``oracle-greedy``, ...)."""
-    for module in _BUILTIN_POLICY_MODULES:
-        if importlib.util.find_spec(module) is not None:
-            importlib.import_module(module)
     return POLICIES.make(name, **kwargs)
 
 
 def policy_names() -> tuple[str, ...]:
-    for module in _BUILTIN_POLICY_MODULES:
-        if importlib.util.find_spec(module) is not None:
-            importlib.import_module(module)
+    """The registered policies (built-ins included)."""
     return POLICIES.names()

@@ -16,7 +16,7 @@ from redsim.geometry import ELEVATIONS_DEG
 from redsim.policies.base import POLICIES, Observation, ViewpointPolicy
 
 
-@POLICIES.register("initial")
+@POLICIES.register
 class InitialPolicy(ViewpointPolicy):
     """Grasp from the start viewpoint."""
 
@@ -26,7 +26,7 @@ class InitialPolicy(ViewpointPolicy):
         return int(Action.GRASP)
 
 
-@POLICIES.register("random")
+@POLICIES.register
 class RandomPolicy(ViewpointPolicy):
     """A uniformly random action each step (the grasp included)."""
 
@@ -36,7 +36,7 @@ class RandomPolicy(ViewpointPolicy):
         return int(self.rng.integers(0, NUM_ACTIONS))
 
 
-@POLICIES.register("oracle-greedy")
+@POLICIES.register
 class OracleGreedyPolicy(ViewpointPolicy):
     """Hill-climb the true visibility of the target; an upper bound for learned policies."""
 
@@ -61,7 +61,7 @@ class OracleGreedyPolicy(ViewpointPolicy):
         return int(ties[int(self.rng.integers(0, len(ties)))])
 
 
-@POLICIES.register("top-down")
+@POLICIES.register
 class TopDownPolicy(ViewpointPolicy):
     """Go to the highest elevation (70 deg), then grasp."""
 

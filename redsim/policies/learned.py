@@ -26,6 +26,7 @@ import torch
 from numpy.typing import NDArray
 
 from redsim.embodied import ObservationConfig
+from redsim.policies import checkpoint as ckpt
 from redsim.policies.base import POLICIES, Observation, PolicyContext, ViewpointPolicy
 from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
 
@@ -47,7 +48,6 @@ class LearnedPolicy(ViewpointPolicy):
         deterministic: bool = True,
     ) -> None:
         from redsim.errors import InvalidValueError
-        from redsim.training import checkpoint as ckpt
 
         super().__init__(seed)
         if checkpoint is None:
@@ -116,7 +116,7 @@ class LearnedPolicy(ViewpointPolicy):
         return torch.softmax(logits, -1)[0].double().numpy()
 
 
-@POLICIES.register("pointnet-a2c")
+@POLICIES.register
 class PointNetA2CPolicy(LearnedPolicy):
     """PointNet actor-critic trained by A2C (shipped default weights)."""
 
@@ -124,7 +124,7 @@ class PointNetA2CPolicy(LearnedPolicy):
     kind = "pointnet"
 
 
-@POLICIES.register("cnn-a2c")
+@POLICIES.register
 class CNNA2CPolicy(LearnedPolicy):
     """CNN actor-critic on depth + target mask, trained by A2C."""
 
@@ -132,7 +132,7 @@ class CNNA2CPolicy(LearnedPolicy):
     kind = "cnn"
 
 
-@POLICIES.register("pointnet-il")
+@POLICIES.register
 class PointNetILPolicy(LearnedPolicy):
     """PointNet policy trained by behaviour cloning of an RL expert."""
 
@@ -140,7 +140,7 @@ class PointNetILPolicy(LearnedPolicy):
     kind = "pointnet"
 
 
-@POLICIES.register("cnn-il")
+@POLICIES.register
 class CNNILPolicy(LearnedPolicy):
     """CNN policy trained by behaviour cloning of an RL expert."""
 

@@ -1,1 +1,1 @@
-"""Training of the learned viewpoint policies: A2C, imitation, evaluation, checkpoints."""
+"""Training: viewpoint policies (A2C, imitation, evaluation, checkpoints) and the GPD classifier."""

@@ -30,7 +30,6 @@ import json
 import multiprocessing as mp
 import os
 import platform
-import subprocess
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from redsim import provenance
 from redsim.errors import InvalidValueError, SceneError
 from redsim.grasping.baseline import BaselineConfig, top_down_grasps
 from redsim.grasping.candidates import CandidateConfig
@@ -435,20 +435,6 @@ def _save_records(path: Path, records: Sequence[TargetViewData]) -> None:
     )
 
 
-def _git_commit() -> str:
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain"], cwd=here, capture_output=True, text=True
-        )
-        return (out.stdout.strip() or "unknown") + ("-dirty" if dirty.stdout.strip() else "")
-    except OSError:
-        return "unknown"
-
-
 def _no_progress(it: Iterable[Any], total: int, desc: str) -> Iterable[Any]:
     return it
 
@@ -495,7 +481,7 @@ def train_gpd(
     meta: dict[str, Any] = {
         "config": cfg.to_dict(),
         "command": command,
-        "git_commit": _git_commit(),
+        "git_commit": provenance.git_commit(),
         "torch": str(torch.__version__),
         "python": platform.python_version(),
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform()},
@@ -563,35 +549,3 @@ def train_gpd(
         json.dumps(meta, indent=2, sort_keys=True) + "\n"
     )
     return meta
-
-
-def ablate_occlusion(data_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
-    """Train a 12-channel LeNet (no occlusion channels) on 15-channel data saved by :func:`train_gpd`.
-
-    Same seed, epochs and augmentation; the 12-channel images are the 15-channel ones
-    without channels 4, 9 and 14. Returns accuracy, precision and recall on the saved
-    held-out candidates of each test split (no top-k: that needs the planner in the loop).
-    """
-    cfg = config or TrainConfig()
-    data_dir = Path(data_dir)
-    full = dataclasses.replace(cfg.descriptor, occlusion=True).channels
-    with np.load(data_dir / "train.npz") as peek:
-        if peek["images"].shape[1] != full:
-            raise InvalidValueError(
-                f"{data_dir}: the saved images have {peek['images'].shape[1]} channels; this needs "
-                f"the {full}-channel data of a run with DescriptorConfig(occlusion=True)"
-            )
-    keep = [c for c in range(full) if c % 5 != 4]
-    twelve = dataclasses.replace(
-        cfg, descriptor=dataclasses.replace(cfg.descriptor, occlusion=False)
-    )
-    with np.load(data_dir / "train.npz") as train:
-        net, _ = train_lenet(train["images"][:, keep], train["labels"], twelve, _no_progress)
-    clf = GraspClassifier(net, twelve.descriptor)
-    out: dict[str, Any] = {}
-    with np.load(data_dir / "test.npz") as test:
-        scores = clf.score(test["images"][:, keep].astype(np.float32))
-        for split in ("test_views", "test_objects"):
-            m = test["split"] == split
-            out[split] = classification_metrics(scores[m], test["labels"][m])
-    return out

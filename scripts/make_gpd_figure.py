@@ -1,8 +1,14 @@
-"""Pictures of grasps for people: hands drawn as U shapes on a rendered view."""
+"""Regenerate docs/img/gpd_grasps.png: the top grasps of gpd and baseline on one clutter view.
+
+Each hand is drawn as a U (fingers and wrist) coloured by its score (red 0 .. green 1).
+
+Usage: .venv/bin/python scripts/make_gpd_figure.py
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -11,6 +17,8 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.grasping.base import Grasp
 from redsim.grasping.hand import HandModel, hand_model
+
+OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "gpd_grasps.png"
 
 
 def hand_outline(hand: HandModel, width_m: float | None = None) -> NDArray[np.float64]:
@@ -76,3 +84,14 @@ def top_grasps_figure(
         cv2.putText(img, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
         panels.append(img)
     return np.concatenate(panels, axis=1)
+
+
+def main() -> None:
+    from redsim import viz
+
+    viz.save_png(OUT, top_grasps_figure())
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()
