@@ -40,8 +40,9 @@ def main() -> None:
     from redsim.dataset import format as fmt
     from redsim.dataset import generate as gen
     from redsim.dataset.readers import RedsimReader
-    from redsim.embodied import EmbodiedSimulator, ObservationConfig
     from redsim.envs import BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig
+    from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.observation import ObservationConfig
 
     root = args.data or paths.data_dir() / "bench" / f"red_{args.scenes}x480x640"
     config = gen.GenerateConfig(scenes=args.scenes, seed=2020, height=480, width=640)

@@ -33,7 +33,8 @@ def main() -> None:
     from _common import git_commit
 
     from redsim import io
-    from redsim.embodied import EmbodiedSimulator, ObservationConfig
+    from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.observation import ObservationConfig
     from redsim.policies.learned import SHIPPED
     from redsim.policies.networks import num_parameters
     from redsim.training import checkpoint as ckpt

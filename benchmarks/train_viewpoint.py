@@ -185,7 +185,8 @@ def cmd_report(args: argparse.Namespace) -> None:
     import numpy as np
     from _common import git_commit, machine, write_section
 
-    from redsim.embodied import EmbodiedSimulator, ObservationConfig
+    from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.observation import ObservationConfig
     from redsim.policies import make_policy
     from redsim.training import checkpoint as ckpt
     from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy

@@ -20,7 +20,6 @@ The robot can be hidden (dataset views) by listing its geoms in ``hidden_geoms``
 
 from __future__ import annotations
 
-import dataclasses
 from typing import TypeVar
 
 import mujoco
@@ -30,58 +29,12 @@ from numpy.typing import NDArray
 from redsim import _gl
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError, RenderError
-from redsim.occlusion import Occlusion, occlusion_from_depth
+from redsim.occlusion import occlusion_from_depth
 from redsim.scene import SceneModel
+from redsim.view import View
 
 _R = TypeVar("_R", bound="Renderer")
 _FAR_AWAY = 1.0e6  # [m] hidden geoms are moved here, beyond the far clip plane
-
-
-@dataclasses.dataclass
-class View:
-    """One rendered view. Arrays are (rows, columns) = (height, width)."""
-
-    world_T_cam: NDArray[np.float64]
-    """Camera pose, optical frame (x right, y down, z forward) [m]."""
-    intrinsics: geo.Intrinsics
-    rgb: NDArray[np.uint8] | None
-    """(H, W, 3) colour image."""
-    depth_m: NDArray[np.float32] | None
-    """(H, W) z-depth along the optical axis [m]; 0 where nothing was hit."""
-    modal: NDArray[np.uint8] | None
-    """(H, W) instance id of the visible object per pixel, 0 = background."""
-    amodal: NDArray[np.bool_] | None
-    """(N, H, W) full mask of instance ``i + 1`` rendered alone."""
-    instance_ids: tuple[int, ...] = ()
-    """Instance id of each row of ``amodal`` / entry of ``visibility``."""
-    occlusion: Occlusion | None = None
-    """Pairwise occlusions and the back-to-front order, when rendered with ``occlusion``."""
-    amodal_fixup_pixels: int = 0
-    """Visible pixels added to amodal masks that the cropped pass rounded away."""
-
-    @property
-    def visibility(self) -> NDArray[np.float64]:
-        """psi of every instance: visible pixels / amodal pixels (0 if out of view)."""
-        if self.modal is None or self.amodal is None:
-            raise InvalidValueError("visibility needs both the modal and the amodal masks")
-        return visibility(self.modal, self.amodal, self.instance_ids)
-
-    @property
-    def modal_counts(self) -> NDArray[np.int64]:
-        if self.modal is None:
-            raise InvalidValueError("this view was rendered without the modal mask")
-        counts = np.bincount(self.modal.ravel(), minlength=max(self.instance_ids, default=0) + 1)
-        return counts[list(self.instance_ids)]
-
-
-def visibility(
-    modal: NDArray[np.integer], amodal: NDArray[np.bool_], instance_ids: tuple[int, ...]
-) -> NDArray[np.float64]:
-    """psi for each instance from a modal id mask and the stacked amodal masks."""
-    counts = np.bincount(modal.ravel(), minlength=max(instance_ids, default=0) + 1)
-    visible = counts[list(instance_ids)].astype(np.float64)
-    full = amodal.reshape(len(instance_ids), -1).sum(axis=1).astype(np.float64)
-    return np.divide(visible, full, out=np.zeros_like(visible), where=full > 0)
 
 
 def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]

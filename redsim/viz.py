@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
-from redsim.render import View
+from redsim.view import View
 
 
 def instance_palette(n: int) -> NDArray[np.uint8]:
@@ -47,7 +47,7 @@ def view_panels(view: View, labels: dict[int, str] | None = None) -> NDArray[np.
     palette = instance_palette(n)
     modal_img = palette[view.modal]
     amodal_img = (view.rgb.astype(np.float32) * 0.45).astype(np.uint8)
-    psi = view.visibility
+    psi = view.need("visibility")
     scale = view.rgb.shape[0] / 480.0
     for row, inst in enumerate(view.instance_ids):
         mask = view.amodal[row].astype(np.uint8)

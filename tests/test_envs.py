@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from redsim import geometry as geo
-from redsim.embodied import EmbodiedSimulator
 from redsim.envs import Action, BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig, rewards
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.errors import InvalidValueError, RedsimError
 
 

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from redsim.embodied import EmbodiedSimulator, ObservationConfig
 from redsim.envs import NUM_ACTIONS, ViewpointEnv, ViewpointTaskConfig
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.errors import InvalidValueError, RedsimError, UnknownNameError
+from redsim.observation import ObservationConfig
 from redsim.policies import make_policy, policy_names
 from redsim.policies import networks as nets
 from redsim.policies.learned import SHIPPED, LearnedPolicy

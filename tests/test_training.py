@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-from redsim.embodied import EmbodiedSimulator, ObservationConfig
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.errors import InvalidValueError, RedsimError
+from redsim.observation import ObservationConfig
 from redsim.policies import make_policy
 from redsim.training import checkpoint as ckpt
 from redsim.training.a2c import CPU_RECIPE, HPARAMS, A2CConfig, gae

@@ -38,10 +38,10 @@ from redsim import io
 from redsim.benchmark.tasks import TaskSpec
 from redsim.benchmark.views import DatasetViewSource, LiveViewSource, ViewSource
 from redsim.detection import DetectionInput, make_detector
-from redsim.embodied import ObservationConfig, cloud_observation, grid_images
 from redsim.envs import rewards
 from redsim.errors import RedsimError, SceneError
 from redsim.grasping import PlanRequest, make_planner
+from redsim.observation import ObservationConfig, cloud_observation, grid_images
 from redsim.policies import make_policy
 from redsim.scene import Scene, sample_scene
 
@@ -379,8 +379,8 @@ def run_trial(
         vd = source.view(view)
         mask = target_mask(view)
         obs = {
-            "points": cloud_observation(vd.depth_m, mask, vd.intrinsics, rng, obs_cfg),
-            **grid_images(vd.depth_m, mask, obs_cfg.stride),
+            "points": cloud_observation(vd.need("depth_m"), mask, vd.intrinsics, rng, obs_cfg),
+            **grid_images(vd.need("depth_m"), mask, obs_cfg.stride),
         }
         ctx.view = view
         tp = time.perf_counter()
@@ -411,7 +411,7 @@ def run_trial(
     vd = source.view(view)
     attempt = plan_and_execute(
         physics,
-        depth_m=vd.depth_m,
+        depth_m=vd.need("depth_m"),
         mask=target_mask(view),
         intrinsics=vd.intrinsics,
         world_T_cam=vd.world_T_cam,

@@ -1,37 +1,23 @@
 """Where a trial's views come from: a dataset on disk, or live renders with a cache.
 
-Both give the same :class:`ViewData` for a grid viewpoint of the scene (turntable
-at angle 0, robot hidden, as in the dataset): depth, the ground-truth instance
-mask (for the oracle detector and for psi), psi of every object, and the camera
-pose; RGB when a detector needs it.
+Both give the same :class:`~redsim.view.View` for a grid viewpoint of the scene
+(turntable at angle 0, robot hidden, as in the dataset): depth, the ground-truth
+instance mask (for the oracle detector and for psi), psi of every object, and the
+camera pose; RGB when a detector needs it. A source holds resources (a live one an
+EGL context): use it in a ``with`` block.
 """
 
 from __future__ import annotations
 
 import abc
-import dataclasses
-from typing import Any
-
-import numpy as np
-from numpy.typing import NDArray
+import time
+from typing import Any, TypeVar
 
 from redsim import geometry as geo
 from redsim.scene import Scene
+from redsim.view import View
 
-
-@dataclasses.dataclass
-class ViewData:
-    index: int
-    world_T_cam: NDArray[np.float64]
-    intrinsics: geo.Intrinsics
-    depth_m: NDArray[np.float32]
-    modal: NDArray[np.uint8]
-    instance_ids: tuple[int, ...]
-    visibility: NDArray[np.float64]
-    rgb: NDArray[np.uint8] | None = None
-
-    def psi(self, instance_id: int) -> float:
-        return float(self.visibility[self.instance_ids.index(instance_id)])
+_S = TypeVar("_S", bound="ViewSource")
 
 
 class ViewSource(abc.ABC):
@@ -42,14 +28,12 @@ class ViewSource(abc.ABC):
     def __init__(self, scene: Scene, *, rgb: bool = False) -> None:
         self.scene = scene
         self.want_rgb = rgb
-        self._cache: dict[int, ViewData] = {}
+        self._cache: dict[int, View] = {}
         self.seconds = 0.0
         """Wall time spent producing views (rendering or reading)."""
 
-    def view(self, index: int) -> ViewData:
+    def view(self, index: int) -> View:
         if index not in self._cache:
-            import time
-
             t0 = time.perf_counter()
             self._cache[index] = self._produce(index)
             self.seconds += time.perf_counter() - t0
@@ -59,10 +43,16 @@ class ViewSource(abc.ABC):
         return self.view(index).psi(instance_id)
 
     @abc.abstractmethod
-    def _produce(self, index: int) -> ViewData: ...
+    def _produce(self, index: int) -> View: ...
 
     def close(self) -> None:
         self._cache.clear()
+
+    def __enter__(self: _S) -> _S:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class LiveViewSource(ViewSource):
@@ -81,7 +71,7 @@ class LiveViewSource(ViewSource):
         self._data = self._sm.make_data()
         self._renderer = render.SceneRenderer(self._sm, height, width)
 
-    def _produce(self, index: int) -> ViewData:
+    def _produce(self, index: int) -> View:
         view = self._renderer.render_viewpoint(
             self._data,
             geo.viewpoint_from_index(index),
@@ -90,17 +80,8 @@ class LiveViewSource(ViewSource):
             modal=True,
             amodal=True,
         )
-        assert view.depth_m is not None and view.modal is not None
-        return ViewData(
-            index=index,
-            world_T_cam=view.world_T_cam,
-            intrinsics=view.intrinsics,
-            depth_m=view.depth_m,
-            modal=view.modal,
-            instance_ids=view.instance_ids,
-            visibility=view.visibility,
-            rgb=view.rgb,
-        )
+        view.index = index
+        return view
 
     def close(self) -> None:
         super().close()
@@ -124,15 +105,5 @@ class DatasetViewSource(ViewSource):
         self.reader = reader
         self.scene_id = scene_id
 
-    def _produce(self, index: int) -> ViewData:
-        rec = self.reader.view(self.scene_id, index, rgb=self.want_rgb, depth=True, modal=True)
-        return ViewData(
-            index=index,
-            world_T_cam=rec.world_T_cam,
-            intrinsics=rec.intrinsics,
-            depth_m=rec.depth_m,
-            modal=rec.modal,
-            instance_ids=rec.instance_ids,
-            visibility=rec.visibility,
-            rgb=rec.rgb,
-        )
+    def _produce(self, index: int) -> View:
+        return self.reader.view(self.scene_id, index, rgb=self.want_rgb, depth=True, modal=True)

@@ -5,6 +5,6 @@ original RED layout share one interface (:class:`~redsim.dataset.readers.Dataset
 so real RED data runs through the same simulator.
 """
 
-from redsim.dataset.readers import DatasetReader, ViewRecord, open_dataset
+from redsim.dataset.readers import DatasetReader, open_dataset
 
-__all__ = ["DatasetReader", "ViewRecord", "open_dataset"]
+__all__ = ["DatasetReader", "open_dataset"]

@@ -18,7 +18,7 @@
         ...                        views 000..179, index = elevation_index * 36 + azimuth_index
         complete.json              written when all 180 views exist: their visibility table
                                    and the sha256 of every view record
-      cache/                       derived, memory-mapped arrays (redsim.embodied); deletable
+      cache/                       derived, memory-mapped arrays (redsim.envs.simulator); deletable
 
 A view counts only once its ``NNN.json`` exists: it is renamed into place after the
 image files, and readers check the files against its sizes (and ``verify``

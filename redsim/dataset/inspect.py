@@ -124,14 +124,15 @@ def _verify_view(
     unknown = set(np.unique(view.modal).tolist()) - {0, *view.instance_ids}
     if unknown:
         out.append(f"{where}: modal mask has unknown ids {sorted(unknown)}")
-    from redsim.render import visibility
+    from redsim.view import visibility
 
     psi = visibility(view.modal, view.amodal, view.instance_ids)
-    if not np.allclose(psi, view.visibility, atol=1e-9):
+    stored = view.need("visibility")
+    if not np.allclose(psi, stored, atol=1e-9):
         out.append(
-            f"{where}: stored visibility {np.round(view.visibility, 4).tolist()} != masks {np.round(psi, 4).tolist()}"
+            f"{where}: stored visibility {np.round(stored, 4).tolist()} != masks {np.round(psi, 4).tolist()}"
         )
-    if index is not None and not np.allclose(index["visibility"][v], view.visibility, atol=1e-12):
+    if index is not None and not np.allclose(index["visibility"][v], stored, atol=1e-12):
         out.append(f"{where}: complete.json visibility differs from the record")
     return out
 

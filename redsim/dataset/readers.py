@@ -1,7 +1,7 @@
 """One reader interface, two layouts: redsim's RED format and the original RED release.
 
 :func:`open_dataset` picks the reader from what the folder holds. Both give the
-same records (:class:`ViewRecord`): depth, the visible-instance mask, visibility of
+same records (:class:`View`): depth, the visible-instance mask, visibility of
 every object, and the camera pose, so the Real Embodied Simulator runs on either.
 
 Original RED layout (PAPER_FACTS): per scene folder ``RGB/{elev}_RGB_{azim}.jpg``,
@@ -33,29 +33,7 @@ from redsim.assets import catalog
 from redsim.dataset import format as fmt
 from redsim.errors import DatasetError, InvalidValueError, RedsimError, UnknownNameError
 from redsim.occlusion import Occlusion
-
-
-@dataclasses.dataclass
-class ViewRecord:
-    """One view of one scene, as stored (arrays decoded on request)."""
-
-    scene_id: str
-    index: int
-    viewpoint: geo.Viewpoint
-    world_T_cam: NDArray[np.float64]
-    """Camera pose (optical frame) [m]."""
-    intrinsics: geo.Intrinsics
-    instance_ids: tuple[int, ...]
-    visibility: NDArray[np.float64]
-    """psi of each instance (in ``instance_ids`` order)."""
-    rgb: NDArray[np.uint8] | None = None
-    depth_m: NDArray[np.float32] | None = None
-    """z-depth [m], 0 = no return."""
-    modal: NDArray[np.uint8] | None = None
-    """Visible instance id per pixel, 0 = background."""
-    amodal: NDArray[np.bool_] | None = None
-    """(N, H, W) amodal masks (redsim layout only)."""
-    occlusion: Occlusion | None = None
+from redsim.view import View
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,7 +91,7 @@ class DatasetReader(abc.ABC):
         depth: bool = True,
         modal: bool = True,
         amodal: bool = False,
-    ) -> ViewRecord: ...
+    ) -> View: ...
 
     def split(self, name: str) -> tuple[str, ...]:
         """Scene ids of ``train``, ``val``, ``test`` or ``all``."""
@@ -246,7 +224,7 @@ class RedsimReader(DatasetReader):
         depth: bool = True,
         modal: bool = True,
         amodal: bool = False,
-    ) -> ViewRecord:
+    ) -> View:
         rec = self.record(scene_id, index)
         ids = tuple(int(i) for i in rec["instance_ids"])
         folder = fmt.scene_dir(self.root, scene_id) / "views"
@@ -273,10 +251,9 @@ class RedsimReader(DatasetReader):
                 )
             return out
 
-        return ViewRecord(
+        return View(
             scene_id=scene_id,
             index=int(index),
-            viewpoint=geo.viewpoint_from_index(int(index)),
             world_T_cam=np.asarray(rec["world_T_cam"], dtype=np.float64),
             intrinsics=k,
             instance_ids=ids,
@@ -426,7 +403,7 @@ class RedOriginalReader(DatasetReader):
         depth: bool = True,
         modal: bool = True,
         amodal: bool = False,
-    ) -> ViewRecord:
+    ) -> View:
         self.check_scene(scene_id)
         self.check_index(index)
         if amodal:
@@ -460,10 +437,9 @@ class RedOriginalReader(DatasetReader):
                     f"scene {scene_id} view {index}: {name} is {img.shape[:2]}, expected {(k.height, k.width)}"
                 )
         vp = geo.viewpoint_from_index(int(index))
-        return ViewRecord(
+        return View(
             scene_id=scene_id,
             index=int(index),
-            viewpoint=vp,
             world_T_cam=geo.hemisphere_pose(vp),  # nominal: RED releases no poses
             intrinsics=k,
             instance_ids=info.instance_ids,

@@ -22,9 +22,10 @@ from dm_env import specs
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
-from redsim.embodied import EmbodiedSimulator, NoiseConfig, ObservationConfig
 from redsim.envs import rewards
+from redsim.envs.simulator import EmbodiedSimulator, NoiseConfig
 from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.observation import ObservationConfig
 
 TARGET_RULES = ("least_visible", "uniform", "fixed")
 START_RULES = ("uniform", "fixed")

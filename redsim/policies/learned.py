@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from redsim.embodied import ObservationConfig
+from redsim.observation import ObservationConfig
 from redsim.policies import checkpoint as ckpt
 from redsim.policies.base import POLICIES, Observation, PolicyContext, ViewpointPolicy
 from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors

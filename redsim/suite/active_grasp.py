@@ -36,9 +36,9 @@ from redsim import geometry as geo
 from redsim.benchmark.tasks import TaskSpec, load_task
 from redsim.benchmark.trial import choose_episode, plan_and_execute, trial_scene
 from redsim.detection import DetectionInput, make_detector
-from redsim.embodied import ObservationConfig, cloud_observation, grid_images
 from redsim.envs import rewards
 from redsim.errors import InvalidValueError
+from redsim.observation import ObservationConfig, cloud_observation, grid_images
 from redsim.scene import Scene, build_model
 
 SUITE = containers.TaggedTasks()

@@ -23,8 +23,8 @@ import torch
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
-from redsim.embodied import EmbodiedSimulator
 from redsim.envs import rewards
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError
 from redsim.policies.base import ViewpointPolicy

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from torch.nn import functional as F
 
 from redsim import io, provenance
-from redsim.embodied import EmbodiedSimulator
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError
 from redsim.policies.networks import ActorCritic, obs_to_tensors

@@ -32,10 +32,11 @@ import numpy as np
 import torch
 
 from redsim import io, provenance
-from redsim.embodied import EmbodiedSimulator, ObservationConfig
 from redsim.envs.rewards import DEFAULT_DELTA
+from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.observation import ObservationConfig
 from redsim.policies.networks import ActorCritic, build_network, network_config
 from redsim.training import checkpoint as ckpt
 from redsim.training.a2c import CPU_RECIPE, HPARAMS, A2CConfig, A2CLearner

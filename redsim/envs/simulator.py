@@ -2,7 +2,7 @@
 
 Given a scene and a viewpoint (a grid index, or any camera pose snapped to the
 nearest grid viewpoint), it answers with that view's observation, as the released
-code does: the depth image unprojected with the intrinsics at a pixel stride
+code does (see :mod:`redsim.observation`): the depth image unprojected at a pixel stride
 (every 3rd pixel), invalid depth dropped, ``N`` points sampled (1024 by default on
 CPU, 3000 as in the paper), each with camera-frame xyz (optionally normalised) and
 the target flag, +1 for the target and -1 for everything else.
@@ -38,36 +38,9 @@ from redsim import geometry as geo
 from redsim import io
 from redsim.dataset.readers import DatasetReader, open_dataset
 from redsim.errors import DatasetError, InvalidValueError
+from redsim.observation import ObservationConfig, grid_shape
 
 CACHE_VERSION = 2
-
-
-@dataclasses.dataclass(frozen=True)
-class ObservationConfig:
-    """How a view becomes a point-cloud observation."""
-
-    num_points: int = 1024
-    """Points per observation (paper and released code: 3000)."""
-    stride: int = 3
-    """Pixel stride of the unprojection (released code: 3)."""
-    normalize: bool = False
-    """Centre the xyz on their mean and scale them by the largest norm (PointNet style)."""
-    cache_points: int | None = None
-    """Valid pixels kept per view in the cache's random permutation (>= num_points); default
-    the larger of 2048 and the power of two at or above num_points."""
-
-    def __post_init__(self) -> None:
-        if self.num_points < 1 or self.stride < 1:
-            raise InvalidValueError("num_points and stride must be >= 1")
-        if self.cache_points is None:
-            object.__setattr__(
-                self, "cache_points", max(2048, 1 << (self.num_points - 1).bit_length())
-            )
-        assert self.cache_points is not None
-        if self.cache_points < self.num_points:
-            raise InvalidValueError(
-                f"cache_points ({self.cache_points}) must be >= num_points ({self.num_points})"
-            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,10 +81,6 @@ class Observation:
     """Depth on the stride grid (h, w) [m], when images were asked for."""
     target_mask: NDArray[np.bool_] | None = None
     """Target mask on the stride grid (h, w), noise applied, when images were asked for."""
-
-
-def grid_shape(height: int, width: int, stride: int) -> tuple[int, int]:
-    return (height + stride - 1) // stride, (width + stride - 1) // stride
 
 
 class EmbodiedSimulator:
@@ -488,50 +457,3 @@ def _view_seed(scene_id: str, view: int) -> int:
     """A seed per (scene, view) that does not depend on the order caches are built in."""
     digest = hashlib.sha256(f"{scene_id}/{view}".encode()).digest()
     return int.from_bytes(digest[:8], "little")
-
-
-def cloud_observation(
-    depth_m: NDArray[np.floating],
-    target_mask: NDArray[np.bool_],
-    intrinsics: geo.Intrinsics,
-    rng: np.random.Generator,
-    observation: ObservationConfig | None = None,
-) -> NDArray[np.float32]:
-    """The released code's observation computed directly from one view's images.
-
-    Unproject every ``stride``-th pixel with valid depth, flag the target's pixels
-    +1 (others -1), and sample ``num_points`` of them uniformly without replacement
-    (with replacement when the view has fewer valid pixels). This is what
-    :class:`EmbodiedSimulator` serves from its cache; live renders and detector
-    masks (the benchmark, the dm_control suite) use this function.
-    """
-    cfg = observation or ObservationConfig()
-    s = cfg.stride
-    if depth_m.shape != target_mask.shape:
-        raise InvalidValueError(
-            f"depth {depth_m.shape} and mask {target_mask.shape} differ in shape"
-        )
-    pts, rc = geo.unproject_depth(depth_m, intrinsics, stride=s)
-    n = cfg.num_points
-    out = np.zeros((n, 4), dtype=np.float32)
-    out[:, 3] = -1.0
-    if len(pts) == 0:
-        return out
-    pick = rng.choice(len(pts), size=n, replace=len(pts) < n)
-    out[:, :3] = pts[pick]
-    out[:, 3] = np.where(target_mask[rc[pick, 0], rc[pick, 1]], 1.0, -1.0)
-    if cfg.normalize:
-        xyz = out[:, :3]
-        xyz -= xyz.mean(axis=0)
-        xyz /= max(float(np.linalg.norm(xyz, axis=1).max()), 1e-6)
-    return out
-
-
-def grid_images(
-    depth_m: NDArray[np.floating], target_mask: NDArray[np.bool_], stride: int = 3
-) -> dict[str, NDArray[np.float32]]:
-    """The image observations on the stride grid (as ``ViewpointEnv`` gives with ``images``)."""
-    return {
-        "depth": np.asarray(depth_m[::stride, ::stride], dtype=np.float32),
-        "mask": np.asarray(target_mask[::stride, ::stride], dtype=np.float32),
-    }

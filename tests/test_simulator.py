@@ -9,8 +9,9 @@ import pytest
 
 from redsim import geometry as geo
 from redsim.dataset.readers import open_dataset
-from redsim.embodied import EmbodiedSimulator, NoiseConfig, ObservationConfig
+from redsim.envs.simulator import EmbodiedSimulator, NoiseConfig
 from redsim.errors import InvalidValueError
+from redsim.observation import ObservationConfig
 
 
 @pytest.fixture(scope="module")
