@@ -53,6 +53,7 @@ def main() -> None:
     from redsim.control.executor import execute, plan
     from redsim.control.ik import READY_QPOS, IKSolver
     from redsim.control.physics import ScenePhysics
+    from redsim.errors import IKUnreachable
     from redsim.grasping.base import PlanRequest
     from redsim.grasping.oracle import OraclePlanner
 
@@ -97,8 +98,11 @@ def main() -> None:
         )
         angle = physics.turntable_angle() + np.pi / 2
         for g in planner.plan(request).grasps:
-            if not isinstance(plan(physics, g, turntable_angle_rad=angle, ik=ik), str):
-                return physics, g, angle
+            try:
+                plan(physics, g, turntable_angle_rad=angle, ik=ik)
+            except IKUnreachable:
+                continue
+            return physics, g, angle
         raise SystemExit(f"no reachable oracle grasp of instance {target}")
 
     cases = {

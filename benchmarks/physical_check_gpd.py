@@ -63,9 +63,8 @@ def run_trial(name: str, seed: int, planner_name: str) -> dict[str, Any]:
     from redsim import geometry as geo
     from redsim import render, scene
     from redsim.assets import catalog
-    from redsim.benchmark.trial import grasp_turntable_angles
-    from redsim.control.executor import ExecutionSettings, GraspPlan, execute, plan
     from redsim.control.physics import ScenePhysics
+    from redsim.episode.grasp import execute_ranked, grasp_turntable_angles
     from redsim.grasping.base import PlanRequest
 
     t0 = time.perf_counter()
@@ -95,41 +94,25 @@ def run_trial(name: str, seed: int, planner_name: str) -> dict[str, Any]:
         record.update(success=False, reason="no_grasp", detail=result.reason or "")
         record["trial_wall_s"] = time.perf_counter() - t0
         return record
-    settings = ExecutionSettings()
     angles = grasp_turntable_angles(vp.index, float(physics.turntable_ctrl_range[1]))
-    reasons = []
-    for rank, grasp in enumerate(result.grasps[:MAX_GRASPS]):
-        for turn, angle in enumerate(angles):
-            gp = plan(physics, grasp, turntable_angle_rad=angle, settings=settings, ik=_STATE["ik"])
-            if not isinstance(gp, GraspPlan):
-                reasons.append(str(gp))
-                continue
-            out = execute(
-                physics,
-                grasp,
-                target=1,
-                turntable_angle_rad=angle,
-                settings=settings,
-                ik=_STATE["ik"],
-                grasp_plan=gp,
-            )
-            record.update(
-                success=out.success,
-                reason=out.reason,
-                detail=out.detail,
-                rank=rank,
-                turn=turn,
-                score=grasp.score,
-                lift_m=round(out.lift_height_m, 4),
-                sim_s=round(out.sim_seconds, 3),
-            )
-            record["trial_wall_s"] = time.perf_counter() - t0
-            return record
-    record.update(
-        success=False,
-        reason="ik_unreachable",
-        detail=f"none of the first {MAX_GRASPS} grasps is reachable; {reasons[0] if reasons else ''}",
+    ranked = execute_ranked(
+        physics,
+        result.grasps,
+        target=1,
+        turntable_angles=angles,
+        ik=_STATE["ik"],
+        max_tries=MAX_GRASPS,
     )
+    out = ranked.outcome
+    record.update(success=out.success, reason=out.reason, detail=out.detail)
+    if ranked.rank is not None:
+        record.update(
+            rank=ranked.rank,
+            turn=angles.index(ranked.turntable_angle_rad),
+            score=result.grasps[ranked.rank].score,
+            lift_m=round(out.lift_height_m, 4),
+            sim_s=round(out.sim_seconds, 3),
+        )
     record["trial_wall_s"] = time.perf_counter() - t0
     return record
 

@@ -6,7 +6,7 @@ Usage: python benchmarks/validate_oracle.py [--trials 10] [--workers 2] [--shake
 Trial ``k`` of object ``name`` samples the single-object scene
 ``scene.sample_scene(k, names=[name])`` (settled by physics), plans with the
 ``oracle`` planner (seed ``k``), and executes the first grasp whose whole motion
-the IK can reach (:func:`redsim.control.executor.execute_first_reachable`): one
+the IK can reach (:func:`redsim.episode.grasp.execute_ranked`): one
 physical execution per trial, judged at the end of the 2 s hold. Trials are
 independent and each is a pure function of (object, seed), so the table is the
 same for any ``--workers``. The goal of issue 4 is at least 95 % per object.
@@ -43,8 +43,9 @@ def run_trial(name: str, seed: int, shake: bool) -> dict[str, Any]:
     import numpy as np
 
     from redsim import scene
-    from redsim.control.executor import ExecutionSettings, execute_first_reachable
+    from redsim.control.executor import ExecutionSettings
     from redsim.control.physics import ScenePhysics
+    from redsim.episode.grasp import execute_ranked
     from redsim.grasping.base import PlanRequest
 
     if not _STATE:
@@ -72,13 +73,14 @@ def run_trial(name: str, seed: int, shake: bool) -> dict[str, Any]:
         record.update(success=False, reason="no_grasp", detail=result.reason or "", rank=None,
                       kind=None, lift_m=0.0, sim_s=0.0, exec_wall_s=0.0)  # fmt: skip
     else:
-        idx, out = execute_first_reachable(
+        ranked = execute_ranked(
             physics,
             result.grasps,
             target=1,
             settings=ExecutionSettings(shake=shake),
             ik=_STATE["ik"],
         )
+        idx, out = ranked.rank, ranked.outcome
         kind = result.grasps[idx].info.get("kind") if idx is not None else None
         record.update(
             success=out.success,

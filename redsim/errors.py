@@ -41,3 +41,13 @@ class SceneError(RedsimError):
 
 class DatasetError(RedsimError):
     """A dataset folder, file or record that is missing, incomplete or corrupt."""
+
+
+class IKUnreachable(RedsimError):
+    """A pose the robot must reach has no collision-free IK solution (reach, joint limits,
+    self-collision, the table); the message says which pose and why."""
+
+    def __init__(self, message: str, *, solves: int = 0) -> None:
+        super().__init__(message)
+        self.solves = solves
+        """IK solves spent before giving up."""

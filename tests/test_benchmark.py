@@ -14,7 +14,7 @@ import pytest
 
 from redsim.benchmark import report
 from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
-from redsim.benchmark.tasks import TaskSpecError, load_task, parse_task, task_names
+from redsim.episode.tasks import TaskSpecError, load_task, parse_task, task_names
 from redsim.errors import UnknownNameError
 
 SMALL = {"height": 120, "width": 160}
@@ -158,7 +158,7 @@ def test_bad_specs_and_names(tmp_path: Path) -> None:
     bad.write_text('name = "x"\n[scenes]\ncount = 3\ncolour = "red"\n')
     with pytest.raises(TaskSpecError, match=r"bad\.toml.*scenes.*'colour'.*valid"):
         load_task(bad)
-    with pytest.raises(TaskSpecError, match=r"episode\.delta"):
+    with pytest.raises(TaskSpecError, match=r"spec\.toml: episode: delta"):
         parse_task({"name": "x", "episode": {"delta": 1.5}}, "spec.toml")
     with pytest.raises(TaskSpecError, match="max_steps"):
         parse_task({"name": "x", "episode": {"max_steps": "many"}}, "spec.toml")
@@ -193,7 +193,7 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
     """When the drop-and-settle cannot place the objects (SceneError), the trial's scene is
     sampled again with seeds derived from its own, the same ones every time, keeping the
     objects; after SCENE_ATTEMPTS failures the error says so."""
-    from redsim.benchmark import trial
+    from redsim.episode import scenes
     from redsim.errors import SceneError
 
     calls: list[tuple[int, tuple[str, ...]]] = []
@@ -204,21 +204,21 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
             raise SceneError("object 1 touches table_top")
         return f"scene {seed}"
 
-    monkeypatch.setattr(trial, "sample_scene", fake)
-    assert trial._sample_with_retries(123, ["cola", "cup"]) == f"scene {calls[-1][0]}"
+    monkeypatch.setattr(scenes, "sample_scene", fake)
+    assert scenes.sample_with_retries(123, ["cola", "cup"]) == f"scene {calls[-1][0]}"
     seeds = [s for s, _ in calls]
     assert seeds[0] == 123 and len(set(seeds)) == 3 and {n for _, n in calls} == {("cola", "cup")}
     first = list(calls)
     calls.clear()
-    trial._sample_with_retries(123, ["cola", "cup"])
+    scenes.sample_with_retries(123, ["cola", "cup"])
     assert calls == first
 
     def never(seed: int, *, names: list[str]) -> str:
         raise SceneError("object 1 touches table_top")
 
-    monkeypatch.setattr(trial, "sample_scene", never)
-    with pytest.raises(SceneError, match=f"after {trial.SCENE_ATTEMPTS} seeds"):
-        trial._sample_with_retries(123, ["cola"])
+    monkeypatch.setattr(scenes, "sample_scene", never)
+    with pytest.raises(SceneError, match=f"after {scenes.SCENE_ATTEMPTS} seeds"):
+        scenes.sample_with_retries(123, ["cola"])
 
 
 def test_a_learned_policy_gets_the_observation_it_was_trained_with() -> None:
@@ -230,5 +230,6 @@ def test_a_learned_policy_gets_the_observation_it_was_trained_with() -> None:
     trained = make_policy("pointnet-a2c").observation_config
     spec = TrialSpec("single_object", 0, "pointnet-a2c", "oracle", "baseline", **SMALL)
     record = run_trial(spec, load_task("single_object"))
-    assert record["observation"]["num_points"] == trained.num_points != spec.num_points
-    assert record["observation"]["stride"] == trained.stride
+    assert record.observation is not None
+    assert record.observation["num_points"] == trained.num_points != spec.num_points
+    assert record.observation["stride"] == trained.stride

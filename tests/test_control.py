@@ -18,15 +18,14 @@ from redsim.control.executor import (
     FAILURE_REASONS,
     ExecutionSettings,
     GraspOutcome,
-    GraspPlan,
     execute,
-    execute_first_reachable,
     plan,
 )
 from redsim.control.ik import READY_QPOS, IKSolver, pose_error
 from redsim.control.physics import ScenePhysics
 from redsim.control.pid import UR5E_TORQUE_LIMITS_NM, JointPID, PIDGains
-from redsim.errors import InvalidValueError, RedsimError
+from redsim.episode.grasp import execute_ranked
+from redsim.errors import IKUnreachable, InvalidValueError, RedsimError
 from redsim.grasping.base import Grasp, PlanRequest
 from redsim.grasping.oracle import OraclePlanner
 from tests.conftest import assert_no_warnings
@@ -60,7 +59,7 @@ def oracle_grasps(physics: ScenePhysics, target: int = 1, seed: int = 0) -> list
 @pytest.fixture(scope="module")
 def cube_run(cube_scene: scene.Scene, ik: IKSolver) -> tuple[ScenePhysics, GraspOutcome]:
     physics = ScenePhysics.from_scene(cube_scene)
-    _, outcome = execute_first_reachable(physics, oracle_grasps(physics), target=1, ik=ik)
+    outcome = execute_ranked(physics, oracle_grasps(physics), target=1, ik=ik).outcome
     return physics, outcome
 
 
@@ -204,7 +203,7 @@ def test_force_limited_squeeze_is_steady(ik: IKSolver) -> None:
     """Holding the 0.53 kg juice carton from the side, the squeeze neither chatters nor drifts:
     over 0.5 s the opening varies < 0.2 mm and the force stays at its limit (60 N)."""
     physics = ScenePhysics.from_scene(scene.sample_scene(8, names=["juice"]))
-    _, outcome = execute_first_reachable(physics, oracle_grasps(physics, seed=8), target=1, ik=ik)
+    outcome = execute_ranked(physics, oracle_grasps(physics, seed=8), target=1, ik=ik).outcome
     assert outcome.success, outcome
     widths, forces = [], []
     for _ in range(25):
@@ -248,13 +247,13 @@ def test_oracle_grasp_of_the_cola_succeeds(ik: IKSolver) -> None:
     """The oracle grasp of the cola can lifts it and holds it, with a wrist shake during the hold."""
     physics = ScenePhysics.from_scene(scene.sample_scene(1, names=["cola"]))
     z0 = physics.object_height(1)
-    _, outcome = execute_first_reachable(
+    outcome = execute_ranked(
         physics,
         oracle_grasps(physics, seed=1),
         target=1,
         ik=ik,
         settings=ExecutionSettings(shake=True),
-    )
+    ).outcome
     assert outcome.success, outcome
     assert physics.object_height(1) - z0 > 0.10
 
@@ -334,20 +333,24 @@ def test_lifting_the_wrong_object_is_wrong_object(ik: IKSolver) -> None:
     """A good grasp of the box, judged with the cube as target, is `wrong_object`."""
     sc = scene.sample_scene(2, names=["cube", "box"])
     physics = ScenePhysics.from_scene(sc)
-    _, out = execute_first_reachable(physics, oracle_grasps(physics, target=2), target=1, ik=ik)
+    out = execute_ranked(physics, oracle_grasps(physics, target=2), target=1, ik=ik).outcome
     assert out.reason == "wrong_object", out
     assert physics.object_height(2) - sc.objects[1].pos[2] > 0.1
+
+
+def _reachable(physics: ScenePhysics, grasp: Grasp, angle: float, ik: IKSolver) -> bool:
+    try:
+        plan(physics, grasp, turntable_angle_rad=angle, ik=ik)
+    except IKUnreachable:
+        return False
+    return True
 
 
 def test_execute_turns_the_turntable_with_the_grasp(cube_scene: scene.Scene, ik: IKSolver) -> None:
     """Asked to turn the table by 0.6 rad first, the executor carries the grasp along and still succeeds."""
     physics = ScenePhysics.from_scene(cube_scene)
     target = physics.turntable_angle() + 0.6
-    grasp = next(
-        g
-        for g in oracle_grasps(physics)
-        if isinstance(plan(physics, g, turntable_angle_rad=target, ik=ik), GraspPlan)
-    )
+    grasp = next(g for g in oracle_grasps(physics) if _reachable(physics, g, target, ik))
     out = execute(physics, grasp, target=1, turntable_angle_rad=target, ik=ik)
     assert out.success, out
     assert physics.turntable_angle() == pytest.approx(target, abs=0.01)

@@ -11,6 +11,7 @@ import pytest
 from redsim import geometry as geo
 from redsim.envs import Action, BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig, rewards
 from redsim.envs.simulator import EmbodiedSimulator
+from redsim.episode.rules import EpisodeRules
 from redsim.errors import InvalidValueError, RedsimError
 
 
@@ -59,7 +60,11 @@ def test_invalid_move_in_the_env_penalises_and_stays(sim: EmbodiedSimulator) -> 
     """In the environment, U at elevation 70 earns -1 and leaves the viewpoint where it was."""
     start = geo.viewpoint_index(70, 90)
     env = ViewpointEnv(
-        sim, ViewpointTaskConfig(split="all", start_rule="fixed", start_view=start), seed=1
+        sim,
+        ViewpointTaskConfig(
+            split="all", episode=EpisodeRules(start_rule="fixed", start_view=start)
+        ),
+        seed=1,
     )
     env.reset()
     ts = env.step(int(Action.UP))
@@ -116,7 +121,11 @@ def test_target_and_start_rules(sim: EmbodiedSimulator) -> None:
     for achievable_only in (True, False):
         for seed in range(10):
             env = ViewpointEnv(
-                sim, ViewpointTaskConfig(split="all", achievable_only=achievable_only), seed=seed
+                sim,
+                ViewpointTaskConfig(
+                    split="all", episode=EpisodeRules(achievable_only=achievable_only)
+                ),
+                seed=seed,
             )
             env.reset()
             s = sim.scene_index(env.scene_id)
@@ -134,23 +143,24 @@ def test_target_and_start_rules(sim: EmbodiedSimulator) -> None:
     target = int(sim.instance_ids[0][1])
     cfg = ViewpointTaskConfig(
         scene_ids=(sid,),
-        target_rule="fixed",
-        target_instance=target,
-        start_rule="fixed",
-        start_view=17,
+        episode=EpisodeRules(
+            target_rule="fixed", target_instance=target, start_rule="fixed", start_view=17
+        ),
     )
     env = ViewpointEnv(sim, cfg, seed=0)
     env.reset()
     assert env.target == target and env.view_index == 17 and env.scene_id == sid
     with pytest.raises(RedsimError, match="valid"):
-        ViewpointTaskConfig(target_rule="biggest")
+        EpisodeRules(target_rule="biggest")
 
 
 def test_released_encoding(sim: EmbodiedSimulator) -> None:
     """With the released encoding, 1 is U and 0 is grasp."""
     start = geo.viewpoint_index(40, 10)
     cfg = ViewpointTaskConfig(
-        split="all", start_rule="fixed", start_view=start, action_encoding="released"
+        split="all",
+        episode=EpisodeRules(start_rule="fixed", start_view=start),
+        action_encoding="released",
     )
     env = ViewpointEnv(sim, cfg, seed=0)
     env.reset()
@@ -184,5 +194,8 @@ def test_single_env_is_a_dm_env(sim: EmbodiedSimulator) -> None:
     env = ViewpointEnv(sim, ViewpointTaskConfig(split="all"), seed=0)
     assert isinstance(env, dm_env.Environment)
     env.reset()
+    for bad in (True, "3"):
+        with pytest.raises(InvalidValueError, match=r"0\.\.4"):
+            env.step(bad)
     assert env.step(int(Action.GRASP)).last()
     assert env.step(int(Action.LEFT)).first()

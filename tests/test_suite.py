@@ -11,6 +11,7 @@ from dm_control.rl import control
 from redsim import suite
 from redsim.dataset.readers import open_dataset
 from redsim.envs import Action
+from redsim.errors import InvalidValueError
 
 SMALL = {"height": 120, "width": 160}
 
@@ -40,6 +41,10 @@ def test_task_conformance(domain: str, task: str) -> None:
     for name, spec in obs_spec.items():
         spec.validate(ts.observation[name])
         assert np.all(np.isfinite(ts.observation[name]))
+    for bad in (True, "3", 2.5):  # not actions 1, 3 and 2: one clear error, nothing moves
+        with pytest.raises(InvalidValueError, match=r"0\.\.4"):
+            env.step(bad)
+    assert env.task.episode.steps == 0
     for a in actions:
         ts = env.step(a)
         assert np.isfinite(ts.reward) and low <= ts.reward <= high
@@ -48,7 +53,7 @@ def test_task_conformance(domain: str, task: str) -> None:
         if ts.last():
             break
     assert ts.last() and ts.discount == 0.0
-    assert env.task.episode["physical_success"] in (True, False)
+    assert env.task.episode.physical_success in (True, False)
     again = suite.load(domain, task, task_kwargs={"random": 3, "images": True, **SMALL})
     first, second = (
         _episode(env_a := suite.load(domain, task, task_kwargs={"random": 5, **SMALL}), actions),
@@ -99,18 +104,18 @@ def test_live_observation_equals_the_dataset(dataset_dir: Path) -> None:
             if action is not None:
                 env.step(action)
             ep = task.episode
-            live = task._episode["last_view"]["view"]
-            sid = reader.split("test")[ep["slot"] % len(reader.split("test"))]
-            rec = reader.view(sid, ep["view"])
+            live = task.current_view
+            sid = reader.split("test")[ep.slot % len(reader.split("test"))]
+            rec = reader.view(sid, ep.view)
             # the table and the floor do not turn with the turntable: compare the objects only
             both = (live.modal > 0) & (rec.modal > 0)
             assert np.median(np.abs(live.depth_m[both] - rec.depth_m[both])) <= depth_tol, (
                 observe_from
             )
             assert (live.modal == rec.modal).mean() >= mask_agree, observe_from
-            row = rec.instance_ids.index(ep["target"])
-            assert abs(ep["psi"] - rec.visibility[row]) <= psi_tol, (
+            row = rec.instance_ids.index(ep.target)
+            assert abs(ep.psi - rec.visibility[row]) <= psi_tol, (
                 observe_from,
-                ep["psi"],
+                ep.psi,
                 rec.visibility[row],
             )

@@ -103,7 +103,7 @@ def test_evaluation_uses_the_same_episodes_for_every_policy(sim: EmbodiedSimulat
     config = EvalConfig(split="all", episodes=60, seed=5)
     init = evaluate_policy(lambda i: make_policy("initial", seed=i), sim, config)
     assert np.all(init.steps == 1) and np.all(init.grasped)
-    assert np.array_equal(init.success, init.final_psi > config.delta)
+    assert np.array_equal(init.success, init.final_psi > config.episode.delta)
     a = evaluate_policy(lambda i: make_policy("oracle-greedy", seed=i), sim, config)
     b = evaluate_policy(lambda i: make_policy("oracle-greedy", seed=i), sim, config)
     assert np.array_equal(a.success, b.success) and np.array_equal(a.steps, b.steps)

@@ -25,9 +25,9 @@ from typing import Any
 
 from redsim import io, provenance
 from redsim.benchmark import report
-from redsim.benchmark.tasks import TaskSpec, load_task
-from redsim.benchmark.trial import TrialSpec, run_trial
+from redsim.benchmark.trial import TrialRecord, TrialSpec, run_trial
 from redsim.detection import DETECTORS
+from redsim.episode.tasks import TaskSpec, load_task
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.grasping import PLANNERS
 from redsim.policies import POLICIES
@@ -88,26 +88,13 @@ def _run_one(item: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
     spec = TrialSpec(**spec_dict)
     task = load_task(task_source)
     try:
-        return run_trial(spec, task, scene_cache=Path(cache))
+        record = run_trial(spec, task, scene_cache=Path(cache))
     except RedsimError as exc:
-        return _error_record(spec, f"{type(exc).__name__}: {exc}")
+        record = TrialRecord.failed(spec, f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # a bug must not lose the other trials; it is recorded
-        return _error_record(spec, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}")
-
-
-def _error_record(spec: TrialSpec, message: str) -> dict[str, Any]:
-    return {
-        "key": spec.key,
-        "spec": spec.to_dict(),
-        "error": message,
-        "views": 0,
-        "psi_start": 0.0,
-        "psi_grasp": 0.0,
-        "viewpoint_success": False,
-        "physical_success": False,
-        "failure": "trial_error",
-        "timing": {},
-    }
+        message = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
+        record = TrialRecord.failed(spec, message)
+    return record.to_dict()
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:

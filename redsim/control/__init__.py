@@ -18,7 +18,6 @@ from redsim.control.executor import (
     GraspOutcome,
     GraspPlan,
     execute,
-    execute_first_reachable,
     plan,
 )
 from redsim.control.gripper import Gripper, GripperSettings
@@ -45,7 +44,6 @@ __all__ = [
     "PIDGains",
     "ScenePhysics",
     "execute",
-    "execute_first_reachable",
     "move_camera_to",
     "plan",
 ]

@@ -3,13 +3,14 @@
 ``execute(physics, grasp) -> GraspOutcome`` runs one grasp in the MuJoCo scene of
 a :class:`~redsim.control.physics.ScenePhysics`:
 
-1. *plan*: IK for every pose before anything moves (a hover pose above the
+1. *plan* (:func:`plan`): IK for every pose before anything moves (a hover pose above the
    pre-grasp, the pre-grasp ``pregrasp_distance_m`` back along the approach axis,
    1 cm waypoints of the straight approach and of the 15 cm lift). The grasp and
    its 180 degree turn about the approach axis are the same grasp for the
    symmetric 2F-85 hand; the one with less joint motion is used. An unreachable
    pose (reach, joint limits, the robot hitting itself, the table or the turntable)
-   ends here with ``ik_unreachable``;
+   raises :class:`~redsim.errors.IKUnreachable` (``execute`` reports it as
+   ``ik_unreachable``);
 2. *turntable*: if ``turntable_angle_rad`` is given, the table turns there (the
    grasp turns with it: it is attached to the objects);
 3. *pre-grasp*: joint move to the hover pose, opening the gripper to
@@ -23,6 +24,11 @@ Until the fingers close, a robot contact with the floor, table, turntable or a
 non-target object above ``collision_force_n`` stops the execution (a protective
 stop) with ``collision_before_grasp``. Fingers closing on nothing stop it with
 ``empty_grasp``. A NaN state or a MuJoCo instability warning is ``sim_unstable``.
+
+Each stage after planning is a phase function (:func:`_turn_table`,
+:func:`_approach`, :func:`_close`, :func:`_lift`, :func:`_hold`, :func:`_judge`)
+over one :class:`_Execution` state; a phase that must stop raises
+:class:`_Stop` with the failure reason.
 
 Success, judged at the end of the hold: the target's centre of mass is at least
 ``success_height_m`` above its start, it touches both fingers, and no other
@@ -47,7 +53,7 @@ from redsim import geometry as geo
 from redsim.control import trajectory as tr
 from redsim.control.ik import IKResult, IKSolver
 from redsim.control.physics import ScenePhysics
-from redsim.errors import InvalidValueError
+from redsim.errors import IKUnreachable, InvalidValueError
 from redsim.grasping.base import Grasp
 
 FloatArray = NDArray[np.float64]
@@ -239,9 +245,14 @@ def plan(
     turntable_angle_rad: float | None = None,
     settings: ExecutionSettings | None = None,
     ik: IKSolver | None = None,
-) -> GraspPlan | str:
-    """IK for the whole grasp from the current state; a :class:`GraspPlan` or the reason it
-    is unreachable. Raises :class:`InvalidValueError` for a malformed grasp."""
+) -> GraspPlan:
+    """IK for the whole grasp from the current state (see the module docstring).
+
+    Raises:
+      IKUnreachable: no pose sequence of the grasp (or of its 180 degree turn) is
+        reachable; the message lists why.
+      InvalidValueError: a malformed grasp.
+    """
     s = settings or ExecutionSettings()
     ik = ik or IKSolver()
     pose = validate_grasp(grasp, physics.gripper.max_width_m)
@@ -249,7 +260,6 @@ def plan(
         target_angle = physics.turntable_target(float(turntable_angle_rad))
         pose = _turn_about_turntable(physics, pose, target_angle - physics.turntable_angle())
     open_width = min(grasp.width_m, physics.gripper.max_width_m)
-    top_z = float(physics.turntable_pose()[2, 3])
     q_now = physics.arm_qpos()
     candidates = [(pose, False)]
     if s.allow_flip:
@@ -259,56 +269,79 @@ def plan(
     t0 = time.perf_counter()
     solves = 0
     for cand, flipped in candidates:
-        pre = cand.copy()
-        pre[:3, 3] -= s.pregrasp_distance_m * cand[:3, 2]
-        hover = pre.copy()
-        hover[2, 3] = max(pre[2, 3], top_z + s.hover_height_m)
-        seeds = [ik.ready_seed(cand[:3, 3]), q_now]
-        sols: list[IKResult] = []
-        for seed in seeds:
-            res = ik.solve(hover, seed, gripper_width_m=open_width)
-            solves += 1
-            if res.success:
-                sols.append(res)
-        if not sols:
-            reasons.append(f"hover: {res.reason}")
+        try:
+            p, n = _plan_pose(physics, cand, q_now, open_width, s, ik)
+        except IKUnreachable as exc:
+            reasons.append(str(exc))
+            solves += exc.solves
             continue
-        hover_q = min(sols, key=lambda r: float(np.abs(r.q - q_now).max())).q
-        descent, why, n = _line_ik(ik, hover_q, hover, pre, s, open_width)
         solves += n
-        if descent is None:
-            reasons.append(f"descent {why}")
-            continue
-        approach, why, n = _line_ik(ik, descent[-1], pre, cand, s, open_width)
-        solves += n
-        if approach is None:
-            reasons.append(f"approach {why}")
-            continue
-        lifted = cand.copy()
-        lifted[2, 3] += s.lift_height_m
-        lift, why, n = _line_ik(ik, approach[-1], cand, lifted, s, 0.0)
-        solves += n
-        if lift is None:
-            reasons.append(f"lift {why}")
-            continue
-        cost = float(np.abs(hover_q - q_now).max())
-        p = GraspPlan(
-            world_T_tcp=cand,
+        p = dataclasses.replace(
+            p,
             turntable_angle_rad=turntable_angle_rad,
             width_m=float(grasp.width_m),
-            hover_q=hover_q,
-            descent=descent,
-            approach=approach,
-            lift=lift,
             flipped=flipped,
-            ik_seconds=0.0,
-            ik_solves=0,
         )
+        cost = float(np.abs(p.hover_q - q_now).max())
         if best is None or cost < best[0]:
             best = (cost, p)
     if best is None:
-        return "; ".join(dict.fromkeys(reasons))
+        raise IKUnreachable("; ".join(dict.fromkeys(reasons)))
     return dataclasses.replace(best[1], ik_seconds=time.perf_counter() - t0, ik_solves=solves)
+
+
+def _plan_pose(
+    physics: ScenePhysics,
+    pose: FloatArray,
+    q_now: FloatArray,
+    open_width: float,
+    s: ExecutionSettings,
+    ik: IKSolver,
+) -> tuple[GraspPlan, int]:
+    """The hover, descent, approach and lift of one tcp pose; (plan, IK solves)."""
+    pre = pose.copy()
+    pre[:3, 3] -= s.pregrasp_distance_m * pose[:3, 2]
+    hover = pre.copy()
+    hover[2, 3] = max(pre[2, 3], float(physics.turntable_pose()[2, 3]) + s.hover_height_m)
+    sols: list[IKResult] = []
+    solves = 0
+    for seed in (ik.ready_seed(pose[:3, 3]), q_now):
+        res = ik.solve(hover, seed, gripper_width_m=open_width)
+        solves += 1
+        if res.success:
+            sols.append(res)
+    if not sols:
+        raise IKUnreachable(f"hover: {res.reason}", solves=solves)
+    hover_q = min(sols, key=lambda r: float(np.abs(r.q - q_now).max())).q
+    lifted = pose.copy()
+    lifted[2, 3] += s.lift_height_m
+    paths = []
+    start = hover_q
+    for name, a, b, width in (
+        ("descent", hover, pre, open_width),
+        ("approach", pre, pose, open_width),
+        ("lift", pose, lifted, 0.0),
+    ):
+        path, why, n = _line_ik(ik, start, a, b, s, width)
+        solves += n
+        if path is None:
+            raise IKUnreachable(f"{name} {why}", solves=solves)
+        paths.append(path)
+        start = path[-1]
+    descent, approach, lift = paths
+    grasp_plan = GraspPlan(
+        world_T_tcp=pose,
+        turntable_angle_rad=None,
+        width_m=open_width,
+        hover_q=hover_q,
+        descent=descent,
+        approach=approach,
+        lift=lift,
+        flipped=False,
+        ik_seconds=0.0,
+        ik_solves=0,
+    )
+    return grasp_plan, solves
 
 
 def _infer_target(physics: ScenePhysics, grasp: Grasp, target: int | None) -> int | None:
@@ -323,6 +356,204 @@ def _infer_target(physics: ScenePhysics, grasp: Grasp, target: int | None) -> in
     centres = physics.data.xipos[physics.scene_model.object_body_ids]
     dist = np.linalg.norm(centres - grasp.world_T_tcp[:3, 3], axis=1)
     return int(np.argmin(dist)) + 1
+
+
+class _Stop(Exception):
+    """A phase ends the execution early with ``reason``."""
+
+    def __init__(self, reason: FailureReason, detail: str | None = None) -> None:
+        super().__init__(reason.value)
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclasses.dataclass
+class _Execution:
+    """The state one execution's phases share."""
+
+    physics: ScenePhysics
+    settings: ExecutionSettings
+    ik: IKSolver
+    target: int | None
+    wall0: float
+    sim0: float
+    heights0: FloatArray
+    phases: dict[str, float] = dataclasses.field(default_factory=dict)
+    contacts: dict[str, list[int]] = dataclasses.field(
+        default_factory=lambda: {"left": [], "right": [], "left_at_close": [], "right_at_close": []}
+    )
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+    collisions: list[str] = dataclasses.field(default_factory=list)
+    target_held_at_close: bool = False
+    up_after_lift: bool = False
+
+    @property
+    def settle_steps(self) -> int:
+        return max(1, round(self.settings.settle_s / self.physics.timestep_s))
+
+    def watch_before_grasp(self) -> str | None:
+        """Monitor until the fingers close: instability, or a robot contact above the
+        collision force with anything but the target."""
+        if not self.physics.is_stable():
+            return FailureReason.SIM_UNSTABLE.value
+        for rg, og, f in self.physics.robot_contacts(exclude_instance=self.target):
+            if f > self.settings.collision_force_n:
+                self.collisions.append(f"{rg} / {og} ({f:.1f} N)")
+                if self.settings.abort_on_collision:
+                    return FailureReason.COLLISION_BEFORE_GRASP.value
+        return None
+
+    def watch_stable(self) -> str | None:
+        return None if self.physics.is_stable() else FailureReason.SIM_UNSTABLE.value
+
+    def run(self, name: str, traj: tr.JointTrajectory | None, monitor: Any, **kw: Any) -> None:
+        """Run one motion of phase ``name``; a monitor's stop becomes :class:`_Stop`."""
+        t = self.physics.time_s
+        why = self.physics.run(traj, monitor=monitor, every=self.settings.monitor_every, **kw)
+        self.phases[name] = self.phases.get(name, 0.0) + self.physics.time_s - t
+        if why:
+            raise _Stop(FailureReason(why))
+
+    def rise(self) -> FloatArray:
+        """Rise of every object since the start [m]."""
+        return self.physics.object_heights() - self.heights0
+
+    def outcome(self, reason: FailureReason | None, detail: str = "") -> GraspOutcome:
+        physics, tgt = self.physics, self.target
+        lift = 0.0
+        if tgt is not None and physics.is_stable():
+            lift = float(physics.object_height(tgt) - self.heights0[tgt - 1])
+        if physics.is_stable():
+            left, right = physics.finger_contacts()
+            self.contacts["left"], self.contacts["right"] = sorted(left), sorted(right)
+        return GraspOutcome(
+            success=reason is None,
+            reason=None if reason is None else reason.value,
+            target_instance=tgt,
+            lift_height_m=lift,
+            contacts=dict(self.contacts),
+            sim_seconds=physics.time_s - self.sim0,
+            wall_seconds=time.perf_counter() - self.wall0,
+            phases=self.phases,
+            detail=detail,
+            info=self.info,
+        )
+
+
+def _turn_table(ex: _Execution, gp: GraspPlan) -> None:
+    """Turn the table to the plan's angle (the grasp turns with it)."""
+    if gp.turntable_angle_rad is None:
+        return
+    physics, s = ex.physics, ex.settings
+    a0, a1 = physics.turntable_angle(), float(gp.turntable_angle_rad)
+    dur = tr.path_duration(np.array([[a0], [a1]]), s.turntable_speed_rad_s)
+    ref = tr.along_path(np.array([[a0], [a1]]), dur, physics.timestep_s).q[:, 0]
+    ref = np.concatenate([ref, np.full(ex.settle_steps, a1)])
+    ex.run("turntable", None, ex.watch_before_grasp, steps=len(ref), turntable=ref)
+
+
+def _approach(ex: _Execution, gp: GraspPlan) -> None:
+    """Open, move to the hover pose, descend to the pre-grasp, then go straight in."""
+    physics, s, dt = ex.physics, ex.settings, ex.physics.timestep_s
+    physics.gripper.open(gp.width_m)
+    path = np.stack([physics.arm_qpos(), gp.hover_q])
+    traj = tr.along_path(
+        path, tr.path_duration(path, s.max_joint_speed_rad_s, min_duration_s=0.6), dt
+    )
+    ex.run("pregrasp", traj, ex.watch_before_grasp)
+    if len(gp.descent) > 1:
+        fk = ex.ik.forward
+        length = float(np.linalg.norm(fk(gp.descent[0])[:3, 3] - fk(gp.descent[-1])[:3, 3]))
+        dur = tr.path_duration(
+            gp.descent,
+            s.max_joint_speed_rad_s,
+            cartesian_length_m=length,
+            max_cartesian_speed_m_s=2 * s.approach_speed_m_s,
+        )
+        ex.run("pregrasp", tr.along_path(gp.descent, dur, dt), ex.watch_before_grasp)
+    ex.run("pregrasp", None, ex.watch_before_grasp, steps=ex.settle_steps)
+    dur = tr.path_duration(
+        gp.approach,
+        s.max_joint_speed_rad_s,
+        cartesian_length_m=s.pregrasp_distance_m,
+        max_cartesian_speed_m_s=s.approach_speed_m_s,
+    )
+    ex.run("approach", tr.along_path(gp.approach, dur, dt), ex.watch_before_grasp)
+    ex.run("approach", None, ex.watch_before_grasp, steps=ex.settle_steps)
+
+
+def _close(ex: _Execution, gp: GraspPlan) -> None:
+    """Squeeze until the fingers stop; closing on nothing is an ``empty_grasp``."""
+    physics, s, dt = ex.physics, ex.settings, ex.physics.timestep_s
+    physics.gripper.close(s.grasp_force_n)
+    min_steps = max(1, round(s.close_min_s / dt))
+    max_steps = max(min_steps, round(s.close_s / dt))
+    k = 0
+    while k < max_steps:
+        chunk = min_steps if k == 0 else s.monitor_every
+        ex.run("close", None, ex.watch_stable, steps=chunk)
+        k += chunk
+        if abs(physics.gripper.finger_speed(physics.data)) < 2e-3:
+            break
+    left, right = physics.finger_contacts()
+    ex.contacts["left_at_close"], ex.contacts["right_at_close"] = sorted(left), sorted(right)
+    ex.info["width_at_close_m"] = physics.gripper_width()
+    if not left and not right:
+        raise _Stop(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
+    ex.target_held_at_close = ex.target is not None and ex.target in left and ex.target in right
+
+
+def _lift(ex: _Execution, gp: GraspPlan) -> None:
+    """Straight up by ``lift_height_m``."""
+    s, tgt = ex.settings, ex.target
+    dur = tr.path_duration(
+        gp.lift,
+        s.max_joint_speed_rad_s,
+        cartesian_length_m=s.lift_height_m,
+        max_cartesian_speed_m_s=s.approach_speed_m_s,
+    )
+    ex.run("lift", tr.along_path(gp.lift, dur, ex.physics.timestep_s), ex.watch_stable)
+    rise = ex.rise()
+    ex.up_after_lift = bool(tgt is not None and rise[tgt - 1] >= s.success_height_m)
+    ex.info["lift_after_lift_m"] = (
+        float(ex.physics.object_height(tgt) - ex.heights0[tgt - 1]) if tgt is not None else 0.0
+    )
+
+
+def _hold(ex: _Execution, gp: GraspPlan) -> None:
+    """``hold_s`` in the air, optionally shaking wrists 1 and 3."""
+    s, dt = ex.settings, ex.physics.timestep_s
+    q_hold = gp.lift[-1]
+    if s.shake:
+        amp = np.zeros(6)
+        amp[3] = amp[5] = s.shake_amplitude_rad
+        traj = tr.shake(q_hold, s.hold_s, dt, amp, s.shake_frequency_hz)
+    else:
+        traj = tr.hold(q_hold, max(1, round(s.hold_s / dt)) * dt, dt)
+    ex.run("hold", traj, ex.watch_stable)
+
+
+def _judge(ex: _Execution) -> GraspOutcome:
+    """Success, or the failure label (see the module docstring for the order)."""
+    s, tgt = ex.settings, ex.target
+    rise = ex.rise()
+    others = [int(i) + 1 for i in np.flatnonzero(rise > s.other_lift_m) if i + 1 != tgt]
+    up = tgt is not None and rise[tgt - 1] >= s.success_height_m
+    left, right = ex.physics.finger_contacts()
+    in_hand = tgt is not None and tgt in left and tgt in right
+    ex.info["others_lifted"] = others
+    if up and in_hand and not others:
+        return ex.outcome(None)
+    if others:
+        return ex.outcome(FailureReason.WRONG_OBJECT, f"objects {others} were lifted")
+    if ex.up_after_lift:
+        return ex.outcome(FailureReason.DROPPED_DURING_HOLD)
+    if ex.target_held_at_close:
+        return ex.outcome(FailureReason.SLIPPED_DURING_LIFT)
+    closed_on = set(ex.contacts["left_at_close"]) | set(ex.contacts["right_at_close"])
+    if closed_on:
+        return ex.outcome(FailureReason.WRONG_OBJECT, f"closed on {sorted(closed_on)}")
+    return ex.outcome(FailureReason.EMPTY_GRASP)
 
 
 def execute(
@@ -356,237 +587,33 @@ def execute(
     s = settings or ExecutionSettings()
     validate_grasp(grasp, physics.gripper.max_width_m)
     tgt = _infer_target(physics, grasp, target)
-    dt = physics.timestep_s
-    sim0 = physics.time_s
-    phases: dict[str, float] = {}
-    heights0 = physics.object_heights()
-    contacts: dict[str, list[int]] = {
-        "left": [],
-        "right": [],
-        "left_at_close": [],
-        "right_at_close": [],
-    }
-    info: dict[str, Any] = {"settings": s.to_dict()}
-
-    def outcome(reason: FailureReason | None, detail: str = "") -> GraspOutcome:
-        lift = 0.0
-        if tgt is not None and physics.is_stable():
-            lift = float(physics.object_height(tgt) - heights0[tgt - 1])
-        if physics.is_stable():
-            left, right = physics.finger_contacts()
-            contacts["left"], contacts["right"] = sorted(left), sorted(right)
-        return GraspOutcome(
-            success=reason is None,
-            reason=None if reason is None else reason.value,
-            target_instance=tgt,
-            lift_height_m=lift,
-            contacts=dict(contacts),
-            sim_seconds=physics.time_s - sim0,
-            wall_seconds=time.perf_counter() - wall0,
-            phases=phases,
-            detail=detail,
-            info=info,
-        )
-
-    # ---- 1. plan everything before anything moves
     ik = ik or IKSolver()
-    gp: GraspPlan | str
-    if grasp_plan is not None:
-        gp = grasp_plan
-    else:
-        gp = plan(physics, grasp, turntable_angle_rad=turntable_angle_rad, settings=s, ik=ik)
-    if isinstance(gp, str):
-        return outcome(FailureReason.IK_UNREACHABLE, gp)
-    info.update(
+    ex = _Execution(
+        physics=physics,
+        settings=s,
+        ik=ik,
+        target=tgt,
+        wall0=wall0,
+        sim0=physics.time_s,
+        heights0=physics.object_heights(),
+        info={"settings": s.to_dict()},
+    )
+    try:
+        gp = grasp_plan or plan(
+            physics, grasp, turntable_angle_rad=turntable_angle_rad, settings=s, ik=ik
+        )
+    except IKUnreachable as exc:
+        return ex.outcome(FailureReason.IK_UNREACHABLE, str(exc))
+    ex.info.update(
         flipped=gp.flipped,
         ik_seconds=gp.ik_seconds,
         ik_solves=gp.ik_solves,
         world_T_tcp=gp.world_T_tcp.tolist(),
     )
-
-    collisions: list[str] = []
-
-    def watch_before_grasp() -> str | None:
-        if not physics.is_stable():
-            return FailureReason.SIM_UNSTABLE.value
-        for rg, og, f in physics.robot_contacts(exclude_instance=tgt):
-            if f > s.collision_force_n:
-                collisions.append(f"{rg} / {og} ({f:.1f} N)")
-                if s.abort_on_collision:
-                    return FailureReason.COLLISION_BEFORE_GRASP.value
-        return None
-
-    def watch_stable() -> str | None:
-        return None if physics.is_stable() else FailureReason.SIM_UNSTABLE.value
-
-    def run(name: str, traj: tr.JointTrajectory | None, monitor: Any, **kw: Any) -> str | None:
-        t = physics.time_s
-        why = physics.run(traj, monitor=monitor, every=s.monitor_every, **kw)
-        phases[name] = phases.get(name, 0.0) + physics.time_s - t
-        return why
-
-    def fail(why: str) -> GraspOutcome:
-        reason = FailureReason(why)
-        return outcome(reason, "; ".join(collisions) if collisions else "")
-
-    settle = max(1, round(s.settle_s / dt))
-    # ---- 2. turntable
-    if gp.turntable_angle_rad is not None:
-        a0, a1 = physics.turntable_angle(), float(gp.turntable_angle_rad)
-        dur = tr.path_duration(np.array([[a0], [a1]]), s.turntable_speed_rad_s)
-        ref = tr.along_path(np.array([[a0], [a1]]), dur, dt).q[:, 0]
-        ref = np.concatenate([ref, np.full(settle, a1)])
-        why = run("turntable", None, watch_before_grasp, steps=len(ref), turntable=ref)
-        if why:
-            return fail(why)
-    # ---- 3. pre-grasp: hover, open, descend
-    physics.gripper.open(gp.width_m)
-    path = np.stack([physics.arm_qpos(), gp.hover_q])
-    traj = tr.along_path(
-        path, tr.path_duration(path, s.max_joint_speed_rad_s, min_duration_s=0.6), dt
-    )
-    why = run("pregrasp", traj, watch_before_grasp)
-    if not why and len(gp.descent) > 1:
-        length = float(
-            np.linalg.norm(ik.forward(gp.descent[0])[:3, 3] - ik.forward(gp.descent[-1])[:3, 3])
-        )
-        dur = tr.path_duration(
-            gp.descent,
-            s.max_joint_speed_rad_s,
-            cartesian_length_m=length,
-            max_cartesian_speed_m_s=2 * s.approach_speed_m_s,
-        )
-        why = run("pregrasp", tr.along_path(gp.descent, dur, dt), watch_before_grasp)
-    if not why:
-        why = run("pregrasp", None, watch_before_grasp, steps=settle)
-    if why:
-        return fail(why)
-    # ---- 4. approach
-    dur = tr.path_duration(
-        gp.approach,
-        s.max_joint_speed_rad_s,
-        cartesian_length_m=s.pregrasp_distance_m,
-        max_cartesian_speed_m_s=s.approach_speed_m_s,
-    )
-    why = run("approach", tr.along_path(gp.approach, dur, dt), watch_before_grasp)
-    if not why:
-        why = run("approach", None, watch_before_grasp, steps=settle)
-    if why:
-        return fail(why)
-    # ---- 5. close
-    physics.gripper.close(s.grasp_force_n)
-    min_steps = max(1, round(s.close_min_s / dt))
-    max_steps = max(min_steps, round(s.close_s / dt))
-    k = 0
-    while k < max_steps:
-        chunk = min_steps if k == 0 else s.monitor_every
-        why = run("close", None, watch_stable, steps=chunk)
-        if why:
-            return fail(why)
-        k += chunk
-        if abs(physics.gripper.finger_speed(physics.data)) < 2e-3:
-            break
-    left, right = physics.finger_contacts()
-    contacts["left_at_close"], contacts["right_at_close"] = sorted(left), sorted(right)
-    info["width_at_close_m"] = physics.gripper_width()
-    if not left and not right:
-        return outcome(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
-    target_held_at_close = tgt is not None and tgt in left and tgt in right
-    # ---- 6. lift
-    length = s.lift_height_m
-    dur = tr.path_duration(
-        gp.lift,
-        s.max_joint_speed_rad_s,
-        cartesian_length_m=length,
-        max_cartesian_speed_m_s=s.approach_speed_m_s,
-    )
-    why = run("lift", tr.along_path(gp.lift, dur, dt), watch_stable)
-    if why:
-        return fail(why)
-
-    def lifted() -> tuple[bool, list[int]]:
-        rise = physics.object_heights() - heights0
-        others = [int(i) + 1 for i in np.flatnonzero(rise > s.other_lift_m) if i + 1 != tgt]
-        up = tgt is not None and rise[tgt - 1] >= s.success_height_m
-        return bool(up), others
-
-    up_after_lift, _ = lifted()
-    info["lift_after_lift_m"] = (
-        float(physics.object_height(tgt) - heights0[tgt - 1]) if tgt is not None else 0.0
-    )
-    # ---- 7. hold (or shake)
-    q_hold = gp.lift[-1]
-    hold_steps = max(1, round(s.hold_s / dt))
-    if s.shake:
-        amp = np.zeros(6)
-        amp[3] = amp[5] = s.shake_amplitude_rad
-        traj = tr.shake(q_hold, s.hold_s, dt, amp, s.shake_frequency_hz)
-    else:
-        traj = tr.hold(q_hold, hold_steps * dt, dt)
-    why = run("hold", traj, watch_stable)
-    if why:
-        return fail(why)
-    # ---- judge
-    up, others = lifted()
-    left, right = physics.finger_contacts()
-    in_hand = tgt is not None and tgt in left and tgt in right
-    info["others_lifted"] = others
-    if up and in_hand and not others:
-        return outcome(None)
-    if others:
-        return outcome(FailureReason.WRONG_OBJECT, f"objects {others} were lifted")
-    if up_after_lift:
-        return outcome(FailureReason.DROPPED_DURING_HOLD)
-    if target_held_at_close:
-        return outcome(FailureReason.SLIPPED_DURING_LIFT)
-    if contacts["left_at_close"] or contacts["right_at_close"]:
-        return outcome(
-            FailureReason.WRONG_OBJECT,
-            f"closed on {sorted(set(contacts['left_at_close']) | set(contacts['right_at_close']))}",
-        )
-    return outcome(FailureReason.EMPTY_GRASP)
-
-
-def execute_first_reachable(
-    physics: ScenePhysics,
-    grasps: list[Grasp],
-    *,
-    target: int | None = None,
-    settings: ExecutionSettings | None = None,
-    ik: IKSolver | None = None,
-    max_tries: int | None = None,
-) -> tuple[int | None, GraspOutcome]:
-    """Plan the grasps in order and execute the first reachable one (one execution).
-
-    Returns ``(index of the executed grasp or None, outcome)``; when none is
-    reachable the outcome is ``ik_unreachable`` and nothing moved.
-    """
-    wall0 = time.perf_counter()
-    s = settings or ExecutionSettings()
-    ik = ik or IKSolver()
-    reasons = []
-    for i, g in enumerate(grasps[:max_tries] if max_tries is not None else grasps):
-        gp = plan(physics, g, settings=s, ik=ik)
-        if isinstance(gp, GraspPlan):
-            out = execute(physics, g, target=target, settings=s, ik=ik, grasp_plan=gp)
-            out.info["tried"] = i + 1
-            return i, dataclasses.replace(out, wall_seconds=time.perf_counter() - wall0)
-        reasons.append(gp)
-    tgt = None
-    if target is not None:
-        physics._body(target)
-        tgt = int(target)
-    detail = f"none of {len(reasons)} grasps is reachable" + (
-        f"; first: {reasons[0]}" if reasons else ""
-    )
-    return None, GraspOutcome(
-        success=False,
-        reason=FailureReason.IK_UNREACHABLE.value,
-        target_instance=tgt,
-        lift_height_m=0.0,
-        contacts={"left": [], "right": [], "left_at_close": [], "right_at_close": []},
-        sim_seconds=0.0,
-        wall_seconds=time.perf_counter() - wall0,
-        detail=detail,
-        info={"tried": len(reasons)},
-    )
+    try:
+        for phase in (_turn_table, _approach, _close, _lift, _hold):
+            phase(ex, gp)
+    except _Stop as stop:
+        detail = stop.detail if stop.detail is not None else "; ".join(ex.collisions)
+        return ex.outcome(stop.reason, detail)
+    return _judge(ex)

@@ -63,7 +63,9 @@ def export(
             if not ok:
                 raise DatasetError(f"cannot encode the class mask of {sid} view {v}")
             io.atomic_write_bytes(paths["modal"], png.tobytes())
-            vis = {name: float(p) for name, p in zip(info.names, view.need("visibility"), strict=True)}
+            vis = {
+                name: float(p) for name, p in zip(info.names, view.need("visibility"), strict=True)
+            }
             io.atomic_write_json(paths["visibility"], vis)
         written.append(group)
     io.atomic_write_json(

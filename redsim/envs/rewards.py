@@ -1,4 +1,4 @@
-"""Actions and the mask-guided reward of the viewpoint MDP (PAPER_FACTS).
+"""Actions and the mask-guided reward of the viewpoint MDP (docs/paper.md).
 
 Actions A = {L, R, U, D, grasp}: move 10 degrees along the parallel (L: azimuth
 -10, R: azimuth +10; azimuth wraps around) or along the meridian (U: elevation
@@ -26,11 +26,16 @@ released code uses 0.85). An invalid move earns the released code's -1 instead
 from __future__ import annotations
 
 import enum
+import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
+from redsim.episode.rules import DEFAULT_DELTA
+from redsim.errors import InvalidValueError
 
 
 class Action(enum.IntEnum):
@@ -47,7 +52,6 @@ ACTION_NAMES = tuple(a.name for a in Action)
 REDSIM_TO_RELEASED = np.array([3, 4, 1, 2, 0], dtype=np.int64)
 RELEASED_TO_REDSIM = np.argsort(REDSIM_TO_RELEASED).astype(np.int64)
 
-DEFAULT_DELTA = 0.9
 GRASP_SUCCESS_REWARD = 0.25
 GRASP_FAILURE_OFFSET = -1.5
 INVALID_MOVE_PENALTY = -1.0
@@ -95,3 +99,46 @@ def reward(
     tendency = after - before
     grasping = np.where(actions == GRASP, grasp_reward(before, delta), 0.0)
     return np.where(np.asarray(valid), tendency + grasping, invalid_penalty)
+
+
+def validate_actions(actions: Any, shape: tuple[int, ...]) -> NDArray[np.int64]:
+    """``actions`` as int64 of ``shape``, or one clear error.
+
+    Integers (any integer dtype) and integral floats in 0..4 are actions; booleans,
+    strings, NaN, fractions and anything out of range are not.
+    """
+    try:
+        arr = np.asarray(actions)
+    except (TypeError, ValueError):
+        arr = np.asarray(None)
+    allowed = f"integers 0..{NUM_ACTIONS - 1}"
+    if arr.dtype.kind not in "iuf":
+        raise InvalidValueError(f"actions must be {allowed}, got {actions!r}")
+    if arr.shape != shape:
+        raise InvalidValueError(f"actions must have shape {shape}, got {arr.shape}")
+    if arr.dtype.kind == "f" and not (np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
+        raise InvalidValueError(f"actions must be {allowed}, got {actions!r}")
+    if arr.size and (arr.min() < 0 or arr.max() >= NUM_ACTIONS):
+        raise InvalidValueError(f"actions must be {allowed}, got {actions!r}")
+    return arr.astype(np.int64)
+
+
+def validate_action(action: Any) -> int:
+    """One action as an int (a scalar or an array of one element), or one clear error."""
+    try:
+        arr = np.asarray(action)
+    except (TypeError, ValueError):
+        arr = np.asarray(None)
+    if arr.size != 1:
+        raise InvalidValueError(f"action must be one integer 0..{NUM_ACTIONS - 1}, got {action!r}")
+    return int(validate_actions(arr.reshape(()), ())[()])
+
+
+def neighbour_psi(view: int, psi_at: Callable[[int], float]) -> dict[int, float]:
+    """psi after each action from grid ``view`` (``psi_at(view)`` looks it up); NaN for an
+    invalid move. The grasp stays put, so its entry is the current psi."""
+    new, valid = move(np.full(NUM_ACTIONS, view), np.arange(NUM_ACTIONS))
+    return {
+        int(a): (float(psi_at(int(v))) if ok else math.nan)
+        for a, v, ok in zip(range(NUM_ACTIONS), new, valid, strict=True)
+    }

@@ -4,11 +4,11 @@
 loop per environment) and resets finished ones automatically.
 :class:`ViewpointEnv` is a :class:`dm_env.Environment` over one of them.
 
-An episode: a scene drawn from the split, a start viewpoint (uniform over the 180
-or fixed), a target (the least visible object at the start view, as released; or
-uniform; or fixed), then moves until ``grasp`` or the step cap (20). Success is a
-grasp at a viewpoint where the target's psi > delta. See :mod:`redsim.envs.rewards`
-for actions and rewards.
+An episode: a scene drawn from the split, then a start viewpoint and a target
+drawn by the episode rules (:class:`~redsim.episode.rules.EpisodeRules`, the same
+rules and chooser as the live benchmark), then moves until ``grasp`` or the step
+cap (20). Success is a grasp at a viewpoint where the target's psi > delta. See
+:mod:`redsim.envs.rewards` for actions and rewards.
 """
 
 from __future__ import annotations
@@ -24,11 +24,10 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.envs import rewards
 from redsim.envs.simulator import EmbodiedSimulator, NoiseConfig
+from redsim.episode.rules import EpisodeRules, choose_episodes
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 
-TARGET_RULES = ("least_visible", "uniform", "fixed")
-START_RULES = ("uniform", "fixed")
 ACTION_ENCODINGS = ("redsim", "released")
 
 
@@ -40,46 +39,29 @@ class ViewpointTaskConfig:
     """Scenes to draw from: ``train``, ``val``, ``test`` or ``all`` (ignored if ``scene_ids``)."""
     scene_ids: tuple[str, ...] | None = None
     """Explicit scenes instead of a split."""
-    delta: float = rewards.DEFAULT_DELTA
-    """Visibility above which a grasp succeeds (paper 0.9, released code 0.85)."""
-    max_steps: int = 20
-    """Step cap; the episode is truncated after this many actions."""
+    episode: EpisodeRules = dataclasses.field(default_factory=EpisodeRules)
+    """Start view, target, delta and step cap."""
     invalid_move_penalty: float = rewards.INVALID_MOVE_PENALTY
-    target_rule: str = "least_visible"
-    """``least_visible`` (at the start view, among visible candidates, as released),
-    ``uniform`` (among the candidates) or ``fixed`` (``target_instance``)."""
-    target_instance: int | None = None
-    achievable_only: bool = True
-    """Draw targets only among objects that some viewpoint shows with psi > delta (a target
-    no viewpoint reveals cannot be grasped successfully by any policy). The released code
-    has no such filter; set False to reproduce it exactly."""
-    start_rule: str = "uniform"
-    """``uniform`` over the 180 viewpoints or ``fixed`` (``start_view``)."""
-    start_view: int | None = None
     action_encoding: str = "redsim"
     """``redsim`` (L R U D grasp = 0..4) or ``released`` (grasp U D L R = 0..4)."""
     images: bool = False
     """Also observe the depth and target-mask images on the stride grid."""
 
     def __post_init__(self) -> None:
-        if self.target_rule not in TARGET_RULES:
-            raise UnknownNameError("target rule", self.target_rule, TARGET_RULES)
-        if self.start_rule not in START_RULES:
-            raise UnknownNameError("start rule", self.start_rule, START_RULES)
+        if not isinstance(self.episode, EpisodeRules):
+            raise InvalidValueError(
+                f"episode must be an EpisodeRules, got {type(self.episode).__name__}"
+            )
         if self.action_encoding not in ACTION_ENCODINGS:
             raise UnknownNameError("action encoding", self.action_encoding, ACTION_ENCODINGS)
-        if self.target_rule == "fixed" and self.target_instance is None:
-            raise InvalidValueError("target_rule 'fixed' needs target_instance")
-        if self.start_rule == "fixed" and (
-            self.start_view is None or not 0 <= self.start_view < geo.NUM_VIEWPOINTS
-        ):
-            raise InvalidValueError(
-                f"start_rule 'fixed' needs start_view in 0..{geo.NUM_VIEWPOINTS - 1}"
-            )
-        if not 0.0 <= self.delta <= 1.0:
-            raise InvalidValueError(f"delta {self.delta} must be in [0, 1]")
-        if self.max_steps < 1:
-            raise InvalidValueError("max_steps must be >= 1")
+
+    @property
+    def delta(self) -> float:
+        return self.episode.delta
+
+    @property
+    def max_steps(self) -> int:
+        return self.episode.max_steps
 
 
 class BatchedViewpointEnv:
@@ -113,14 +95,7 @@ class BatchedViewpointEnv:
         self._present = simulator.present
         self._vis = simulator.visibility  # (S, 180, I)
         self._inst = simulator.instance_ids  # (S, I)
-        exists = self._inst > 0
-        best = self._vis.max(axis=1)  # (S, I) best psi over the views
-        achievable = exists & (best > self.config.delta)
-        if self.config.achievable_only:
-            # scenes without any achievable object keep all their objects as candidates
-            self._candidates = np.where(achievable.any(axis=1, keepdims=True), achievable, exists)
-        else:
-            self._candidates = exists
+        self._candidates = cfg.episode.candidates(self._vis, self._inst > 0)
         b = batch_size
         self.scene = np.zeros(b, dtype=np.int64)
         self.view = np.zeros(b, dtype=np.int64)
@@ -136,48 +111,26 @@ class BatchedViewpointEnv:
 
     def _begin(self, idx: NDArray[np.int64]) -> None:
         """Start new episodes in environments ``idx``."""
-        cfg, rng, n = self.config, self.rng, len(idx)
+        n = len(idx)
         if n == 0:
             return
-        scenes = self.scene_rows[rng.integers(0, len(self.scene_rows), size=n)]
-        if cfg.start_rule == "fixed":
-            views = np.full(n, cfg.start_view, dtype=np.int64)
-        else:
-            views = self._draw_present_views(scenes)
-        inst = self._inst[scenes]  # (n, I)
-        candidates = self._candidates[scenes]
-        if cfg.target_rule == "fixed":
-            cols = np.argmax(inst == cfg.target_instance, axis=1)
-            if not np.all(inst[np.arange(n), cols] == cfg.target_instance):
-                raise InvalidValueError(
-                    f"target instance {cfg.target_instance} is not in every scene"
-                )
-        else:
-            psi0 = self._vis[scenes, views]  # (n, I)
-            tie = rng.random(psi0.shape)
-            if cfg.target_rule == "uniform":
-                key = np.where(candidates, tie, np.inf)
-            else:  # least visible among the visible; if none is visible, among all
-                visible = candidates & (psi0 > 0)
-                pool = np.where(visible.any(axis=1, keepdims=True), visible, candidates)
-                key = np.where(pool, psi0 + 1e-9 * tie, np.inf)
-            cols = np.argmin(key, axis=1)
+        scenes = self.scene_rows[self.rng.integers(0, len(self.scene_rows), size=n)]
+        views, cols = choose_episodes(
+            self.config.episode,
+            self._vis[scenes],
+            self._inst[scenes],
+            self.rng,
+            present=self._present[scenes],
+            candidates=self._candidates[scenes],
+        )
         self.scene[idx] = scenes
         self.view[idx] = views
         self.start_view[idx] = views
         self.target_col[idx] = cols
-        self.target[idx] = inst[np.arange(n), cols]
+        self.target[idx] = self._inst[scenes, cols]
         self.steps[idx] = 0
         self.returns[idx] = 0.0
         self.psi[idx] = self._vis[scenes, views, cols]
-
-    def _draw_present_views(self, scenes: NDArray[np.int64]) -> NDArray[np.int64]:
-        views = self.rng.integers(0, geo.NUM_VIEWPOINTS, size=len(scenes))
-        bad = ~self._present[scenes, views]
-        while bad.any():  # incomplete scenes only
-            views[bad] = self.rng.integers(0, geo.NUM_VIEWPOINTS, size=int(bad.sum()))
-            bad = ~self._present[scenes, views]
-        return views
 
     def _observe(self) -> dict[str, NDArray[Any]]:
         out = self.sim.observe_batch(
@@ -191,22 +144,8 @@ class BatchedViewpointEnv:
         return self._observe()
 
     def decode_actions(self, actions: NDArray[np.integer]) -> NDArray[np.int64]:
-        actions = np.asarray(actions)
-        if actions.shape != (self.batch_size,):
-            raise InvalidValueError(
-                f"actions must have shape ({self.batch_size},), got {actions.shape}"
-            )
-        if not np.issubdtype(actions.dtype, np.integer):
-            if not np.all(np.isfinite(actions)) or not np.all(actions == np.round(actions)):
-                raise InvalidValueError(
-                    f"actions must be integers 0..{rewards.NUM_ACTIONS - 1}, got {actions}"
-                )
-            actions = actions.astype(np.int64)
-        if actions.min() < 0 or actions.max() >= rewards.NUM_ACTIONS:
-            raise InvalidValueError(
-                f"actions must be in 0..{rewards.NUM_ACTIONS - 1} ({self.config.action_encoding} encoding), got {actions}"
-            )
-        a = actions.astype(np.int64)
+        """Checked actions in the redsim encoding (see :func:`rewards.validate_actions`)."""
+        a = rewards.validate_actions(actions, (self.batch_size,))
         return rewards.RELEASED_TO_REDSIM[a] if self.config.action_encoding == "released" else a
 
     def step(
@@ -286,12 +225,7 @@ class ViewpointEnv(dm_env.Environment):
     def step(self, action: Any) -> dm_env.TimeStep:
         if self._needs_reset:
             return self.reset()
-        try:
-            a = np.asarray([action]).reshape(1)
-        except (TypeError, ValueError):
-            raise InvalidValueError(
-                f"action {action!r} is not an integer 0..{rewards.NUM_ACTIONS - 1}"
-            ) from None
+        a = np.array([rewards.validate_action(action)])
         env = self._env
         # keep the finished episode's last observation: the batched env restarts at once
         scene, target = env.scene.copy(), env.target.copy()
@@ -384,10 +318,5 @@ class ViewpointEnv(dm_env.Environment):
         """True psi after each action from the current viewpoint (privileged: for baselines)."""
         scene, view, target, _ = self._current()
         col = self._env.sim.instance_column(scene, target)
-        actions = np.arange(rewards.NUM_ACTIONS)
-        new, valid = rewards.move(np.full(rewards.NUM_ACTIONS, view), actions)
-        psi = self._env.sim.visibility[scene, new, col]
-        return {
-            int(a): (float(p) if ok else float("nan"))
-            for a, p, ok in zip(actions, psi, valid, strict=True)
-        }
+        vis = self._env.sim.visibility
+        return rewards.neighbour_psi(view, lambda v: float(vis[scene, v, col]))

@@ -21,7 +21,6 @@ Reward: the mask-guided reward (tendency + grasping, invalid move -1) plus
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -33,13 +32,16 @@ from dm_control.utils import containers
 from dm_env import specs
 
 from redsim import geometry as geo
-from redsim.benchmark.tasks import TaskSpec, load_task
-from redsim.benchmark.trial import choose_episode, plan_and_execute, trial_scene
 from redsim.detection import DetectionInput, make_detector
 from redsim.envs import rewards
+from redsim.episode.grasp import GraspAttempt, plan_and_execute
+from redsim.episode.rules import choose_episode
+from redsim.episode.scenes import trial_scene
+from redsim.episode.tasks import TaskSpec, load_task
 from redsim.errors import InvalidValueError
-from redsim.observation import ObservationConfig, cloud_observation, grid_images
+from redsim.observation import ObservationConfig, cloud_observation, grid_images, grid_shape
 from redsim.scene import Scene, build_model
+from redsim.view import View
 
 SUITE = containers.TaggedTasks()
 DEFAULT_TIME_LIMIT = float("inf")  # episodes end by grasp or by the step cap
@@ -116,6 +118,45 @@ class ActiveGraspSettings:
         geo.parse_resolution(f"{self.height}x{self.width}")
 
 
+@dataclasses.dataclass(frozen=True)
+class EpisodeState:
+    """The current episode of an :class:`ActiveGrasp` task (replaced, never mutated)."""
+
+    scene: Scene
+    slot: int
+    """Scene slot of the task spec (or index into the dataset split)."""
+    seed: int
+    """Seed of the start view, the target, the observations and the planner."""
+    start: int
+    """Grid index of the start viewpoint."""
+    target: int
+    """Instance id of the target."""
+    target_name: str
+    view: int
+    """Grid index of the viewpoint the camera was last sent to."""
+    psi: float = 0.0
+    """The target's visibility in the current observation."""
+    steps: int = 0
+    reward: float = 0.0
+    """The last step's reward."""
+    done: bool = False
+    physical_success: bool | None = None
+    """Whether the grasp lifted and held the target (None before the grasp)."""
+    camera_reached: bool = True
+    """Whether the last camera move reached its viewpoint."""
+    attempt: GraspAttempt | None = None
+    """The grasp stage's planner and executor outcome."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Observed:
+    """The current view as rendered, its detector mask and the target's psi in it."""
+
+    view: View
+    mask: np.ndarray
+    psi: float
+
+
 class ActiveGrasp(base.Task):
     """Look around the clutter, then grasp the target (see the module docstring)."""
 
@@ -135,7 +176,9 @@ class ActiveGrasp(base.Task):
 
             self._reader = open_dataset(s.data)
         self._renderer: Any = None
-        self._episode: dict[str, Any] = {}
+        self._episode: EpisodeState | None = None
+        self._observed: _Observed | None = None
+        self._rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------------ episodes
 
@@ -167,7 +210,8 @@ class ActiveGrasp(base.Task):
         slot = int(rs.randint(count))
         scene, table = self._scene(slot)
         seed = int(rs.randint(2**31 - 1))
-        start, col = choose_episode(self.spec, table, seed)
+        ids = [o.instance_id for o in scene.objects]
+        start, col = choose_episode(self.spec.episode, table, ids, np.random.default_rng(seed))
         physics.load_scene(scene)
         if self._renderer is not None:
             self._renderer.close()
@@ -179,50 +223,44 @@ class ActiveGrasp(base.Task):
         )
         vp = geo.viewpoint_from_index(start)
         move = move_camera_to(physics.scene_physics, vp.elevation_deg, vp.azimuth_deg)
-        self._episode = {
-            "scene": scene,
-            "slot": slot,
-            "seed": seed,
-            "view": start,
-            "start": start,
-            "target": scene.objects[col].instance_id,
-            "target_name": scene.objects[col].name,
-            "steps": 0,
-            "done": False,
-            "reward": 0.0,
-            "physical_success": None,
-            "camera_reached": bool(move.reached),
-            "rng": np.random.default_rng([seed, 2]),
-        }
-        self._observe(physics)
-        self._episode["psi"] = self._episode["last_view"]["psi"]
+        self._rng = np.random.default_rng([seed, 2])
+        ep = EpisodeState(
+            scene=scene,
+            slot=slot,
+            seed=seed,
+            start=start,
+            target=ids[col],
+            target_name=scene.objects[col].name,
+            view=start,
+            camera_reached=bool(move.reached),
+        )
+        self._episode = dataclasses.replace(ep, psi=self._observe(physics, ep).psi)
 
-    def _observe(self, physics: Physics) -> dict[str, Any]:
-        """Render the current view once; cache it for the observation and the reward."""
-        ep = self._episode
+    def _observe(self, physics: Physics, ep: EpisodeState) -> _Observed:
+        """Render the current view once; keep it for the observation and the reward."""
         ctrl = physics.scene_physics
         if self.settings.observe_from == "grid":
             view = self._renderer.render_viewpoint(
-                ctrl.data, geo.viewpoint_from_index(ep["view"]), rgb=self.settings.rgb
+                ctrl.data, geo.viewpoint_from_index(ep.view), rgb=self.settings.rgb
             )
         else:
             view = self._renderer.render_view(
                 ctrl.data, ctrl.wrist_camera_pose(), rgb=self.settings.rgb
             )
-        assert view.depth_m is not None and view.modal is not None
-        target = ep["target"]
-        psi = (
-            float(view.visibility[view.instance_ids.index(target)])
-            if target in view.instance_ids
-            else 0.0
-        )
+        psi = view.psi(ep.target) if ep.target in view.instance_ids else 0.0
         mask = self._detector.detect(
             DetectionInput(
-                view.rgb, view.depth_m, ep["target_name"], modal=view.modal, target_instance=target
+                view.rgb, view.depth_m, ep.target_name, modal=view.modal, target_instance=ep.target
             )
         )
-        ep["last_view"] = {"view": view, "mask": mask, "psi": psi}
-        return ep["last_view"]
+        self._observed = _Observed(view, mask, psi)
+        return self._observed
+
+    @property
+    def _current(self) -> tuple[EpisodeState, _Observed]:
+        if self._episode is None or self._observed is None:
+            raise InvalidValueError("the episode has not started: call reset() first")
+        return self._episode, self._observed
 
     # ------------------------------------------------------------------ steps
 
@@ -230,76 +268,61 @@ class ActiveGrasp(base.Task):
         return specs.DiscreteArray(rewards.NUM_ACTIONS, dtype=np.int64, name="action")
 
     def before_step(self, action: Any, physics: Physics) -> None:  # type: ignore[override]
+        act = rewards.validate_action(action)
+        ep, observed = self._current
+        ep = dataclasses.replace(ep, steps=ep.steps + 1)
+        delta = self.spec.episode.delta
+        if act == rewards.GRASP:
+            self._episode = self._grasp(physics, ep, observed)
+            return
+        new, valid = rewards.move(np.array([ep.view]), np.array([act]))
+        if not valid[0]:
+            self._episode = dataclasses.replace(ep, reward=float(rewards.INVALID_MOVE_PENALTY))
+            return
         from redsim.control.camera_motion import move_camera_to
 
-        ep = self._episode
-        try:
-            a = float(np.asarray(action).reshape(()))
-        except (TypeError, ValueError):
-            raise InvalidValueError(
-                f"action {action!r} must be an integer 0..{rewards.NUM_ACTIONS - 1}"
-            ) from None
-        if not math.isfinite(a) or a != round(a) or not 0 <= a < rewards.NUM_ACTIONS:
-            raise InvalidValueError(
-                f"action {action!r} must be an integer 0..{rewards.NUM_ACTIONS - 1}"
-            )
-        act = int(a)
-        ep["steps"] += 1
-        before = ep["psi"]
-        if act == rewards.GRASP:
-            last = ep["last_view"]
-            view = last["view"]
-            attempt = plan_and_execute(
-                physics.scene_physics,
-                depth_m=view.depth_m,
-                mask=last["mask"],
-                intrinsics=view.intrinsics,
-                world_T_cam=view.world_T_cam,
-                view_index=ep["view"],
-                target=ep["target"],
-                planner_name=self.settings.planner,
-                task=self.spec,
-                seed=ep["seed"],
-            )
-            ep["attempt"] = attempt
-            ep["physical_success"] = attempt.success
-            ep["done"] = True
-            r = float(rewards.reward(before, before, act, True, self.spec.episode.delta))
-            ep["reward"] = r + (self.settings.success_bonus if attempt.success else 0.0)
-            return
-        new, valid = rewards.move(np.array([ep["view"]]), np.array([act]))
-        if not valid[0]:
-            ep["reward"] = float(rewards.INVALID_MOVE_PENALTY)
-            return
-        ep["view"] = int(new[0])
-        vp = geo.viewpoint_from_index(ep["view"])
+        ep = dataclasses.replace(ep, view=int(new[0]))
+        vp = geo.viewpoint_from_index(ep.view)
         move = move_camera_to(physics.scene_physics, vp.elevation_deg, vp.azimuth_deg)
-        ep["camera_reached"] = bool(move.reached)
-        after = self._observe(physics)["psi"]
-        ep["psi"] = after
-        ep["reward"] = float(rewards.reward(before, after, act, True, self.spec.episode.delta))
+        after = self._observe(physics, ep).psi
+        reward = float(rewards.reward(ep.psi, after, act, True, delta))
+        self._episode = dataclasses.replace(
+            ep, psi=after, reward=reward, camera_reached=bool(move.reached)
+        )
+
+    def _grasp(self, physics: Physics, ep: EpisodeState, observed: _Observed) -> EpisodeState:
+        """Plan on the current view and execute; the episode ends."""
+        attempt = plan_and_execute(
+            physics.scene_physics,
+            observed.view,
+            observed.mask,
+            view_index=ep.view,
+            target=ep.target,
+            planner_name=self.settings.planner,
+            success=self.spec.success,
+            seed=ep.seed,
+        )
+        r = float(rewards.reward(ep.psi, ep.psi, rewards.GRASP, True, self.spec.episode.delta))
+        bonus = self.settings.success_bonus if attempt.success else 0.0
+        return dataclasses.replace(
+            ep, attempt=attempt, physical_success=attempt.success, done=True, reward=r + bonus
+        )
 
     def get_observation(self, physics: Physics) -> dict[str, np.ndarray]:  # type: ignore[override]
-        last = self._episode["last_view"]
-        view, mask = last["view"], last["mask"]
-        obs = {
-            "points": cloud_observation(
-                view.depth_m, mask, view.intrinsics, self._episode["rng"], self._obs_cfg
-            )
-        }
+        _, observed = self._current
+        view, mask = observed.view, observed.mask
+        depth = view.need("depth_m")
+        obs = {"points": cloud_observation(depth, mask, view.intrinsics, self._rng, self._obs_cfg)}
         if self.settings.images:
-            obs.update(grid_images(view.depth_m, mask, self._obs_cfg.stride))
+            obs.update(grid_images(depth, mask, self._obs_cfg.stride))
         if self.settings.rgb:
-            obs["rgb"] = view.rgb
+            obs["rgb"] = view.need("rgb")
         return obs
 
     def observation_spec(self, physics: Physics) -> dict[str, specs.Array]:  # type: ignore[override]
         s = self.settings
         out = {"points": specs.Array((s.num_points, 4), np.float32, name="points")}
-        h, w = (
-            (s.height + self._obs_cfg.stride - 1) // self._obs_cfg.stride,
-            (s.width + self._obs_cfg.stride - 1) // self._obs_cfg.stride,
-        )
+        h, w = grid_shape(s.height, s.width, self._obs_cfg.stride)
         if s.images:
             out["depth"] = specs.Array((h, w), np.float32, name="depth")
             out["mask"] = specs.BoundedArray((h, w), np.float32, 0.0, 1.0, name="mask")
@@ -308,13 +331,13 @@ class ActiveGrasp(base.Task):
         return out
 
     def get_reward(self, physics: Physics) -> float:  # type: ignore[override]
-        return float(self._episode["reward"])
+        return float(self._current[0].reward)
 
     def get_termination(self, physics: Physics) -> float | None:  # type: ignore[override]
-        ep = self._episode
-        if ep["done"]:
+        ep = self._current[0]
+        if ep.done:
             return 0.0
-        if ep["steps"] >= self.spec.episode.max_steps:
+        if ep.steps >= self.spec.episode.max_steps:
             return 1.0  # truncation at the step cap
         return None
 
@@ -326,9 +349,14 @@ class ActiveGrasp(base.Task):
     # ------------------------------------------------------------------ state
 
     @property
-    def episode(self) -> dict[str, Any]:
+    def episode(self) -> EpisodeState:
         """The current episode: scene, target, view, psi, steps, physical outcome."""
-        return {k: v for k, v in self._episode.items() if k not in ("rng", "last_view")}
+        return self._current[0]
+
+    @property
+    def current_view(self) -> View:
+        """The view the current observation was computed from (robot hidden)."""
+        return self._current[1].view
 
 
 def _make(
@@ -360,4 +388,4 @@ def single_object(
     return _make("single_object", task_kwargs, environment_kwargs)
 
 
-__all__ = ["SUITE", "ActiveGrasp", "ActiveGraspSettings", "Physics"]
+__all__ = ["SUITE", "ActiveGrasp", "ActiveGraspSettings", "EpisodeState", "Physics"]

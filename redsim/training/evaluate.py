@@ -5,7 +5,7 @@ a :class:`~redsim.envs.BatchedViewpointEnv` of ``episodes`` environments draws a
 of them (scene, start viewpoint, target) at its first ``reset`` from ``seed``,
 before any observation is sampled; each environment's first episode is played to
 its end and what it restarts into afterwards is ignored. Success is a grasp at a
-viewpoint where the target's psi > delta (PAPER_FACTS).
+viewpoint where the target's psi > delta (docs/paper.md).
 
 Learned networks are stepped batched (:func:`evaluate_network`); any registered
 policy, privileged baselines included, through the :class:`ViewpointPolicy`
@@ -26,6 +26,7 @@ from redsim import geometry as geo
 from redsim.envs import rewards
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
+from redsim.episode.rules import EpisodeRules
 from redsim.errors import InvalidValueError
 from redsim.policies.base import ViewpointPolicy
 
@@ -45,25 +46,15 @@ class EvalConfig:
     """Number of episodes (all drawn at once from ``seed``)."""
     seed: int = 2020
     """Seed of the episode draw and of the observation sampling."""
-    delta: float = rewards.DEFAULT_DELTA
-    """Visibility threshold of a successful grasp."""
-    max_steps: int = 20
-    achievable_only: bool = True
-    """Targets only among objects some viewpoint shows with psi > delta (see
-    :class:`~redsim.envs.ViewpointTaskConfig`)."""
+    episode: EpisodeRules = dataclasses.field(default_factory=EpisodeRules)
+    """Start view, target, delta (success threshold) and step cap."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise InvalidValueError(f"episodes must be >= 1, got {self.episodes}")
 
     def task(self, images: bool) -> ViewpointTaskConfig:
-        return ViewpointTaskConfig(
-            split=self.split,
-            delta=self.delta,
-            max_steps=self.max_steps,
-            achievable_only=self.achievable_only,
-            images=images,
-        )
+        return ViewpointTaskConfig(split=self.split, episode=self.episode, images=images)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,9 +32,9 @@ import numpy as np
 import torch
 
 from redsim import io, provenance
-from redsim.envs.rewards import DEFAULT_DELTA
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
+from redsim.episode.rules import EpisodeRules
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 from redsim.policies.networks import ActorCritic, build_network, network_config
@@ -71,9 +71,8 @@ class TrainConfig:
     """LSTM units after the global feature (0: none; the released code: 1024)."""
     num_points: int = 256
     """Points per observation (paper: 3000)."""
-    delta: float = DEFAULT_DELTA
-    achievable_only: bool = True
-    """Targets only among objects some viewpoint shows with psi > delta."""
+    episode: EpisodeRules = dataclasses.field(default_factory=EpisodeRules)
+    """Start view, target, delta and step cap of the training and validation episodes."""
     a2c: A2CConfig = dataclasses.field(default_factory=lambda: CPU_RECIPE)
     """A2C settings: the CPU recipe by default, ``HPARAMS["paper"]`` the released code's."""
     il: ILConfig = dataclasses.field(default_factory=ILConfig)
@@ -110,26 +109,24 @@ class TrainConfig:
         data = dict(data)
         a2c = A2CConfig(**data.pop("a2c", {}))
         il = ILConfig(**data.pop("il", {}))
-        return cls(a2c=a2c, il=il, **data)
+        episode = dict(data.pop("episode", {}))
+        for key in ("delta", "achievable_only"):  # runs saved before EpisodeRules
+            if key in data:
+                episode[key] = data.pop(key)
+        return cls(a2c=a2c, il=il, episode=EpisodeRules(**episode), **data)
 
     def observation(self) -> ObservationConfig:
         return ObservationConfig(num_points=self.num_points)
 
     def task(self, split: str = "train") -> ViewpointTaskConfig:
-        return ViewpointTaskConfig(
-            split=split,
-            delta=self.delta,
-            achievable_only=self.achievable_only,
-            images=self.kind == "cnn",
-        )
+        return ViewpointTaskConfig(split=split, episode=self.episode, images=self.kind == "cnn")
 
     def eval_config(self, split: str = "val", episodes: int | None = None) -> EvalConfig:
         return EvalConfig(
             split=split,
             episodes=episodes or self.eval_episodes,
             seed=self.eval_seed,
-            delta=self.delta,
-            achievable_only=self.achievable_only,
+            episode=self.episode,
         )
 
 
@@ -163,12 +160,13 @@ def make_config(
     for key, value in (
         ("steps", steps),
         ("num_points", num_points),
-        ("delta", delta),
         ("eval_every", eval_every),
         ("eval_episodes", eval_episodes),
     ):
         if value is not None:
             over[key] = value
+    if delta is not None:
+        over["episode"] = dataclasses.replace(base.episode, delta=delta)
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
     a2c, il = HPARAMS[hparams], base.il
@@ -372,7 +370,7 @@ def _loop(
 ) -> RunResult:
     meta = {
         "observation": dataclasses.asdict(sim.obs_config),
-        "task": {"delta": config.delta, "achievable_only": config.achievable_only},
+        "task": dataclasses.asdict(config.episode),
     }
     run_info = {
         "config": config.to_dict(),

@@ -1,9 +1,10 @@
-"""Benchmark task specs (``tasks/*.toml``): load, validate, list.
+"""Task specs (``tasks/*.toml``): load, validate, list.
 
 A task names its scenes (seed and count, or a dataset split), the objects and how
-many per scene, the episode rules (target and start rules, delta, step cap) and
-the success criteria. Unknown keys and bad values are one clear error naming the
-file and the key.
+many per scene, the episode rules (:class:`~redsim.episode.rules.EpisodeRules`:
+target and start rules, delta, step cap) and the success criteria. The benchmark
+and the dm_control suite read the same specs. Unknown keys and bad values are one
+clear error naming the file and the key.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 from redsim import paths
 from redsim.assets import catalog
-from redsim.envs.viewpoint import START_RULES, TARGET_RULES
+from redsim.episode.rules import EpisodeRules
 from redsim.errors import RedsimError, UnknownNameError
 
 if sys.version_info >= (3, 11):
@@ -45,16 +46,6 @@ class SceneSpec:
 
 
 @dataclasses.dataclass(frozen=True)
-class EpisodeSpec:
-    target_rule: str = "least_visible"
-    achievable_only: bool = True
-    start_rule: str = "uniform"
-    start_view: int | None = None
-    delta: float = 0.9
-    max_steps: int = 20
-
-
-@dataclasses.dataclass(frozen=True)
 class SuccessSpec:
     lift_height_m: float = 0.10
     """The target must end at least this far above its start height [m]."""
@@ -67,7 +58,7 @@ class TaskSpec:
     name: str
     description: str
     scenes: SceneSpec
-    episode: EpisodeSpec
+    episode: EpisodeRules
     success: SuccessSpec
     source: str = ""
     """The file it was loaded from."""
@@ -80,7 +71,7 @@ class TaskSpec:
         return self.scenes.objects or catalog.OBJECT_NAMES
 
 
-_SECTIONS: dict[str, type] = {"scenes": SceneSpec, "episode": EpisodeSpec, "success": SuccessSpec}
+_SECTIONS: dict[str, type] = {"scenes": SceneSpec, "episode": EpisodeRules, "success": SuccessSpec}
 
 
 def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
@@ -115,7 +106,7 @@ def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise TaskSpecError(f"{where}.{key}: must be true or false, got {value!r}")
-        elif isinstance(default, int) or key == "start_view":
+        elif isinstance(default, int) or key in ("start_view", "target_instance"):
             if not isinstance(value, int) or isinstance(value, bool):
                 raise TaskSpecError(f"{where}.{key}: must be an integer, got {value!r}")
         elif isinstance(default, float):
@@ -125,7 +116,10 @@ def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
         elif isinstance(default, str) and not isinstance(value, str):
             raise TaskSpecError(f"{where}.{key}: must be a string, got {value!r}")
         values[key] = value
-    return cls(**values)
+    try:
+        return cls(**values)
+    except RedsimError as exc:
+        raise TaskSpecError(f"{where}: {exc}") from None
 
 
 def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
@@ -143,25 +137,13 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
         if not isinstance(raw, dict):
             raise TaskSpecError(f"{source}: [{key}] must be a table")
         sections[key] = _convert(cls, raw, f"{source}: {key}")
-    ep: EpisodeSpec = sections["episode"]
+    ep: EpisodeRules = sections["episode"]
     sc: SceneSpec = sections["scenes"]
     su: SuccessSpec = sections["success"]
-    if ep.target_rule not in TARGET_RULES or ep.target_rule == "fixed":
+    if ep.target_rule == "fixed":  # instance ids differ from scene to scene
         raise TaskSpecError(
             f"{source}: episode.target_rule {ep.target_rule!r}; valid: least_visible, uniform"
         )
-    if ep.start_rule not in START_RULES:
-        raise TaskSpecError(
-            f"{source}: episode.start_rule {ep.start_rule!r}; valid: {', '.join(START_RULES)}"
-        )
-    if ep.start_rule == "fixed" and (ep.start_view is None or not 0 <= ep.start_view < 180):
-        raise TaskSpecError(
-            f'{source}: episode.start_view must be 0..179 with start_rule = "fixed"'
-        )
-    if not 0.0 <= ep.delta <= 1.0:
-        raise TaskSpecError(f"{source}: episode.delta must be in [0, 1], got {ep.delta}")
-    if ep.max_steps < 1:
-        raise TaskSpecError(f"{source}: episode.max_steps must be >= 1")
     if sc.count < 1 or sc.seed < 0:
         raise TaskSpecError(f"{source}: scenes.count must be >= 1 and scenes.seed >= 0")
     if sc.split not in ("train", "val", "test", "all"):
@@ -200,7 +182,6 @@ def load_task(name_or_path: str | Path) -> TaskSpec:
 
 
 __all__ = [
-    "EpisodeSpec",
     "SceneSpec",
     "SuccessSpec",
     "TaskSpec",

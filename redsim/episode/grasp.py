@@ -1,0 +1,180 @@
+"""The grasp stage of an episode: plan on the grasp view, then execute the ranked grasps.
+
+The benchmark's trials and the dm_control suite's ``grasp`` action both run
+:func:`plan_and_execute`: the planner gets the view's cloud (every
+``PLAN_STRIDE``-th pixel) with the target region from the detector's mask, and
+:func:`execute_ranked` tries its grasps in rank order until one is reachable.
+For each grasp the turntable angles of :func:`grasp_turntable_angles` are tried
+in turn; the first reachable plan is executed, and only that one: a grasp that
+fails physically is not followed by another.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim.control.camera_motion import turntable_angle_for
+from redsim.control.executor import (
+    ExecutionSettings,
+    FailureReason,
+    GraspOutcome,
+    execute,
+    plan,
+)
+from redsim.control.ik import IKSolver
+from redsim.control.physics import ScenePhysics
+from redsim.episode.tasks import SuccessSpec
+from redsim.errors import IKUnreachable
+from redsim.grasping import Grasp, PlanRequest, make_planner
+from redsim.view import View
+
+PLAN_STRIDE = 2
+"""Pixel stride of the planner's cloud."""
+MAX_GRASP_TRIES = 5
+"""Grasps of the planner's ranking tried for reachability."""
+
+
+def grasp_turntable_angles(index: int, limit_rad: float) -> list[float]:
+    """Turntable angles [rad] to try for the grasp: first the one that brings the
+    viewpoint's azimuth onto the robot's arc (the robot grasps from the side it looked
+    from), then a quarter turn either way and a half turn."""
+    az = geo.viewpoint_from_index(index).azimuth_deg
+    return [turntable_angle_for(az + d, 0.0, limit_rad) for d in (0.0, 90.0, -90.0, 180.0)]
+
+
+@dataclasses.dataclass(frozen=True)
+class RankedOutcome:
+    """What :func:`execute_ranked` did."""
+
+    outcome: GraspOutcome
+    """The executed grasp's outcome; ``ik_unreachable`` (nothing moved) when none was."""
+    rank: int | None
+    """Index of the executed grasp in the ranking, None when none was reachable."""
+    turntable_angle_rad: float | None
+    """The turntable angle it was executed at."""
+    reasons: tuple[str, ...]
+    """Why each plan tried before it was unreachable, in order."""
+
+
+def execute_ranked(
+    physics: ScenePhysics,
+    grasps: Sequence[Grasp],
+    *,
+    target: int | None = None,
+    turntable_angles: Sequence[float | None] = (None,),
+    settings: ExecutionSettings | None = None,
+    ik: IKSolver | None = None,
+    max_tries: int | None = None,
+) -> RankedOutcome:
+    """Plan the grasps in rank order (each at every turntable angle) and execute the
+    first reachable one; exactly one execution, or none when nothing is reachable."""
+    wall0 = time.perf_counter()
+    s = settings or ExecutionSettings()
+    reasons: list[str] = []
+    ranked = list(grasps)[:max_tries] if max_tries is not None else list(grasps)
+    if ranked and ik is None:
+        ik = IKSolver()
+    for rank, grasp in enumerate(ranked):
+        for angle in turntable_angles:
+            try:
+                gp = plan(physics, grasp, turntable_angle_rad=angle, settings=s, ik=ik)
+            except IKUnreachable as exc:
+                reasons.append(str(exc))
+                continue
+            out = execute(physics, grasp, target=target, settings=s, ik=ik, grasp_plan=gp)
+            out.info["tried"] = rank + 1
+            out = dataclasses.replace(out, wall_seconds=time.perf_counter() - wall0)
+            return RankedOutcome(out, rank, angle, tuple(reasons))
+    if target is not None:
+        physics._body(target)  # validates
+    detail = f"none of {len(ranked)} grasps is reachable" + (
+        f"; first: {reasons[0]}" if reasons else ""
+    )
+    none = GraspOutcome(
+        success=False,
+        reason=FailureReason.IK_UNREACHABLE.value,
+        target_instance=None if target is None else int(target),
+        lift_height_m=0.0,
+        contacts={"left": [], "right": [], "left_at_close": [], "right_at_close": []},
+        sim_seconds=0.0,
+        wall_seconds=time.perf_counter() - wall0,
+        detail=detail,
+        info={"tried": len(ranked)},
+    )
+    return RankedOutcome(none, None, None, tuple(reasons))
+
+
+@dataclasses.dataclass
+class GraspAttempt:
+    """The grasp stage of a trial: what the planner returned and what the robot did."""
+
+    planner: dict[str, Any]
+    execution: dict[str, Any]
+    success: bool
+    failure: str | None
+    timing: dict[str, float]
+
+
+def plan_and_execute(
+    physics: ScenePhysics,
+    view: View,
+    mask: NDArray[np.bool_],
+    *,
+    view_index: int,
+    target: int,
+    planner_name: str,
+    success: SuccessSpec,
+    seed: int,
+) -> GraspAttempt:
+    """Plan on ``view``'s cloud (target region from ``mask``) and execute the ranked grasps.
+
+    The grasps are in the physics' current world frame (``view.world_T_cam`` is the
+    view's pose now); ``view_index`` is the grid viewpoint the grasp is made from.
+    """
+    timing: dict[str, float] = {}
+    pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
+    roi = mask[rc[:, 0], rc[:, 1]]
+    t0 = time.perf_counter()
+    result = make_planner(planner_name).plan(
+        PlanRequest(
+            points_cam=pts,
+            world_T_cam=view.world_T_cam,
+            roi=roi,
+            scene_model=physics.scene_model,
+            data=physics.data,
+            target_instance=target,
+            seed=seed,
+        )
+    )
+    timing["plan"] = time.perf_counter() - t0
+    planner_out = {
+        "grasps": len(result.grasps),
+        "reason": result.reason,
+        "top_score": float(result.grasps[0].score) if result.grasps else None,
+        "roi_points": int(roi.sum()),
+    }
+    t0 = time.perf_counter()
+    ranked = execute_ranked(
+        physics,
+        result.grasps,
+        target=target,
+        turntable_angles=grasp_turntable_angles(view_index, float(physics.turntable_ctrl_range[1])),
+        settings=ExecutionSettings(success_height_m=success.lift_height_m, hold_s=success.hold_s),
+        max_tries=MAX_GRASP_TRIES,
+    )
+    timing["execute"] = time.perf_counter() - t0
+    if ranked.rank is not None:
+        out = ranked.outcome
+        execution = {k: v for k, v in out.to_dict().items() if k != "info"}
+        execution.update(rank=ranked.rank, turntable_angle_rad=ranked.turntable_angle_rad)
+        return GraspAttempt(planner_out, execution, bool(out.success), out.reason, timing)
+    failure = "no_grasp" if not result.grasps else FailureReason.IK_UNREACHABLE.value
+    detail = (ranked.reasons[0] if ranked.reasons else result.reason) or ""
+    return GraspAttempt(planner_out, {"reason": failure, "detail": detail}, False, failure, timing)

@@ -1,0 +1,118 @@
+"""The scene of a live trial and its visibility table, sampled once and cached.
+
+Trial ``i`` of a task uses scene slot ``i % scenes.count``; a slot's objects and
+their settled layout depend only on the task's scene seed and the slot, so every
+policy, detector and planner meets the same clutter, in any process. The episode
+chooser needs psi of every object at all 180 viewpoints: for live scenes it comes
+from a 120 x 160 render pass over the grid (modal and amodal masks only), done once
+per slot and cached beside the scene.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from redsim import geometry as geo
+from redsim import io
+from redsim.episode.tasks import TaskSpec
+from redsim.errors import RedsimError, SceneError
+from redsim.scene import Scene, sample_scene
+
+TABLE_RESOLUTION = (120, 160)
+"""Rows x columns of the renders behind a live scene's visibility table."""
+SCENE_ATTEMPTS = 8
+"""Placement seeds tried for a trial's scene before the trial fails."""
+
+
+def trial_seed(task: TaskSpec, index: int) -> int:
+    """Seed of trial ``index``'s start view and target (shared by all policies)."""
+    return int(np.random.SeedSequence([task.scenes.seed, 0x7121A1, index]).generate_state(1)[0])
+
+
+def scene_seed(task: TaskSpec, index: int) -> int:
+    """Seed of the scene of trial ``index`` (its slot's)."""
+    return int(
+        np.random.SeedSequence([task.scenes.seed, index % task.scenes.count]).generate_state(1)[0]
+    )
+
+
+def scene_objects(task: TaskSpec, index: int) -> list[str]:
+    """The object classes of trial ``index``'s scene, in catalog order."""
+    names = task.object_names
+    slot = index % task.scenes.count
+    if task.scenes.cycle_objects:
+        return [names[slot % len(names)]]
+    lo, hi = task.scenes.num_objects
+    rng = np.random.default_rng(scene_seed(task, index))
+    n = int(rng.integers(lo, hi + 1))
+    return [
+        names[i] for i in sorted(rng.choice(len(names), size=min(n, len(names)), replace=False))
+    ]
+
+
+def trial_scene(
+    task: TaskSpec, index: int, cache_dir: Path | None
+) -> tuple[Scene, NDArray[np.float64]]:
+    """The sampled scene of trial ``index`` and its (180, N) visibility table.
+
+    With ``cache_dir`` the pair is read from (or written to) one JSON file per slot;
+    a damaged entry is rebuilt.
+    """
+    slot = index % task.scenes.count
+    path = cache_dir / f"{task.name}_scene_{slot:04d}.json" if cache_dir is not None else None
+    if path is not None and path.is_file():
+        try:
+            data = json.loads(path.read_text())
+            return Scene.from_dict(data["scene"]), np.asarray(data["visibility"], dtype=np.float64)
+        except (ValueError, KeyError, RedsimError):
+            pass  # rebuild a damaged cache entry
+    scene = sample_with_retries(scene_seed(task, index), scene_objects(task, index))
+    table = visibility_table(scene)
+    if path is not None:
+        io.atomic_write_json(
+            path,
+            {
+                "scene": scene.to_dict(),
+                "visibility": table.tolist(),
+                "resolution": list(TABLE_RESOLUTION),
+            },
+        )
+    return scene, table
+
+
+def sample_with_retries(seed: int, names: list[str]) -> Scene:
+    """Sample ``names`` with ``seed``, then with seeds derived from it (deterministic) while
+    the drop-and-settle cannot place them (an object rolling off the platter, say)."""
+    last: SceneError | None = None
+    for attempt in range(SCENE_ATTEMPTS):
+        s = (
+            seed
+            if attempt == 0
+            else int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
+        )
+        try:
+            return sample_scene(s, names=names)
+        except SceneError as err:
+            last = err
+    raise SceneError(f"no placement of {names} settles after {SCENE_ATTEMPTS} seeds; last: {last}")
+
+
+def visibility_table(
+    scene: Scene, resolution: tuple[int, int] = TABLE_RESOLUTION
+) -> NDArray[np.float64]:
+    """psi of every object at every grid viewpoint, rendered at a low resolution."""
+    from redsim import render
+    from redsim.scene import build_model
+
+    sm = build_model(scene, with_robot=False)
+    data = sm.make_data()
+    table = np.zeros((geo.NUM_VIEWPOINTS, len(scene.objects)))
+    with render.SceneRenderer(sm, *resolution) as r:
+        for v in range(geo.NUM_VIEWPOINTS):
+            view = r.render_viewpoint(data, geo.viewpoint_from_index(v), rgb=False, depth=False)
+            table[v] = view.need("visibility")
+    return table
