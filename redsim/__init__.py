@@ -1,7 +1,7 @@
 """redsim: a MuJoCo benchmark for active grasping in clutter.
 
 Reproduces and extends *Transferable Active Grasping and Real Embodied Dataset*
-(Chen et al., ICRA 2020). See DESIGN in the repository for the architecture.
+(Chen et al., ICRA 2020). See docs/architecture.md for the architecture.
 """
 
 from redsim._gl import select_backend as _select_backend

@@ -32,7 +32,7 @@ def _parse_view(text: str) -> tuple[float, float]:
 
 
 def _cmd_assets_build(args: argparse.Namespace) -> int:
-    from redsim.assets import build
+    from redsim.assets import build, robot
 
     names = args.objects.split(",") if args.objects else None
     t0 = time.perf_counter()
@@ -40,6 +40,8 @@ def _cmd_assets_build(args: argparse.Namespace) -> int:
     print(
         f"built {len(written)} objects in {time.perf_counter() - t0:.1f} s -> {Path(written[0]).parent.parent}"
     )
+    if args.out is None:  # the viewer scene belongs to the shipped assets only
+        print(f"wrote {robot.write_scene_xml()}")
     return 0
 
 

@@ -1,6 +1,6 @@
 """Frames, the RED viewpoint grid, camera intrinsics and depth unprojection.
 
-Conventions (see DESIGN):
+Conventions (docs/architecture.md):
 
 * Transforms are 4x4 homogeneous matrices named ``a_T_b`` (maps points in frame
   ``b`` to frame ``a``). Quaternions are ``wxyz`` (MuJoCo's order). Units are SI.
@@ -28,7 +28,7 @@ from redsim.errors import InvalidValueError
 
 FloatArray = NDArray[np.float64]
 
-# RED's grid (PAPER_FACTS): 5 elevations x 36 azimuths on a 0.5 m hemisphere.
+# RED's grid (docs/paper.md): 5 elevations x 36 azimuths on a 0.5 m hemisphere.
 ELEVATIONS_DEG: tuple[int, ...] = (30, 40, 50, 60, 70)
 AZIMUTHS_DEG: tuple[int, ...] = tuple(range(0, 360, 10))
 NUM_VIEWPOINTS = len(ELEVATIONS_DEG) * len(AZIMUTHS_DEG)
@@ -87,7 +87,7 @@ class Intrinsics:
         return dataclasses.asdict(self)
 
 
-# Intel RealSense D435 colour intrinsics of RED (PAPER_FACTS), 480 x 640.
+# Intel RealSense D435 colour intrinsics of RED (docs/paper.md), 480 x 640.
 D435 = Intrinsics(fx=615.747, fy=616.041, cx=317.017, cy=241.722, width=640, height=480)
 DEPTH_SCALE = 1000.0  # depth on disk: uint16 millimetres
 

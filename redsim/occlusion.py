@@ -4,7 +4,7 @@ Where two amodal masks overlap, the object whose own surface is nearer to the
 camera (its amodal z-depth, rendered alone) occludes the other there. The pairwise
 relations give a back-to-front order: painting the amodal masks in that order
 reproduces the modal mask ("occlusion is reproduced by stacking masks in that
-order", PAPER_FACTS), exactly when the relations have no cycle.
+order", docs/paper.md), exactly when the relations have no cycle.
 """
 
 from __future__ import annotations

@@ -50,8 +50,19 @@ def tasks_dir() -> Path:
 
 
 def robot_dir() -> Path:
-    """``assets/ur5e``: ur5e.xml, gripper.xml, scene.xml."""
+    """``assets/ur5e``: ur5e.xml, the arm alone."""
     return assets_dir() / "ur5e"
+
+
+def gripper_dir() -> Path:
+    """``assets/gripper_2f85``: gripper.xml, the 2F-85-style gripper with the wrist camera."""
+    return assets_dir() / "gripper_2f85"
+
+
+def world_dir() -> Path:
+    """``assets/world``: world.xml (table, turntable, lights, dataset camera) and scene.xml
+    (the world with the robot mounted, for viewers)."""
+    return assets_dir() / "world"
 
 
 def objects_dir() -> Path:

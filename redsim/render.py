@@ -12,7 +12,7 @@ Masks:
 * **modal**: instance id per pixel, 0 for background (table, turntable, floor, sky);
 * **amodal**: for each object, the pixels it would cover if it were alone in the
   scene (RED's amodal masks; truncation by the image border is not occlusion);
-* **visibility** psi = |modal_i| / |amodal_i| (PAPER_FACTS), 0 for an object
+* **visibility** psi = |modal_i| / |amodal_i| (docs/paper.md), 0 for an object
   outside the image.
 
 The robot can be hidden (dataset views) by listing its geoms in ``hidden_geoms``.

@@ -28,7 +28,7 @@ from redsim.assets.catalog import (
 )
 from redsim.errors import AssetError, UnknownNameError
 
-# From reference/PAPER_FACTS.md: the class ids of the released RED code.
+# From docs/paper.md: the class ids of the released RED code.
 PAPER_CLASSES = {
     1: "cube", 2: "stapler", 3: "cup", 4: "orange", 5: "tape", 6: "bowl", 7: "box",
     8: "cola", 9: "chip_jar", 10: "juice", 11: "sugar_jar", 12: "spoon", 13: "triangle",

@@ -40,9 +40,10 @@ def test_wheel_carries_assets_and_finds_them(tmp_path: Path) -> None:
     (wheel,) = tmp_path.glob("redsim-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in (
-        "redsim/_data/assets/ur5e/scene.xml",
+        "redsim/_data/assets/world/world.xml",
+        "redsim/_data/assets/world/scene.xml",
         "redsim/_data/assets/ur5e/ur5e.xml",
-        "redsim/_data/assets/ur5e/gripper.xml",
+        "redsim/_data/assets/gripper_2f85/gripper.xml",
         "redsim/_data/assets/objects/catalog.json",
         "redsim/py.typed",
     ):

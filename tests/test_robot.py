@@ -42,10 +42,13 @@ def dh_forward(q: np.ndarray) -> np.ndarray:
     return t
 
 
-@pytest.mark.parametrize("filename", ["ur5e.xml", "gripper.xml", "scene.xml"])
+MODEL_FILES = ("ur5e/ur5e.xml", "gripper_2f85/gripper.xml", "world/world.xml", "world/scene.xml")
+
+
+@pytest.mark.parametrize("filename", MODEL_FILES)
 def test_xml_compiles_and_steps(filename: str) -> None:
-    """Each robot-folder XML compiles alone and steps 1 s with no MuJoCo warning."""
-    model = mujoco.MjModel.from_xml_path(str(paths.robot_dir() / filename))
+    """Each model file compiles alone and steps 1 s with no MuJoCo warning."""
+    model = mujoco.MjModel.from_xml_path(str(paths.assets_dir() / filename))
     data = mujoco.MjData(model)
     if model.nkey:
         mujoco.mj_resetDataKeyframe(model, data, 0)
@@ -55,8 +58,38 @@ def test_xml_compiles_and_steps(filename: str) -> None:
     assert_no_warnings(data)
 
 
+def test_viewer_scene_is_the_composed_world_with_the_robot() -> None:
+    """assets/world/scene.xml, the one file a viewer opens, is up to date with the three source
+    files and compiles to the model redsim composes: the same bodies, geoms, joints, actuators,
+    cameras and masses, the same forward kinematics at `home`, and the same motion under gravity."""
+    path = paths.world_dir() / "scene.xml"
+    assert path.read_text() == robot.scene_xml_text(), "run `redsim assets build`"
+    viewer = mujoco.MjModel.from_xml_path(str(path))
+    ours = build_model(None, with_robot=True).model
+    for obj, count in (
+        (mujoco.mjtObj.mjOBJ_BODY, "nbody"),
+        (mujoco.mjtObj.mjOBJ_GEOM, "ngeom"),
+        (mujoco.mjtObj.mjOBJ_JOINT, "njnt"),
+        (mujoco.mjtObj.mjOBJ_ACTUATOR, "nu"),
+        (mujoco.mjtObj.mjOBJ_CAMERA, "ncam"),
+        (mujoco.mjtObj.mjOBJ_SITE, "nsite"),
+    ):
+        names = [mujoco.mj_id2name(ours, obj, i) for i in range(getattr(ours, count))]
+        assert names == [mujoco.mj_id2name(viewer, obj, i) for i in range(getattr(viewer, count))]
+    np.testing.assert_allclose(viewer.body_mass, ours.body_mass)
+    a, b = mujoco.MjData(viewer), mujoco.MjData(ours)
+    for m, d in ((viewer, a), (ours, b)):
+        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+        mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(a.site_xpos, b.site_xpos, atol=1e-12)
+    for _ in range(200):
+        mujoco.mj_step(viewer, a)
+        mujoco.mj_step(ours, b)
+    np.testing.assert_allclose(a.qpos, b.qpos, atol=1e-9)
+
+
 def test_composed_world_steps_and_exposes_design_names() -> None:
-    """The world with robot compiles, steps 1 s warning-free, and has DESIGN's element names."""
+    """The world with robot compiles, steps 1 s warning-free, and has the documented element names (docs/architecture.md)."""
     sm = build_model(None, with_robot=True)
     m = sm.model
     for joint in (*robot.ARM_JOINTS, "turntable"):

@@ -12,6 +12,7 @@ from redsim import geometry as geo
 from redsim import scene
 from redsim.assets import catalog, robot
 from redsim.errors import InvalidValueError, SceneError, UnknownNameError
+from redsim.scene import sampling
 from tests.conftest import assert_no_warnings
 
 SEED = 3
@@ -65,7 +66,7 @@ def test_settled_scene_stays_at_rest_on_the_turntable(sampled: scene.Scene) -> N
     for a, b in zip(start, end, strict=True):
         cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
         assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 1.0
-    ok, reason = scene._supported_on_turntable(sm, data)
+    ok, reason = sampling._supported_on_turntable(sm, data)
     assert ok, reason
     # every object is above the platter and within its radius
     tt = geo.invert_transform(sm.turntable_pose(data))

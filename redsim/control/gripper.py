@@ -1,6 +1,6 @@
 """The parallel gripper: open to a width, close with a force limit, read the width.
 
-The ``gripper`` actuator (``assets/ur5e/gripper.xml``) is a position servo on the
+The ``gripper`` actuator (``assets/gripper_2f85/gripper.xml``) is a position servo on the
 tendon ``opening`` (left + right finger slide, 0 closed .. 0.085 m open) with
 stiffness ``kp`` and a +-100 N force range. Commanding a width below the current
 one squeezes with ``kp * (width - ctrl)``, capped at 100 N. :class:`Gripper`

@@ -4,7 +4,7 @@
 same records (:class:`View`): depth, the visible-instance mask, visibility of
 every object, and the camera pose, so the Real Embodied Simulator runs on either.
 
-Original RED layout (PAPER_FACTS): per scene folder ``RGB/{elev}_RGB_{azim}.jpg``,
+Original RED layout (docs/paper.md): per scene folder ``RGB/{elev}_RGB_{azim}.jpg``,
 ``depth/{elev}_depth_{azim}.npy`` (uint16 mm), ``RGB/{elev}_RGB_{azim}/direct_mask.png``
 (class-id mask of the visible objects) and ``RGB/{elev}_RGB_{azim}/vis_demo.json``
 (object name -> visibility), ``elev`` in 30..70 and ``azim`` an index 0..35; scene

@@ -1,6 +1,6 @@
 """The GPD LeNet: grasp images in, probability of a good grasp out.
 
-Layers as in GPD (PAPER_FACTS): conv 20 @ 5 x 5, max-pool 2, conv 50 @ 5 x 5,
+Layers as in GPD (docs/paper.md): conv 20 @ 5 x 5, max-pool 2, conv 50 @ 5 x 5,
 max-pool 2, fully connected 500, fully connected 2 (ReLU after each hidden layer);
 the score is the softmax probability of class 1 ("good").
 

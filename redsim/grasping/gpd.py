@@ -1,6 +1,6 @@
 """The ``gpd`` planner: GPD's candidates, descriptors and LeNet on one view's cloud.
 
-Pipeline (ten Pas et al., IJRR 2017; PAPER_FACTS): voxelise the cloud and
+Pipeline (ten Pas et al., IJRR 2017; docs/paper.md): voxelise the cloud and
 estimate normals (:mod:`~redsim.grasping.cloud`), sample points in the region of
 interest and grow collision-free, deepened hands around them
 (:mod:`~redsim.grasping.candidates`), describe each hand by images of its closing

@@ -1,4 +1,4 @@
-"""The hand model GPD plans with, measured from ``assets/ur5e/gripper.xml``.
+"""The hand model GPD plans with, measured from ``assets/gripper_2f85/gripper.xml``.
 
 Everything is expressed in the frame of the gripper's ``tcp`` site (base.py):
 +z approach, +y closing axis, +x = y cross z. The fingers, at the full opening,

@@ -3,7 +3,7 @@
 Both map an observation batch to action logits (redsim encoding, 5 actions) and a
 state value, optionally through an LSTM cell (the released code's 1024-unit cell
 after the global feature). Each comes in a CPU-friendly default size and the
-paper's size (PAPER_FACTS, "Policies"):
+paper's size (docs/paper.md, "Policies"):
 
 * PointNet: a shared per-point MLP, symmetric pooling over the points, then two MLP
   heads (policy and value). Paper: point MLP 64-64-64-128-1024, max-pool, heads of

@@ -1,7 +1,8 @@
 <!--
   The redsim world: floor, table, motorised turntable, lights and the dataset camera.
-  The robot (ur5e.xml + gripper.xml) is attached at site `robot_mount` and the clutter
-  objects are added by redsim.scene (MjSpec composition); this file alone is the empty world.
+  The robot (../ur5e/ur5e.xml + ../gripper_2f85/gripper.xml) is attached at site `robot_mount`
+  and the clutter objects are added by redsim.scene (MjSpec composition); this file alone is
+  the empty world. scene.xml beside it is the world with the robot, for viewers.
 
   Frames: world z up, floor at z = 0, table top at z = 0.72 m. The turntable centre is at
   world (0, 0); its top surface (site `turntable_top`, the centre of the viewing
@@ -38,7 +39,7 @@
            so a dropped orange or a can on its side comes to rest as it would on a real mat. -->
       <geom contype="1" conaffinity="1" condim="6" friction="0.7 0.01 0.001" solimp="0.95 0.99 0.001"/>
     </default>
-    <default class="d435">
+    <default class="dataset_d435">
       <!-- Same lens as gripper.xml's wrist_camera (see there for the principal-point sign). -->
       <camera resolution="640 480" sensorsize="0.00384 0.00288" focalpixel="615.747 616.041"
               principalpixel="2.483 -2.222"/>
@@ -88,7 +89,7 @@
     <site name="robot_mount" pos="-0.55 -0.35 0.72" quat="0.279588 0 0 -0.960120" size="0.01" group="5"/>
 
     <!-- The dataset camera: redsim.render moves it to each hemisphere viewpoint. -->
-    <camera name="view_camera" class="d435" pos="-0.5 0 1.0" xyaxes="0 -1 0 0.5 0 0.866"/>
+    <camera name="view_camera" class="dataset_d435" pos="-0.5 0 1.0" xyaxes="0 -1 0 0.5 0 0.866"/>
   </worldbody>
 
   <actuator>

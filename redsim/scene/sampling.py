@@ -1,11 +1,4 @@
-"""Clutter scenes: seeded sampling, physical settling and MJCF composition.
-
-A :class:`Scene` is the serialisable description of one RED-like clutter: which
-object classes, their instance ids (1..N) and their settled poses in the frame of
-the turntable top (``turntable_top`` site at turntable angle 0, z up). From it
-:func:`build_model` composes, with :class:`mujoco.MjSpec`, the identical MuJoCo
-model every time: the world of ``assets/ur5e/scene.xml``, the robot (optional) and
-one free body per object, whose initial pose is the settled pose.
+"""Seeded clutter sampling and physical settling.
 
 :func:`sample_scene` draws 3 to 8 distinct classes of the 17 (RED's range) and
 drops them onto the turntable one at a time, as a person building a clutter would:
@@ -17,282 +10,24 @@ stays in penetration. Everything is a function of the seed.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import json
 import math
-import os
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
-from redsim.assets import catalog, robot
-from redsim.errors import InvalidValueError, SceneError, UnknownNameError
-from redsim.io import atomic_write_text
-
-SCENE_FORMAT_VERSION = 1
-MIN_OBJECTS, MAX_OBJECTS = 3, 8  # RED: 3 to 8 objects per scene
-TURNTABLE_SITE = "turntable_top"
-TURNTABLE_JOINT = "turntable"
-TURNTABLE_GEOM = "turntable_platter"
-SUPPORT_FREE_GEOMS = ("table_top", "floor")  # touching these means "fell off"
-PLATTER_RADIUS_M = 0.2  # the turntable_platter geom of scene.xml (checked in tests)
-
-
-# --------------------------------------------------------------------------- data
-
-
-@dataclasses.dataclass(frozen=True)
-class PlacedObject:
-    """One object instance of a scene."""
-
-    instance_id: int
-    """1..N, the value of the object's pixels in the modal mask."""
-    name: str
-    """Object class name (see redsim.assets.catalog)."""
-    class_id: int
-    """RED class id of ``name``."""
-    pos: tuple[float, float, float]
-    """Position of the body origin in the turntable-top frame [m]."""
-    quat: tuple[float, float, float, float]
-    """Orientation in the turntable-top frame (wxyz)."""
-
-    @property
-    def body_name(self) -> str:
-        return f"obj{self.instance_id}_{self.name}"
-
-    @property
-    def prefix(self) -> str:
-        return f"obj{self.instance_id}_"
-
-
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    """A serialisable clutter scene (JSON via :meth:`to_dict` / :meth:`save`)."""
-
-    objects: tuple[PlacedObject, ...]
-    seed: int | None = None
-    """The seed it was sampled from, if any."""
-    info: dict[str, Any] = dataclasses.field(default_factory=dict, compare=False)
-    """How it was made (attempts, settle time); not part of the scene's identity."""
-
-    def __post_init__(self) -> None:
-        ids = [o.instance_id for o in self.objects]
-        if ids != list(range(1, len(ids) + 1)):
-            raise InvalidValueError(f"instance ids must be 1..N in order, got {ids}")
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(o.name for o in self.objects)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "format_version": SCENE_FORMAT_VERSION,
-            "seed": self.seed,
-            "frame": "turntable_top at turntable angle 0; positions [m], quaternions wxyz",
-            "objects": [
-                {
-                    "instance_id": o.instance_id,
-                    "name": o.name,
-                    "class_id": o.class_id,
-                    "pos": list(o.pos),
-                    "quat": list(o.quat),
-                }
-                for o in self.objects
-            ],
-            "info": self.info,
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "scene") -> Scene:
-        try:
-            version = data["format_version"]
-            if version != SCENE_FORMAT_VERSION:
-                raise InvalidValueError(
-                    f"{source}: scene format_version {version!r} is not supported; valid: {SCENE_FORMAT_VERSION}"
-                )
-            objects = []
-            for entry in data["objects"]:
-                name = str(entry["name"])
-                spec = catalog.spec(name)
-                pos = tuple(float(x) for x in entry["pos"])
-                quat = tuple(float(x) for x in entry["quat"])
-                if len(pos) != 3 or len(quat) != 4 or not all(map(math.isfinite, pos + quat)):
-                    raise InvalidValueError(
-                        f"{source}: object {name!r} needs a finite pos[3] and quat[4]"
-                    )
-                if int(entry.get("class_id", spec.class_id)) != spec.class_id:
-                    raise InvalidValueError(
-                        f"{source}: object {name!r} has class_id {entry['class_id']}, expected {spec.class_id}"
-                    )
-                objects.append(
-                    PlacedObject(int(entry["instance_id"]), name, spec.class_id, pos, quat)  # type: ignore[arg-type]
-                )
-            seed = data.get("seed")
-            return cls(
-                tuple(objects), None if seed is None else int(seed), dict(data.get("info", {}))
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, UnknownNameError | InvalidValueError):
-                raise
-            raise InvalidValueError(
-                f"{source}: not a valid scene description ({type(exc).__name__}: {exc})"
-            ) from exc
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, sort_keys=False) + "\n"
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the scene as JSON atomically (temp file, then rename)."""
-        return atomic_write_text(Path(path), self.to_json())
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Scene:
-        path = Path(path)
-        if not path.is_file():
-            raise SceneError(f"scene file {path} does not exist")
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise SceneError(f"scene file {path} is not valid JSON: {exc}") from exc
-        return cls.from_dict(data, source=str(path))
-
-
-# --------------------------------------------------------------------------- composition
-
-
-@functools.lru_cache(maxsize=1)
-def turntable_top_pose() -> NDArray[np.float64]:
-    """``world_T_turntable`` of the turntable top at angle 0 (from scene.xml)."""
-    model = robot.compile_spec(robot.world_spec())
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    site = data.site(TURNTABLE_SITE)
-    pose = geo.make_transform(site.xmat.reshape(3, 3), site.xpos)
-    pose.setflags(write=False)
-    return pose
-
-
-def _object_spec(name: str) -> mujoco.MjSpec:
-    path = catalog.object_xml_path(name)
-    spec = mujoco.MjSpec.from_file(str(path))
-    for mesh in spec.meshes:  # resolve mesh files before the spec leaves its folder
-        if mesh.file and not os.path.isabs(mesh.file):
-            mesh.file = str(path.parent / mesh.file)
-    return spec
-
-
-def build_spec(scene: Scene | None, *, with_robot: bool = True) -> mujoco.MjSpec:
-    """The world (+ robot) (+ the scene's objects at their settled poses)."""
-    world = robot.world_spec()
-    if with_robot:
-        robot.attach_robot(world)
-    if scene is not None:
-        world_T_tt = turntable_top_pose()
-        for obj in scene.objects:
-            child = _object_spec(obj.name)
-            body = child.body(obj.name)
-            if body is None:
-                raise SceneError(
-                    f"{catalog.object_xml_path(obj.name)} has no body named {obj.name!r}"
-                )
-            pose = world_T_tt @ geo.make_transform(geo.quat_to_matrix(obj.quat), obj.pos)
-            frame = world.worldbody.add_frame(
-                pos=pose[:3, 3], quat=geo.matrix_to_quat(pose[:3, :3])
-            )
-            frame.attach_body(body, obj.prefix, "")
-    return world
-
-
-@dataclasses.dataclass
-class SceneModel:
-    """A compiled scene with its name lookups done once (ids by name, never literals)."""
-
-    scene: Scene | None
-    model: mujoco.MjModel
-    with_robot: bool
-    instance_of_geom: NDArray[np.int64]
-    """(ngeom,) instance id of each geom, 0 for everything that is not an object."""
-    object_body_ids: NDArray[np.int64]
-    """(N,) body id of instance i + 1."""
-    object_qpos_adr: NDArray[np.int64]
-    """(N,) qpos address of each object's free joint (7 values: pos, quat wxyz)."""
-    object_dof_adr: NDArray[np.int64]
-    robot_geoms: NDArray[np.int64]
-    """Geom ids of the arm and gripper (empty without robot)."""
-    turntable_qpos_adr: int
-
-    def make_data(self) -> mujoco.MjData:
-        """Fresh data at the scene's settled poses (and the robot at ``home``)."""
-        data = mujoco.MjData(self.model)
-        self.reset(data)
-        return data
-
-    def reset(self, data: mujoco.MjData) -> None:
-        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(self.model, data, key)
-            # the keyframe may predate the objects: put them back at their spec poses
-            for adr in self.object_qpos_adr:
-                data.qpos[adr : adr + 7] = self.model.qpos0[adr : adr + 7]
-        else:
-            mujoco.mj_resetData(self.model, data)
-        mujoco.mj_forward(self.model, data)
-
-    def object_poses_world(self, data: mujoco.MjData) -> NDArray[np.float64]:
-        """(N, 4, 4) world poses of the object bodies."""
-        out = np.empty((len(self.object_body_ids), 4, 4))
-        for i, bid in enumerate(self.object_body_ids):
-            out[i] = geo.make_transform(data.xmat[bid].reshape(3, 3), data.xpos[bid])
-        return out
-
-    def turntable_pose(self, data: mujoco.MjData) -> NDArray[np.float64]:
-        """``world_T_turntable`` at the turntable's current angle."""
-        site = data.site(TURNTABLE_SITE)
-        return geo.make_transform(site.xmat.reshape(3, 3), site.xpos)
-
-
-def build_model(scene: Scene | None, *, with_robot: bool = True) -> SceneModel:
-    """Compile a scene and index its objects and robot."""
-    model = robot.compile_spec(build_spec(scene, with_robot=with_robot))
-    objects = scene.objects if scene is not None else ()
-    instance_of_geom = np.zeros(model.ngeom, dtype=np.int64)
-    body_ids, qpos_adr, dof_adr = [], [], []
-    for obj in objects:
-        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.body_name)
-        if bid < 0:
-            raise SceneError(f"composed model lacks body {obj.body_name!r}")
-        body_ids.append(bid)
-        jnt = model.body_jntadr[bid]
-        qpos_adr.append(model.jnt_qposadr[jnt])
-        dof_adr.append(model.jnt_dofadr[jnt])
-        instance_of_geom[model.geom_bodyid == bid] = obj.instance_id
-    robot_geoms = np.zeros(0, dtype=np.int64)
-    if with_robot:
-        root = model.body(robot.ROBOT_ROOT_BODY).id
-        in_robot = np.zeros(model.nbody, dtype=bool)
-        for b in range(model.nbody):  # bodies are ordered parents first
-            in_robot[b] = b == root or (b > 0 and in_robot[model.body_parentid[b]])
-        robot_geoms = np.flatnonzero(in_robot[model.geom_bodyid]).astype(np.int64)
-    tt = model.joint(TURNTABLE_JOINT)
-    return SceneModel(
-        scene=scene,
-        model=model,
-        with_robot=with_robot,
-        instance_of_geom=instance_of_geom,
-        object_body_ids=np.asarray(body_ids, dtype=np.int64),
-        object_qpos_adr=np.asarray(qpos_adr, dtype=np.int64),
-        object_dof_adr=np.asarray(dof_adr, dtype=np.int64),
-        robot_geoms=robot_geoms,
-        turntable_qpos_adr=int(tt.qposadr[0]),
-    )
-
-
-# --------------------------------------------------------------------------- sampling
+from redsim.assets import catalog
+from redsim.errors import InvalidValueError, SceneError
+from redsim.scene.compose import (
+    PLATTER_RADIUS_M,
+    SUPPORT_FREE_GEOMS,
+    TURNTABLE_GEOM,
+    SceneModel,
+    build_model,
+)
+from redsim.scene.data import MAX_OBJECTS, MIN_OBJECTS, PlacedObject, Scene
 
 
 @dataclasses.dataclass(frozen=True)
@@ -531,26 +266,10 @@ def settle(sm: SceneModel, data: mujoco.MjData, cfg: SettleConfig) -> tuple[bool
     return True, "", steps * dt
 
 
-def sample_scene(
-    seed: int,
-    *,
-    num_objects: int | None = None,
-    names: Sequence[str] | None = None,
-    config: SettleConfig | None = None,
-) -> Scene:
-    """Sample and settle a clutter scene; a pure function of its arguments.
-
-    Args:
-      seed: the only source of randomness.
-      num_objects: how many objects (3..8 for RED-like scenes; 1..17 allowed);
-        drawn uniformly from 3..8 when None.
-      names: use exactly these object classes (then ``num_objects`` must match or be None).
-      config: drop and rest settings.
-    """
-    cfg = config or SettleConfig()
-    if not isinstance(seed, int | np.integer) or seed < 0:
-        raise InvalidValueError(f"seed must be a non-negative integer, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
+def _choose_names(
+    rng: np.random.Generator, num_objects: int | None, names: Sequence[str] | None
+) -> list[str]:
+    """The classes of a new scene: ``names`` checked, or ``num_objects`` drawn from the catalog."""
     all_names = catalog.OBJECT_NAMES
     if names is not None:
         names = [str(n) for n in names]
@@ -574,7 +293,30 @@ def sample_scene(
         ]
     if not chosen:
         raise InvalidValueError("a scene needs at least one object")
+    return chosen
 
+
+def sample_scene(
+    seed: int,
+    *,
+    num_objects: int | None = None,
+    names: Sequence[str] | None = None,
+    config: SettleConfig | None = None,
+) -> Scene:
+    """Sample and settle a clutter scene; a pure function of its arguments.
+
+    Args:
+      seed: the only source of randomness.
+      num_objects: how many objects (3..8 for RED-like scenes; 1..17 allowed);
+        drawn uniformly from 3..8 when None.
+      names: use exactly these object classes (then ``num_objects`` must match or be None).
+      config: drop and rest settings.
+    """
+    cfg = config or SettleConfig()
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidValueError(f"seed must be a non-negative integer, got {seed!r}")
+    rng = np.random.default_rng(int(seed))
+    chosen = _choose_names(rng, num_objects, names)
     entries = catalog.load_catalog()
     objects: list[PlacedObject] = []
     failures: list[str] = []
