@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from redsim.errors import InvalidValueError, RedsimError
 
@@ -284,13 +285,8 @@ def _default_planner() -> str:
 # --------------------------------------------------------------------------- parser
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="redsim",
-        description="Active grasping in clutter on MuJoCo (RED data, viewpoint MDP, GPD, UR5e).",
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
+def _add_assets(sub: Any) -> None:
+    """`redsim assets build`."""
     assets = sub.add_parser("assets", help="build the object assets").add_subparsers(
         dest="assets_command", required=True, metavar="SUBCOMMAND"
     )
@@ -302,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coacd-seed", type=int, default=0, help="CoACD's seed (default 0)")
     p.set_defaults(func=_cmd_assets_build)
 
+
+def _add_scene_and_render(sub: Any) -> None:
+    """`redsim scene sample` and `redsim render`."""
     scene_cmd = sub.add_parser("scene", help="clutter scenes").add_subparsers(
         dest="scene_command", required=True, metavar="SUBCOMMAND"
     )
@@ -329,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_render)
 
+
+def _add_dataset(sub: Any) -> None:
+    """`redsim dataset generate|verify|info|export`."""
     dataset = sub.add_parser("dataset", help="RED-format datasets").add_subparsers(
         dest="dataset_command", required=True, metavar="SUBCOMMAND"
     )
@@ -359,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_dataset_export)
 
+
+def _add_bench(sub: Any) -> None:
+    """`redsim bench`."""
     p = sub.add_parser(
         "bench", help="the end-to-end benchmark (with no arguments: a small default run)"
     )
@@ -388,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
 
+
+def _add_train(sub: Any) -> None:
+    """`redsim train gpd|viewpoint`."""
     train_cmd = sub.add_parser("train", help="train learned components").add_subparsers(
         dest="train_command", required=True, metavar="SUBCOMMAND"
     )
@@ -441,11 +449,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_viewpoint)
 
+
+def _add_demo(sub: Any) -> None:
+    """`redsim demo`."""
     p = sub.add_parser("demo", help="sample the default scene and render it from three viewpoints")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resolution", default="480x640")
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.set_defaults(func=_cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="redsim",
+        description="Active grasping in clutter on MuJoCo (RED data, viewpoint MDP, GPD, UR5e).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (
+        _add_assets,
+        _add_scene_and_render,
+        _add_dataset,
+        _add_bench,
+        _add_train,
+        _add_demo,
+    ):
+        add(sub)
     return parser
 
 

@@ -184,6 +184,24 @@ def snap_to_grid(elevation_deg: float, azimuth_deg: float) -> Viewpoint:
 # --------------------------------------------------------------------------- SE(3)
 
 
+def check_transform(pose: ArrayLike, what: str, *, rigid: bool = False) -> FloatArray:
+    """``pose`` as a float64 4x4, or an :class:`InvalidValueError` naming ``what``.
+
+    Always: finite and 4x4. With ``rigid`` also a proper rotation (orthonormal, det +1,
+    to 1e-6) and a last row 0 0 0 1.
+    """
+    arr = np.asarray(pose, dtype=np.float64)
+    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+        raise InvalidValueError(f"{what} must be a finite 4x4 transform")
+    if rigid:
+        rot = arr[:3, :3]
+        if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
+            raise InvalidValueError(f"{what} must have a proper rotation")
+        if np.abs(arr[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-9:
+            raise InvalidValueError(f"{what} must have a last row 0 0 0 1")
+    return arr
+
+
 def make_transform(rotation: ArrayLike, translation: ArrayLike) -> FloatArray:
     """4x4 transform from a 3x3 rotation and a 3-vector."""
     t = np.eye(4)

@@ -15,6 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from redsim.errors import RedsimError
+
 TEMP_SUFFIX = ".tmp"
 
 
@@ -68,3 +70,29 @@ def remove_stale_temps(folder: Path) -> int:
         tmp.unlink(missing_ok=True)
         count += 1
     return count
+
+
+def load_torch_payload(
+    path: str | os.PathLike[str],
+    expected_format: object,
+    error: type[RedsimError],
+    what: str,
+    missing: str | None = None,
+) -> dict[str, Any]:
+    """A torch file's dict whose ``format`` is ``expected_format``, or one ``error``.
+
+    Read with ``weights_only=True``: tensors and plain containers only, no pickled code.
+    ``missing`` replaces the message for a file that does not exist (say, how to make it).
+    """
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(missing or f"{what} {path} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a bad file
+        raise error(f"{what} {path} is not a readable torch file: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != expected_format:
+        raise error(f"{path} is not a redsim {what} (format {expected_format!r})")
+    return payload

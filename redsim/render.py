@@ -193,9 +193,7 @@ class Renderer:
 
     def set_view_pose(self, data: mujoco.MjData, world_T_cam: NDArray[np.float64]) -> None:
         """Move the view camera to ``world_T_cam`` (optical frame)."""
-        world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
-        if world_T_cam.shape != (4, 4) or not np.all(np.isfinite(world_T_cam)):
-            raise InvalidValueError("world_T_cam must be a finite 4x4 transform")
+        world_T_cam = geo.check_transform(world_T_cam, "world_T_cam")
         cid = self._view_cam_id
         self.model.cam_pos[cid] = world_T_cam[:3, 3]
         self.model.cam_quat[cid] = geo.mujoco_camera_quat(world_T_cam[:3, :3])

@@ -192,5 +192,5 @@ def test_planners_are_registered_and_bad_weights_fail_clearly(tmp_path: Path) ->
         GPDPlanner(weights=tmp_path / "missing.pt")
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(AssetError, match="cannot read"):
+    with pytest.raises(AssetError, match="not a readable torch file"):
         GPDPlanner(weights=bad)

@@ -134,21 +134,8 @@ def validate_names(
             registry.factory(name)
 
 
-def run_benchmark(
-    config: BenchConfig,
-    out: str | os.PathLike[str],
-    *,
-    workers: int = 1,
-    backend: Backend | None = None,
-    progress: bool = True,
-    on_record: Callable[[dict[str, Any]], None] | None = None,
-) -> dict[str, Any]:
-    """Run (or resume) a benchmark; returns the summary."""
-    task: TaskSpec = load_task(config.task)
-    validate_names(config.policies, config.detectors, config.planners)
-    if config.trials < 1:
-        raise InvalidValueError(f"trials must be >= 1, got {config.trials}")
-    out = Path(out)
+def _claim_output(out: Path, config: BenchConfig, task: TaskSpec) -> None:
+    """Create ``out`` or check that it holds a run of the same settings; record them."""
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     identity = {**config.identity(), "task_spec": task.to_dict()}
@@ -166,9 +153,11 @@ def run_benchmark(
             "commit": provenance.git_commit(),
         },
     )
-    records_path = out / RECORDS
-    done = {r["key"]: r for r in read_records(records_path)}
-    specs = [
+
+
+def trial_specs(config: BenchConfig, task: TaskSpec) -> list[TrialSpec]:
+    """Every trial of a run: trial index x policy x detector x planner."""
+    return [
         TrialSpec(
             task.name, i, p, d, g, config.height, config.width, config.data, config.num_points
         )
@@ -177,6 +166,27 @@ def run_benchmark(
         for d in config.detectors
         for g in config.planners
     ]
+
+
+def run_benchmark(
+    config: BenchConfig,
+    out: str | os.PathLike[str],
+    *,
+    workers: int = 1,
+    backend: Backend | None = None,
+    progress: bool = True,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) a benchmark; returns the summary."""
+    task: TaskSpec = load_task(config.task)
+    validate_names(config.policies, config.detectors, config.planners)
+    if config.trials < 1:
+        raise InvalidValueError(f"trials must be >= 1, got {config.trials}")
+    out = Path(out)
+    _claim_output(out, config, task)
+    records_path = out / RECORDS
+    done = {r["key"]: r for r in read_records(records_path)}
+    specs = trial_specs(config, task)
     pending = [s for s in specs if s.key not in done]
     cache = out / "scenes"
     cache.mkdir(exist_ok=True)
@@ -202,16 +212,16 @@ def run_benchmark(
                 on_record(record)
     if bar is not None:
         bar.close()
-    wanted = {s.key for s in specs}
-    records = [done[k] for k in sorted(wanted)]
+    records = [done[k] for k in sorted({s.key for s in specs})]
+    views = (
+        f"dataset {config.data}" if config.data else f"live render {config.height}x{config.width}"
+    )
     summary = report.summarize(
         records,
         {
             **dataclasses.asdict(config),
             "task_spec": task.to_dict(),
-            "views": "dataset " + config.data
-            if config.data
-            else f"live render {config.height}x{config.width}",
+            "views": views,
             "delta": task.episode.delta,
         },
         provenance.git_commit(),

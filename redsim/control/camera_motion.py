@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,7 @@ from redsim import render
 from redsim.control import trajectory as tr
 from redsim.control.ik import IKSolver, pose_error
 from redsim.control.physics import ScenePhysics
+from redsim.errors import IKUnreachable
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +105,37 @@ def _arc_elevation(physics: ScenePhysics) -> float | None:
     return el if dist < 0.02 and math.degrees(ang) < 3.0 else None
 
 
+def _arc_path(
+    physics: ScenePhysics,
+    elevation_deg: float,
+    arc_tcp: Callable[[float], FloatArray],
+    s: CameraMotionSettings,
+    ik: IKSolver,
+) -> FloatArray:
+    """Joint waypoints to the arc pose at ``elevation_deg``: along the arc in
+    ``arc_step_deg`` steps when the camera is on it, else one free move (from the current
+    joints or from home). Raises :class:`IKUnreachable` when no IK reaches the pose."""
+    q_now = physics.arm_qpos()
+    width = physics.gripper_width()
+    el0 = _arc_elevation(physics)
+    if el0 is not None:
+        n = max(1, math.ceil(abs(elevation_deg - el0) / s.arc_step_deg))
+        path: list[FloatArray] = [q_now]
+        q = q_now
+        for el in np.linspace(el0, elevation_deg, n + 1)[1:]:
+            res = ik.solve(arc_tcp(float(el)), q, gripper_width_m=width)
+            if not res.success:
+                break
+            q = res.q
+            path.append(q)
+        else:
+            return np.asarray(path)
+    res = ik.solve_any(arc_tcp(elevation_deg), [q_now, ik.home_q], gripper_width_m=width)
+    if not res.success:
+        raise IKUnreachable(str(res.reason))
+    return np.asarray([q_now, res.q])
+
+
 def move_camera_to(
     physics: ScenePhysics,
     elevation_deg: float,
@@ -134,30 +167,10 @@ def move_camera_to(
         )
         return cam @ cam_T_tcp
 
-    q_now = physics.arm_qpos()
-    width = physics.gripper_width()
-    el0 = _arc_elevation(physics)
-    path: list[FloatArray] = [q_now]
-    reason = None
-    if el0 is not None:
-        n = max(1, math.ceil(abs(vp.elevation_deg - el0) / s.arc_step_deg))
-        q = q_now
-        for el in np.linspace(el0, vp.elevation_deg, n + 1)[1:]:
-            res = ik.solve(arc_tcp(float(el)), q, gripper_width_m=width)
-            if not res.success:
-                reason = f"ik_unreachable: arc at elevation {el:.1f} deg: {res.reason}"
-                break
-            q = res.q
-            path.append(q)
-    if el0 is None or reason is not None:
-        reason = None
-        res = ik.solve_any(arc_tcp(vp.elevation_deg), [q_now, ik.home_q], gripper_width_m=width)
-        if not res.success:
-            return CameraMove(
-                False, vp, theta0, math.inf, math.inf, 0.0, f"ik_unreachable: {res.reason}"
-            )
-        path = [q_now, res.q]
-    arm_path = np.asarray(path)
+    try:
+        arm_path = _arc_path(physics, vp.elevation_deg, arc_tcp, s, ik)
+    except IKUnreachable as exc:
+        return CameraMove(False, vp, theta0, math.inf, math.inf, 0.0, f"ik_unreachable: {exc}")
     t_arm = tr.path_duration(arm_path, s.max_joint_speed_rad_s, min_duration_s=0.3)
     t_tt = tr.path_duration(np.array([[theta0], [theta1]]), s.turntable_speed_rad_s)
     duration = max(t_arm, t_tt)

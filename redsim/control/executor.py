@@ -190,14 +190,7 @@ def validate_grasp(grasp: Grasp, max_width_m: float = 0.085) -> FloatArray:
     """The grasp pose as a checked 4x4 (raises :class:`InvalidValueError`)."""
     if not isinstance(grasp, Grasp):
         raise InvalidValueError(f"expected a redsim.grasping.Grasp, got {type(grasp).__name__}")
-    pose = np.asarray(grasp.world_T_tcp, dtype=np.float64)
-    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-        raise InvalidValueError("grasp pose world_T_tcp must be a finite 4x4 transform")
-    rot = pose[:3, :3]
-    if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
-        raise InvalidValueError("grasp pose world_T_tcp must have a proper rotation")
-    if np.abs(pose[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-9:
-        raise InvalidValueError("grasp pose world_T_tcp must have a last row 0 0 0 1")
+    pose = geo.check_transform(grasp.world_T_tcp, "grasp pose world_T_tcp", rigid=True)
     if not (math.isfinite(grasp.width_m) and 0.0 <= grasp.width_m <= max_width_m):
         raise InvalidValueError(
             f"grasp width {grasp.width_m!r} m is out of range; valid: 0..{max_width_m} m"

@@ -109,13 +109,18 @@ def encode_depth(depth_m: NDArray[np.floating]) -> bytes:
     return _png(depth_to_mm(depth_m))
 
 
-def decode_depth_mm(payload: bytes) -> NDArray[np.uint16]:
-    img = _decode(payload, cv2.IMREAD_UNCHANGED, "depth PNG")
-    if img.dtype != np.uint16 or img.ndim != 2:
+def _decode_plane(payload: bytes, dtype: type[np.generic], what: str) -> NDArray[Any]:
+    """A single-channel PNG of ``dtype``, or an error naming ``what``."""
+    img = _decode(payload, cv2.IMREAD_UNCHANGED, what)
+    if img.dtype != dtype or img.ndim != 2:
         raise InvalidValueError(
-            f"depth PNG must be single-channel uint16, got {img.dtype} {img.shape}"
+            f"{what} must be single-channel {np.dtype(dtype).name}, got {img.dtype} {img.shape}"
         )
     return img
+
+
+def decode_depth_mm(payload: bytes) -> NDArray[np.uint16]:
+    return _decode_plane(payload, np.uint16, "depth PNG")
 
 
 def decode_depth(payload: bytes) -> NDArray[np.float32]:
@@ -127,12 +132,7 @@ def encode_modal(modal: NDArray[np.uint8]) -> bytes:
 
 
 def decode_modal(payload: bytes) -> NDArray[np.uint8]:
-    img = _decode(payload, cv2.IMREAD_UNCHANGED, "modal PNG")
-    if img.dtype != np.uint8 or img.ndim != 2:
-        raise InvalidValueError(
-            f"modal PNG must be single-channel uint8, got {img.dtype} {img.shape}"
-        )
-    return img
+    return _decode_plane(payload, np.uint8, "modal PNG")
 
 
 def encode_amodal(masks: NDArray[np.bool_]) -> bytes:

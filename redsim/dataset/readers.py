@@ -37,6 +37,16 @@ from redsim.view import View
 
 
 @dataclasses.dataclass(frozen=True)
+class Images:
+    """Which images of a view to decode."""
+
+    rgb: bool = False
+    depth: bool = True
+    modal: bool = True
+    amodal: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
 class SceneInfo:
     """The objects of a scene."""
 
@@ -58,13 +68,19 @@ class DatasetReader(abc.ABC):
         if not self.root.is_dir():
             raise DatasetError(f"dataset folder {self.root} does not exist")
 
-    @property
-    @abc.abstractmethod
-    def scene_ids(self) -> tuple[str, ...]: ...
+    _scene_ids: tuple[str, ...]
+    _intrinsics: geo.Intrinsics
+    """Set by each reader's constructor."""
 
     @property
-    @abc.abstractmethod
-    def intrinsics(self) -> geo.Intrinsics: ...
+    def scene_ids(self) -> tuple[str, ...]:
+        """The dataset's scenes, in order."""
+        return self._scene_ids
+
+    @property
+    def intrinsics(self) -> geo.Intrinsics:
+        """The camera intrinsics of every view."""
+        return self._intrinsics
 
     @abc.abstractmethod
     def splits(self) -> dict[str, tuple[str, ...]]: ...
@@ -81,7 +97,6 @@ class DatasetReader(abc.ABC):
     def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
         """(180, N) psi of every object at every view (0 where a view is missing)."""
 
-    @abc.abstractmethod
     def view(
         self,
         scene_id: str,
@@ -91,7 +106,15 @@ class DatasetReader(abc.ABC):
         depth: bool = True,
         modal: bool = True,
         amodal: bool = False,
-    ) -> View: ...
+    ) -> View:
+        """Grid view ``index`` (0..179) of a scene, with the images asked for decoded."""
+        self.check_scene(scene_id)
+        self.check_index(index)
+        return self._view(scene_id, int(index), Images(rgb, depth, modal, amodal))
+
+    @abc.abstractmethod
+    def _view(self, scene_id: str, index: int, images: Images) -> View:
+        """:meth:`view` of a checked scene and index."""
 
     def split(self, name: str) -> tuple[str, ...]:
         """Scene ids of ``train``, ``val``, ``test`` or ``all``."""
@@ -155,14 +178,6 @@ class RedsimReader(DatasetReader):
         self._scene_ids = tuple(self.manifest["scenes"])
 
     @property
-    def scene_ids(self) -> tuple[str, ...]:
-        return self._scene_ids
-
-    @property
-    def intrinsics(self) -> geo.Intrinsics:
-        return self._intrinsics
-
-    @property
     def world_T_center(self) -> NDArray[np.float64]:
         return np.asarray(self.manifest["viewpoint_grid"]["world_T_center"], dtype=np.float64)
 
@@ -215,16 +230,7 @@ class RedsimReader(DatasetReader):
                 table[v] = _read_json(path, "view record")["visibility"]
         return table
 
-    def view(
-        self,
-        scene_id: str,
-        index: int,
-        *,
-        rgb: bool = False,
-        depth: bool = True,
-        modal: bool = True,
-        amodal: bool = False,
-    ) -> View:
+    def _view(self, scene_id: str, index: int, images: Images) -> View:
         rec = self.record(scene_id, index)
         ids = tuple(int(i) for i in rec["instance_ids"])
         folder = fmt.scene_dir(self.root, scene_id) / "views"
@@ -258,11 +264,11 @@ class RedsimReader(DatasetReader):
             intrinsics=k,
             instance_ids=ids,
             visibility=np.asarray(rec["visibility"], dtype=np.float64),
-            rgb=decoded("rgb", fmt.decode_rgb) if rgb else None,
-            depth_m=decoded("depth", fmt.decode_depth) if depth else None,
-            modal=decoded("modal", fmt.decode_modal) if modal else None,
+            rgb=decoded("rgb", fmt.decode_rgb) if images.rgb else None,
+            depth_m=decoded("depth", fmt.decode_depth) if images.depth else None,
+            modal=decoded("modal", fmt.decode_modal) if images.modal else None,
             amodal=decoded("amodal", fmt.decode_amodal, len(ids), k.height, k.width)
-            if amodal
+            if images.amodal
             else None,
             occlusion=Occlusion.from_dict(rec["occlusion"]),
         )
@@ -331,14 +337,6 @@ class RedOriginalReader(DatasetReader):
             raise DatasetError(f"depth file {path} has shape {depth.shape}, expected 2-D")
         return depth.astype(np.uint16, copy=False)
 
-    @property
-    def scene_ids(self) -> tuple[str, ...]:
-        return self._scene_ids
-
-    @property
-    def intrinsics(self) -> geo.Intrinsics:
-        return self._intrinsics
-
     def scene_dir(self, scene_id: str) -> Path:
         self.check_scene(scene_id)
         return self._dirs[scene_id]
@@ -394,19 +392,8 @@ class RedOriginalReader(DatasetReader):
                 table[v] = [vis.get(n, 0.0) for n in info.names]
         return table
 
-    def view(
-        self,
-        scene_id: str,
-        index: int,
-        *,
-        rgb: bool = False,
-        depth: bool = True,
-        modal: bool = True,
-        amodal: bool = False,
-    ) -> View:
-        self.check_scene(scene_id)
-        self.check_index(index)
-        if amodal:
+    def _view(self, scene_id: str, index: int, images: Images) -> View:
+        if images.amodal:
             raise DatasetError("the original RED layout has no amodal masks")
         import cv2
 
@@ -415,16 +402,16 @@ class RedOriginalReader(DatasetReader):
         vis = self._visibility_json(scene_id, int(index))
         k = self._intrinsics
         rgb_img = depth_img = modal_img = None
-        if rgb:
+        if images.rgb:
             img = cv2.imread(str(paths["rgb"]), cv2.IMREAD_COLOR)
             if img is None:
                 raise DatasetError(f"RED RGB image is missing or corrupt: {paths['rgb']}")
             rgb_img = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-        if depth:
+        if images.depth:
             depth_img = self._load_depth_mm(paths["depth"]).astype(np.float32) / np.float32(
                 geo.DEPTH_SCALE
             )
-        if modal:
+        if images.modal:
             mask = cv2.imread(str(paths["modal"]), cv2.IMREAD_UNCHANGED)
             if mask is None:
                 raise DatasetError(f"RED mask is missing or corrupt: {paths['modal']}")

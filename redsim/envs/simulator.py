@@ -202,23 +202,15 @@ class EmbodiedSimulator:
                     rec = r.view(sid, v, depth=True, modal=True)
                 except DatasetError:
                     continue  # a missing view: the environment never starts or moves there
-                assert rec.depth_m is not None and rec.modal is not None
                 present[si, v] = True
-                d_mm = np.rint(rec.depth_m[::s, ::s] * geo.DEPTH_SCALE).astype(np.uint16)
-                depth[si, v] = d_mm
-                modal[si, v] = rec.modal[::s, ::s]
                 poses[si, v] = rec.world_T_cam
-                valid = np.flatnonzero(d_mm.ravel() > 0).astype(np.uint32)
-                rng = np.random.default_rng(_view_seed(sid, v))
-                perm = rng.permutation(valid)[:k_keep]
-                n_valid[si, v] = len(perm)
-                if len(perm):
-                    full = perm[np.arange(k_keep) % len(perm)]  # cyclic past the last valid pixel
-                    samples[si, v] = full
-                    z = d_mm.ravel()[full].astype(np.float32) / np.float32(geo.DEPTH_SCALE)
-                    cloud[si, v, :, :2] = self._rays[full] * z[:, None]
-                    cloud[si, v, :, 2] = z
-                    cloud[si, v, :, 3] = rec.modal[::s, ::s].ravel()[full]
+                d_mm = np.rint(rec.need("depth_m")[::s, ::s] * geo.DEPTH_SCALE).astype(np.uint16)
+                ids = rec.need("modal")[::s, ::s]
+                depth[si, v] = d_mm
+                modal[si, v] = ids
+                n_valid[si, v] = self._sample_view(
+                    d_mm, ids, _view_seed(sid, v), samples[si, v], cloud[si, v]
+                )
         for mapped in (depth, modal, samples, cloud):
             mapped.flush()
         del depth, modal, samples, cloud
@@ -248,6 +240,29 @@ class EmbodiedSimulator:
             shutil.rmtree(tmp, ignore_errors=True)  # another process finished first
             if not (folder / "meta.json").is_file():
                 raise
+
+    def _sample_view(
+        self,
+        d_mm: NDArray[np.uint16],
+        ids: NDArray[np.uint8],
+        seed: int,
+        samples: NDArray[np.uint32],
+        cloud: NDArray[np.float32],
+    ) -> int:
+        """Fill one view's rows of the cache: a seeded permutation of its valid grid pixels
+        (``samples``, repeated cyclically past the last one) and those pixels unprojected
+        with their instance ids (``cloud``). Returns how many pixels are valid (at most K)."""
+        k_keep = len(samples)
+        valid = np.flatnonzero(d_mm.ravel() > 0).astype(np.uint32)
+        perm = np.random.default_rng(seed).permutation(valid)[:k_keep]
+        if len(perm):
+            full = perm[np.arange(k_keep) % len(perm)]  # cyclic past the last valid pixel
+            samples[:] = full
+            z = d_mm.ravel()[full].astype(np.float32) / np.float32(geo.DEPTH_SCALE)
+            cloud[:, :2] = self._rays[full] * z[:, None]
+            cloud[:, 2] = z
+            cloud[:, 3] = ids.ravel()[full]
+        return len(perm)
 
     def _load_cache(self, folder: Path) -> None:
         try:
@@ -301,9 +316,7 @@ class EmbodiedSimulator:
 
     def snap(self, world_T_cam: NDArray[np.float64]) -> int:
         """Grid index of the viewpoint nearest a camera pose (by its position on the hemisphere)."""
-        pose = np.asarray(world_T_cam, dtype=np.float64)
-        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-            raise InvalidValueError("world_T_cam must be a finite 4x4 transform")
+        pose = geo.check_transform(world_T_cam, "world_T_cam")
         local = geo.transform_points(
             geo.invert_transform(self.reader.world_T_center), pose[:3, 3][None]
         )[0]

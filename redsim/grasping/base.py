@@ -14,6 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from redsim import geometry as geo
 from redsim.errors import InvalidValueError
 from redsim.registry import Registry
 
@@ -32,12 +33,7 @@ class Grasp:
     """Planner-specific details (e.g. the object it targets); JSON-serialisable."""
 
     def __post_init__(self) -> None:
-        pose = np.asarray(self.world_T_tcp, dtype=np.float64)
-        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-            raise InvalidValueError("Grasp.world_T_tcp must be a finite 4x4 transform")
-        rot = pose[:3, :3]
-        if np.abs(rot.T @ rot - np.eye(3)).max() > 1e-6 or np.linalg.det(rot) < 0:
-            raise InvalidValueError("Grasp.world_T_tcp must have a proper rotation")
+        pose = geo.check_transform(self.world_T_tcp, "Grasp.world_T_tcp", rigid=True)
         if not (np.isfinite(self.width_m) and 0.0 <= self.width_m <= 0.2):
             raise InvalidValueError(f"Grasp.width_m {self.width_m!r} must be in [0, 0.2] m")
         if not np.isfinite(self.score):

@@ -199,6 +199,45 @@ def project_to_frames(
     return a[keep], b[keep], x[keep], k_idx.astype(np.intp)
 
 
+@dataclasses.dataclass(frozen=True)
+class _HandDims:
+    """The hand's sizes as the candidate search uses them [m]."""
+
+    ap: float
+    """Aperture between the pads."""
+    fw: float
+    """Finger width along the closing axis."""
+    hd: float
+    """Hand (finger) depth along the approach."""
+    hx: float
+    """Half the hand height (along the curvature axis)."""
+    palm_x: tuple[float, float]
+    palm_y: tuple[float, float]
+    """The palm box's extent across the curvature axis and the closing axis."""
+    d0: float
+    """Fingertip depth past the sample at placement."""
+    nfp: int
+    """Finger placements tried along the closing axis."""
+
+    @property
+    def step(self) -> float:
+        return self.ap / self.nfp
+
+
+@dataclasses.dataclass(frozen=True)
+class _Slab:
+    """The collision points near the hands of one orientation, in those hands' frames."""
+
+    hand: NDArray[np.intp]
+    """Hand index (sample * orientations + orientation) of each point."""
+    y: NDArray[np.float32]
+    """Along the closing axis."""
+    z: NDArray[np.float32]
+    """Along the approach axis, relative to the sample."""
+    in_fingers_x: NDArray[np.bool_]
+    in_palm_x: NDArray[np.bool_]
+
+
 def generate_candidates(
     cloud: Cloud,
     hand: HandModel,
@@ -217,107 +256,25 @@ def generate_candidates(
     normal, binormal, axis = local_frames(cloud, samples, cfg, tree)
     angles = orientation_angles(cfg.num_orientations)
     num_k, num_j = len(samples), len(angles)
-
-    ap, fw, hd = hand.max_aperture_m, hand.finger_width_m, hand.hand_depth_m
-    hx = hand.hand_height_m / 2.0
     palm = hand.palm_box(cfg.palm_depth_m)
-    palm_x0, palm_x1 = palm.lo[0], palm.hi[0]
-    palm_y0, palm_y1 = palm.lo[1], palm.hi[1]  # relative to the hand centre
-    d0 = cfg.init_bite_m  # fingertip depth past the sample at placement
-
-    # ---- collision points a hand around a sample can reach, in that sample's frame:
-    # x along the curvature axis (shared by all orientations), (a, b) in the cutting plane
-    reach_y = max(ap + fw, ap / 2.0 + max(abs(palm_y0), abs(palm_y1)))
-    reach_z = max(d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, hd + cfg.palm_depth_m - d0)
-    x_lo, x_hi = min(palm_x0, -hx), max(palm_x1, hx)
-    pa, pb, px, ps = project_to_frames(
-        cloud.collision_points,
-        cloud.points[samples],
-        (normal, binormal, axis),
-        (x_lo, x_hi),
-        reach_y**2 + reach_z**2,
+    dims = _HandDims(
+        ap=hand.max_aperture_m,
+        fw=hand.finger_width_m,
+        hd=hand.hand_depth_m,
+        hx=hand.hand_height_m / 2.0,
+        palm_x=(palm.lo[0], palm.hi[0]),
+        palm_y=(palm.lo[1], palm.hi[1]),  # relative to the hand centre
+        d0=cfg.init_bite_m,
+        nfp=cfg.num_finger_placements,
     )
-    in_fingers_x = np.abs(px) <= hx
-    in_palm_x = (px >= palm_x0) & (px <= palm_x1)
-
     # approach directions of every hand; drop those that point upwards
     rot = hand_rotations(normal, binormal, axis, angles)  # (K, J, 3, 3)
     up_ok = rot[:, :, 2, 2] <= math.sin(math.radians(cfg.max_approach_up_deg))
-
-    nfp = cfg.num_finger_placements
-    step = ap / nfp
-    offsets = -ap / 2.0 + (np.arange(nfp) + 0.5) * step  # hand centre along closing axis
+    slabs = _slabs(cloud, samples, (normal, binormal, axis), angles, up_ok, dims, cfg)
     num_h = num_k * num_j
-    blocked = np.zeros(num_h * (nfp + 1), dtype=np.int64)
-    hand_of: list[NDArray[np.intp]] = []
-    ys: list[NDArray[np.float32]] = []
-    zs: list[NDArray[np.float32]] = []
-    fxs: list[NDArray[np.bool_]] = []
-    pxs: list[NDArray[np.bool_]] = []
-
-    def block(h: NDArray[np.intp], lo: NDArray[np.floating], hi: NDArray[np.floating]) -> None:
-        """Mark offsets k with lo <= offsets[k] <= hi as blocked for hands h."""
-        k0 = np.clip(np.ceil((lo + ap / 2.0) / step - 0.5), 0, nfp).astype(np.intp)
-        k1 = np.clip(np.floor((hi + ap / 2.0) / step - 0.5) + 1, 0, nfp).astype(np.intp)
-        ok = k1 > k0
-        base = h[ok] * (nfp + 1)
-        blocked[:] += np.bincount(base + k0[ok], minlength=len(blocked))
-        blocked[:] -= np.bincount(base + k1[ok], minlength=len(blocked))
-
-    for j, ang in enumerate(angles):
-        keep = up_ok[ps, j]
-        c, s = np.float32(math.cos(ang)), np.float32(math.sin(ang))
-        a_, b_ = pa[keep], pb[keep]
-        z = -(c * a_ + s * b_)
-        y = c * b_ - s * a_
-        h = ps[keep] * num_j + j
-        fx, pxm = in_fingers_x[keep], in_palm_x[keep]
-        # placement at fingertip depth d0: fingers span [d0 - hd, d0], the palm behind
-        fwin = fx & (z >= d0 - hd) & (z <= d0)
-        block(h[fwin], y[fwin] - ap / 2.0 - fw, y[fwin] - ap / 2.0)  # left finger
-        block(h[fwin], y[fwin] + ap / 2.0, y[fwin] + ap / 2.0 + fw)  # right finger
-        pwin = pxm & (z >= d0 - hd - cfg.palm_depth_m) & (z < d0 - hd)
-        block(h[pwin], y[pwin] - palm_y1, y[pwin] - palm_y0)
-        hand_of.append(h)
-        ys.append(y)
-        zs.append(z)
-        fxs.append(fx)
-        pxs.append(pxm)
-
-    free = np.cumsum(blocked.reshape(num_h, nfp + 1), axis=1)[:, :nfp] == 0
-    free &= up_ok.reshape(num_h)[:, None]
-    # widest run of free placements; its middle
-    run = np.zeros(num_h, dtype=np.int64)
-    best_len = np.zeros(num_h, dtype=np.int64)
-    best_end = np.zeros(num_h, dtype=np.int64)
-    for k in range(nfp):
-        run = np.where(free[:, k], run + 1, 0)
-        better = run > best_len
-        best_len = np.where(better, run, best_len)
-        best_end = np.where(better, k, best_end)
-    placed = best_len > 0
-    centre = offsets[best_end] - (best_len - 1) * step / 2.0  # (num_h,)
-
-    # ---- deepening: first point ahead of a finger or the palm
-    limit = np.full(num_h, d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, dtype=np.float64)
-    for h, y, z, fx, pxm in zip(hand_of, ys, zs, fxs, pxs, strict=True):
-        yc = y - centre[h].astype(np.float32)
-        left = (yc >= ap / 2.0) & (yc <= ap / 2.0 + fw)
-        right = (yc <= -ap / 2.0) & (yc >= -ap / 2.0 - fw)
-        ahead_f = fx & (left | right) & (z > d0)
-        np.minimum.at(limit, h[ahead_f], z[ahead_f])
-        ahead_p = pxm & (yc >= palm_y0) & (yc <= palm_y1) & (z + hd > d0)
-        np.minimum.at(limit, h[ahead_p], z[ahead_p] + hd)
-    depth = np.maximum(limit - cfg.deepen_clearance_m, d0)  # fingertip depth past the sample
-
-    # ---- points in the closing region of the deepened hand
-    inside = np.zeros(num_h, dtype=np.int64)
-    for h, y, z, fx in zip(hand_of, ys, zs, fxs, strict=True):
-        yc = y - centre[h].astype(np.float32)
-        dh = depth[h]
-        m = fx & (np.abs(yc) < ap / 2.0) & (z <= dh) & (z >= dh - hd)
-        inside += np.bincount(h[m], minlength=num_h)  # collision points between the fingers
-
+    placed, centre = _widest_free_placement(slabs, up_ok.reshape(num_h), dims, cfg)
+    depth = _deepen(slabs, centre, num_h, dims, cfg)
+    inside = _points_between_fingers(slabs, centre, depth, num_h, dims)
     good = np.flatnonzero(placed & (inside >= cfg.min_points))
     if len(good) == 0:
         return Candidates.empty(num_k)
@@ -332,6 +289,129 @@ def generate_candidates(
     poses[:, :3, 3] = tcp
     poses[:, 3, 3] = 1.0
     return Candidates(poses, samples[k_idx], j_idx, inside[good], num_k)
+
+
+def _slabs(
+    cloud: Cloud,
+    samples: NDArray[np.intp],
+    frames: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    angles: NDArray[np.float64],
+    up_ok: NDArray[np.bool_],
+    dims: _HandDims,
+    cfg: CandidateConfig,
+) -> list[_Slab]:
+    """The collision points a hand around each sample can reach, per orientation."""
+    # in each sample's frame: x along the curvature axis (shared by all orientations),
+    # (a, b) in the cutting plane
+    ap, fw, hd, hx, d0 = dims.ap, dims.fw, dims.hd, dims.hx, dims.d0
+    reach_y = max(ap + fw, ap / 2.0 + max(abs(dims.palm_y[0]), abs(dims.palm_y[1])))
+    reach_z = max(d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, hd + cfg.palm_depth_m - d0)
+    x_lo, x_hi = min(dims.palm_x[0], -hx), max(dims.palm_x[1], hx)
+    pa, pb, px, ps = project_to_frames(
+        cloud.collision_points, cloud.points[samples], frames, (x_lo, x_hi), reach_y**2 + reach_z**2
+    )
+    in_fingers_x = np.abs(px) <= hx
+    in_palm_x = (px >= dims.palm_x[0]) & (px <= dims.palm_x[1])
+    num_j = len(angles)
+    slabs = []
+    for j, ang in enumerate(angles):
+        keep = up_ok[ps, j]
+        c, s = np.float32(math.cos(ang)), np.float32(math.sin(ang))
+        a_, b_ = pa[keep], pb[keep]
+        slabs.append(
+            _Slab(
+                hand=ps[keep] * num_j + j,
+                y=c * b_ - s * a_,
+                z=-(c * a_ + s * b_),
+                in_fingers_x=in_fingers_x[keep],
+                in_palm_x=in_palm_x[keep],
+            )
+        )
+    return slabs
+
+
+def _widest_free_placement(
+    slabs: list[_Slab], up_ok: NDArray[np.bool_], dims: _HandDims, cfg: CandidateConfig
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """(placed, centre): whether each hand has a collision-free placement along the closing
+    axis at the initial depth, and the middle of its widest run of free placements."""
+    ap, fw, hd, d0, nfp, step = dims.ap, dims.fw, dims.hd, dims.d0, dims.nfp, dims.step
+    num_h = len(up_ok)
+    offsets = -ap / 2.0 + (np.arange(nfp) + 0.5) * step  # hand centre along closing axis
+    blocked = np.zeros(num_h * (nfp + 1), dtype=np.int64)
+
+    def block(h: NDArray[np.intp], lo: NDArray[np.floating], hi: NDArray[np.floating]) -> None:
+        """Mark offsets k with lo <= offsets[k] <= hi as blocked for hands h."""
+        k0 = np.clip(np.ceil((lo + ap / 2.0) / step - 0.5), 0, nfp).astype(np.intp)
+        k1 = np.clip(np.floor((hi + ap / 2.0) / step - 0.5) + 1, 0, nfp).astype(np.intp)
+        ok = k1 > k0
+        base = h[ok] * (nfp + 1)
+        blocked[:] += np.bincount(base + k0[ok], minlength=len(blocked))
+        blocked[:] -= np.bincount(base + k1[ok], minlength=len(blocked))
+
+    palm_y0, palm_y1 = dims.palm_y
+    for sl in slabs:
+        h, y, z = sl.hand, sl.y, sl.z
+        # placement at fingertip depth d0: fingers span [d0 - hd, d0], the palm behind
+        fwin = sl.in_fingers_x & (z >= d0 - hd) & (z <= d0)
+        block(h[fwin], y[fwin] - ap / 2.0 - fw, y[fwin] - ap / 2.0)  # left finger
+        block(h[fwin], y[fwin] + ap / 2.0, y[fwin] + ap / 2.0 + fw)  # right finger
+        pwin = sl.in_palm_x & (z >= d0 - hd - cfg.palm_depth_m) & (z < d0 - hd)
+        block(h[pwin], y[pwin] - palm_y1, y[pwin] - palm_y0)
+    free = np.cumsum(blocked.reshape(num_h, nfp + 1), axis=1)[:, :nfp] == 0
+    free &= up_ok[:, None]
+    # widest run of free placements; its middle
+    run = np.zeros(num_h, dtype=np.int64)
+    best_len = np.zeros(num_h, dtype=np.int64)
+    best_end = np.zeros(num_h, dtype=np.int64)
+    for k in range(nfp):
+        run = np.where(free[:, k], run + 1, 0)
+        better = run > best_len
+        best_len = np.where(better, run, best_len)
+        best_end = np.where(better, k, best_end)
+    return best_len > 0, offsets[best_end] - (best_len - 1) * step / 2.0
+
+
+def _deepen(
+    slabs: list[_Slab],
+    centre: NDArray[np.float64],
+    num_h: int,
+    dims: _HandDims,
+    cfg: CandidateConfig,
+) -> NDArray[np.float64]:
+    """Fingertip depth past the sample of each hand: up to the first point ahead of a
+    finger or the palm, less the clearance."""
+    ap, fw, hd, d0 = dims.ap, dims.fw, dims.hd, dims.d0
+    palm_y0, palm_y1 = dims.palm_y
+    limit = np.full(num_h, d0 + cfg.max_deepen_m + cfg.deepen_clearance_m, dtype=np.float64)
+    for sl in slabs:
+        h, z = sl.hand, sl.z
+        yc = sl.y - centre[h].astype(np.float32)
+        left = (yc >= ap / 2.0) & (yc <= ap / 2.0 + fw)
+        right = (yc <= -ap / 2.0) & (yc >= -ap / 2.0 - fw)
+        ahead_f = sl.in_fingers_x & (left | right) & (z > d0)
+        np.minimum.at(limit, h[ahead_f], z[ahead_f])
+        ahead_p = sl.in_palm_x & (yc >= palm_y0) & (yc <= palm_y1) & (z + hd > d0)
+        np.minimum.at(limit, h[ahead_p], z[ahead_p] + hd)
+    return np.maximum(limit - cfg.deepen_clearance_m, d0)
+
+
+def _points_between_fingers(
+    slabs: list[_Slab],
+    centre: NDArray[np.float64],
+    depth: NDArray[np.float64],
+    num_h: int,
+    dims: _HandDims,
+) -> NDArray[np.int64]:
+    """Collision points in the closing region of each deepened hand."""
+    inside = np.zeros(num_h, dtype=np.int64)
+    for sl in slabs:
+        h, z = sl.hand, sl.z
+        yc = sl.y - centre[h].astype(np.float32)
+        dh = depth[h]
+        m = sl.in_fingers_x & (np.abs(yc) < dims.ap / 2.0) & (z <= dh) & (z >= dh - dims.hd)
+        inside += np.bincount(h[m], minlength=num_h)
+    return inside
 
 
 def hands_collide(

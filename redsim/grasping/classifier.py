@@ -26,6 +26,7 @@ from torch import nn
 
 from redsim.errors import AssetError, InvalidValueError
 from redsim.grasping.descriptors import DescriptorConfig
+from redsim.io import load_torch_payload
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "gpd_lenet.pt"
@@ -125,16 +126,13 @@ def load_classifier(path: str | Path | None = None) -> GraspClassifier:
 @functools.lru_cache(maxsize=8)
 def _load_cached(name: str, size: int, mtime_ns: int) -> GraspClassifier:
     path = Path(name)
-    if not path.is_file():
-        raise AssetError(
-            f"GPD weights {path} are missing; train them with `redsim train gpd --out {path}`"
-        )
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds on a corrupt file
-        raise AssetError(f"cannot read GPD weights {path}: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise AssetError(f"{path} is not a redsim GPD checkpoint (format {CHECKPOINT_FORMAT})")
+    payload = load_torch_payload(
+        path,
+        CHECKPOINT_FORMAT,
+        AssetError,
+        "GPD checkpoint",
+        missing=f"GPD weights {path} are missing; train them with `redsim train gpd --out {path}`",
+    )
     try:
         descriptor = DescriptorConfig(**payload["descriptor"])
         net = LeNet(int(payload["channels"]), int(payload["size"]))

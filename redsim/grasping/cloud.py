@@ -217,9 +217,7 @@ def preprocess(
 ) -> Cloud:
     """Drop non-finite rows, crop to the ROI's reach, voxelise, move to the world, add normals."""
     cfg = config or CloudConfig()
-    pose = np.asarray(world_T_cam, dtype=np.float64)
-    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-        raise InvalidValueError("world_T_cam must be a finite 4x4 transform")
+    pose = geo.check_transform(world_T_cam, "world_T_cam")
     pts, mask = check_request(points_cam, roi)
     cam_pos = pose[:3, 3].copy()
     roi_pts = pts[mask]

@@ -189,6 +189,35 @@ def _points_near_box(
     return h[keep], q[keep], local[keep]
 
 
+def _hand_collides(
+    poses: NDArray[np.float64],
+    surface: SceneSurface,
+    hand: HandModel,
+    h: NDArray[np.intp],
+    local: FloatArray,
+) -> NDArray[np.bool_]:
+    """Which hands touch a mesh with a finger (``local``: the points near the closing region
+    in hand ``h``'s frame) or with the gripper body, or sit with a box inside an object."""
+    rot = poses[:, :3, :3]
+    fingers = hand.finger_boxes()
+    collides = np.zeros(len(poses), dtype=bool)
+    for b in fingers:
+        collides[h[b.contains(local)]] = True
+    # the gripper body, box by box (the symmetric part: see symmetric_body_boxes)
+    body = symmetric_body_boxes(hand)
+    for b in body:
+        hb, _, lb = _points_near_box(poses, surface, b)
+        collides[hb[b.contains(lb)]] = True
+    # boxes entirely inside an object contain no surface point: test their centres
+    for b in (*fingers, *body):
+        centre = (np.asarray(b.lo) + np.asarray(b.hi)) / 2.0
+        world = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
+        _, nearest = surface.tree.query(world)
+        inward = np.einsum("mi,mi->m", world - surface.points[nearest], surface.normals[nearest])
+        collides |= inward < 0
+    return collides
+
+
 def antipodal_labels(
     world_T_tcp: NDArray[np.float64],
     surface: SceneSurface,
@@ -212,21 +241,7 @@ def antipodal_labels(
     h, q, local = _points_near_box(poses, surface, region)
     normal = np.einsum("nji,nj->ni", rot[h], surface.normals[q])
     inst = surface.instance[q]
-    collides = np.zeros(m, dtype=bool)
-    for b in fingers:
-        collides[h[b.contains(local)]] = True
-    # the gripper body, box by box (the symmetric part: see symmetric_body_boxes)
-    body = symmetric_body_boxes(hand)
-    for b in body:
-        hb, _, lb = _points_near_box(poses, surface, b)
-        collides[hb[b.contains(lb)]] = True
-    # boxes entirely inside an object contain no surface point: test their centres
-    for b in (*fingers, *body):
-        centre = (np.asarray(b.lo) + np.asarray(b.hi)) / 2.0
-        world = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
-        _, nearest = surface.tree.query(world)
-        inward = np.einsum("mi,mi->m", world - surface.points[nearest], surface.normals[nearest])
-        collides |= inward < 0
+    collides = _hand_collides(poses, surface, hand, h, local)
 
     ap, hx = hand.max_aperture_m, hand.hand_height_m / 2.0
     x, y, z = local.T

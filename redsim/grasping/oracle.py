@@ -178,6 +178,44 @@ def object_cloud(
     return _Cloud(np.concatenate(pts), np.concatenate(nrms), np.concatenate(owners))
 
 
+@dataclasses.dataclass(frozen=True)
+class _Target:
+    """The target and its surroundings, as the search sees them (world frame)."""
+
+    instance: int
+    name: str
+    cloud: _Cloud
+    mine: NDArray[np.bool_]
+    """Which cloud points are the target's."""
+    com: FloatArray
+    body_R: FloatArray
+    weight_n: float
+    top_z: float
+    """Height of the turntable top [m]."""
+    tt_centre: FloatArray
+    tt_radius: float
+    robot_base: FloatArray
+
+
+@dataclasses.dataclass(frozen=True)
+class _Slice:
+    """The cloud points that matter for hands at one (across, approach) grid position, in the
+    hand frame at the COM (x across, y closing, z approach)."""
+
+    xc: float
+    zc: float
+    q: FloatArray
+    normals: FloatArray
+    target: NDArray[np.bool_]
+    face: NDArray[np.bool_]
+    in_slab: NDArray[np.bool_]
+    """Within the hand's height across."""
+
+    def region(self, pad_half_m: float) -> NDArray[np.bool_]:
+        """Points in the closing region along the approach (the pads' length)."""
+        return self.in_slab & (self.q[:, 2] - self.zc >= -pad_half_m)
+
+
 @PLANNERS.register
 class OraclePlanner:
     """Reference grasps from privileged object pose and geometry (see module docstring)."""
@@ -201,6 +239,39 @@ class OraclePlanner:
 
     def plan(self, request: PlanRequest) -> PlanResult:
         t0 = time.perf_counter()
+        tgt = self._target(request)
+        if tgt is None:
+            return PlanResult([], reason="the target has no collision mesh", seconds=0.0)
+        found: list[tuple[float, Grasp]] = []
+        why: collections.Counter[str] = collections.Counter()
+        for kind, rot in self._frames(tgt):
+            found.extend(self._search(kind, rot, tgt, why))
+        found.sort(key=lambda sg: -sg[0])
+        grasps = _dedupe([g for _, g in found], self.settings.max_grasps)
+        name = tgt.name
+        entry = catalog.load_catalog().get(name) if name in catalog.OBJECT_NAMES else None
+        for g in grasps:
+            g.info.update(object=name)
+            if entry is not None:
+                g.info.update(catalog_graspable_width_m=entry.graspable_width_m)
+        reason = None if grasps else f"no feasible grasp of {name} from above or the side"
+        return PlanResult(
+            grasps,
+            reason=reason,
+            seconds=time.perf_counter() - t0,
+            info={
+                "planner": "oracle",
+                "object": name,
+                "instance": int(tgt.instance),
+                "points": int(tgt.mine.sum()),
+                "candidates": len(found),
+                "rejected": dict(sorted(why.items())),
+            },
+        )
+
+    def _target(self, request: PlanRequest) -> _Target | None:
+        """What the search needs to know of the target and its surroundings (None: it has
+        no collision mesh); bad privileged fields raise :class:`InvalidValueError`."""
         sm, data, target = request.scene_model, request.data, request.target_instance
         if sm is None or data is None or target is None:
             raise InvalidValueError(
@@ -216,21 +287,31 @@ class OraclePlanner:
         )
         mine = cloud.owner == target
         if not np.any(mine):
-            return PlanResult([], reason="the target has no collision mesh", seconds=0.0)
-        name = sm.scene.objects[target - 1].name if sm.scene is not None else f"instance {target}"
+            return None
         body = int(sm.object_body_ids[target - 1])
-        com = data.xipos[body].copy()
-        weight = float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity))
-        top_z = float(data.site(TURNTABLE_SITE).xpos[2])
-        tt_centre = data.site(TURNTABLE_SITE).xpos[:2].copy()
-        tt_radius = float(model.geom(TURNTABLE_GEOM).size[0])
-        base = data.xpos[model.body(_ROBOT_BASE_BODY).id].copy()
+        return _Target(
+            instance=int(target),
+            name=sm.scene.objects[target - 1].name
+            if sm.scene is not None
+            else f"instance {target}",
+            cloud=cloud,
+            mine=mine,
+            com=data.xipos[body].copy(),
+            body_R=data.xmat[body].reshape(3, 3).copy(),
+            weight_n=float(model.body_subtreemass[body]) * float(np.linalg.norm(model.opt.gravity)),
+            top_z=float(data.site(TURNTABLE_SITE).xpos[2]),
+            tt_centre=data.site(TURNTABLE_SITE).xpos[:2].copy(),
+            tt_radius=float(model.geom(TURNTABLE_GEOM).size[0]),
+            robot_base=data.xpos[model.body(_ROBOT_BASE_BODY).id].copy(),
+        )
 
+    def _frames(self, tgt: _Target) -> list[tuple[str, FloatArray]]:
+        """Hand orientations to search: top-down at many closing yaws, and from the side."""
+        s = self.settings
         # closing-axis yaws: a uniform fan plus the object's own horizontal axes (a box
         # that barely fits the hand only fits square to its faces)
-        body_R = data.xmat[body].reshape(3, 3)
         yaws = [math.pi * k / s.top_yaws for k in range(s.top_yaws)]
-        for axis in body_R.T:
+        for axis in tgt.body_R.T:
             if math.hypot(axis[0], axis[1]) > 0.5:
                 yaws.append(math.atan2(axis[1], axis[0]) % math.pi)
         frames: list[tuple[str, FloatArray]] = []
@@ -238,11 +319,11 @@ class OraclePlanner:
             y = np.array([math.cos(psi), math.sin(psi), 0.0])
             z = np.array([0.0, 0.0, -1.0])
             frames.append(("top", np.stack([np.cross(y, z), y, z], axis=1)))
-        toward = com[:2] - base[:2]
+        toward = tgt.com[:2] - tgt.robot_base[:2]
         alpha0 = math.atan2(toward[1], toward[0])
         approaches = [alpha0 + math.radians(d) for d in s.side_angles_deg]
         limit = math.radians(max(abs(d) for d in s.side_angles_deg))
-        for axis in body_R.T:  # approaches that close square to the object's faces
+        for axis in tgt.body_R.T:  # approaches that close square to the object's faces
             if math.hypot(axis[0], axis[1]) > 0.5:
                 for a in (math.atan2(axis[1], axis[0]) + math.pi / 2 * k for k in range(4)):
                     if abs((a - alpha0 + math.pi) % (2 * math.pi) - math.pi) <= limit:
@@ -251,57 +332,17 @@ class OraclePlanner:
             z = np.array([math.cos(a), math.sin(a), 0.0])
             y = np.array([-math.sin(a), math.cos(a), 0.0])
             frames.append(("side", np.stack([np.cross(y, z), y, z], axis=1)))
-
-        found: list[tuple[float, Grasp]] = []
-        why: collections.Counter[str] = collections.Counter()
-        for kind, rot in frames:
-            found.extend(
-                self._search(
-                    kind, rot, cloud, mine, target, com, top_z, tt_centre, tt_radius, weight, why
-                )
-            )
-        found.sort(key=lambda sg: -sg[0])
-        grasps = _dedupe([g for _, g in found], s.max_grasps)
-        entry = catalog.load_catalog().get(name) if name in catalog.OBJECT_NAMES else None
-        for g in grasps:
-            g.info.update(object=name)
-            if entry is not None:
-                g.info.update(catalog_graspable_width_m=entry.graspable_width_m)
-        reason = None if grasps else f"no feasible grasp of {name} from above or the side"
-        return PlanResult(
-            grasps,
-            reason=reason,
-            seconds=time.perf_counter() - t0,
-            info={
-                "planner": "oracle",
-                "object": name,
-                "instance": int(target),
-                "points": int(mine.sum()),
-                "candidates": len(found),
-                "rejected": dict(sorted(why.items())),
-            },
-        )
+        return frames
 
     # ------------------------------------------------------------------ search
 
     def _search(
-        self,
-        kind: str,
-        rot: FloatArray,
-        cloud: _Cloud,
-        mine: NDArray[np.bool_],
-        target: int,
-        com: FloatArray,
-        top_z: float,
-        tt_centre: FloatArray,
-        tt_radius: float,
-        weight_n: float,
-        why: collections.Counter[str],
+        self, kind: str, rot: FloatArray, tgt: _Target, why: collections.Counter[str]
     ) -> list[tuple[float, Grasp]]:
+        """Every feasible hand of one orientation, on a grid across and along the approach."""
         s = self.settings
-        max_open = self.hand.max_aperture_m
-        fw = self.hand.finger_width_m
-        p = (cloud.points - com) @ rot  # frame axes at the COM: x across, y closing, z approach
+        cloud, mine = tgt.cloud, tgt.mine
+        p = (cloud.points - tgt.com) @ rot  # frame axes at the COM: x across, y closing, z approach
         nrm = cloud.normals @ rot
         pt = p[mine]
         face = np.any(cloud.normals != 0.0, axis=1)
@@ -311,10 +352,9 @@ class OraclePlanner:
         zs = _grid(z_first, pt[:, 2].max(), s.grid_step_m)
         if kind == "top":
             # also the deepest top-down grasp: fingertips just above the turntable
-            deepest = com[2] - top_z - s.fingertip_clearance_m - self.pad_half_m - 5e-4
+            deepest = tgt.com[2] - tgt.top_z - s.fingertip_clearance_m - self.pad_half_m - 5e-4
             if deepest >= z_first:
                 zs = np.append(zs[zs < deepest], deepest)
-        cos_cone = math.cos(math.radians(s.friction_cone_deg))
         hh, pad = self.half_height_m, self.pad_half_m
         for xc in xs:
             # only points within the housing's width of this slab can matter
@@ -324,96 +364,131 @@ class OraclePlanner:
             for zc in zs:
                 # every check concerns points on the hand's side of the fingertips
                 keep = pp[:, 2] <= zc + pad
-                qq, qn, qm, qf, qs = pp[keep], nn[keep], mm[keep], ff[keep], in_slab[keep]
-                dz = qq[:, 2] - zc
-                region = qs & (dz >= -pad)
+                sl = _Slice(
+                    xc=float(xc),
+                    zc=float(zc),
+                    q=pp[keep],
+                    normals=nn[keep],
+                    target=mm[keep],
+                    face=ff[keep],
+                    in_slab=in_slab[keep],
+                )
                 # candidate centre: the target's points in the region, near the COM line
-                reg_t = region & qm
+                reg_t = sl.region(pad) & sl.target
                 if not np.any(reg_t):
                     continue
-                ys = qq[reg_t, 1]
                 # the part of the object the open hand can enclose around y = 0 (COM line)
-                for yc in _centres(ys, max_open):
-                    sel = reg_t & (np.abs(qq[:, 1] - yc) <= max_open / 2)
-                    if not np.any(sel):
-                        continue
-                    y_lo, y_hi = float(qq[sel, 1].min()), float(qq[sel, 1].max())
-                    width = y_hi - y_lo
-                    if width > max_open - 2 * s.min_clearance_m:
-                        why["too_wide"] += 1
-                        continue
-                    yc2 = 0.5 * (y_lo + y_hi)
-                    clear = min(s.clearance_m, (max_open - width) / 2)
-                    half_open = width / 2 + clear
-                    rel_y = qq[:, 1] - yc2
-                    # nothing but target points between the pads
-                    between = region & (np.abs(rel_y) <= half_open)
-                    if np.any(between & ~qm):
-                        why["other_object_between"] += 1
-                        continue
-                    # the open fingers, swept along the approach, hit nothing
-                    finger_y = (np.abs(rel_y) > half_open) & (np.abs(rel_y) <= half_open + fw)
-                    if np.any(qs & finger_y):
-                        why["finger_collision"] += 1
-                        continue
-                    # the housing behind the fingers, swept too
-                    housing = np.abs(rel_y) <= self.housing_half_y_m
-                    if np.any(housing & (dz <= -self.finger_root_m)):
-                        why["housing_collision"] += 1
-                        continue
-                    # antipodal contacts: the face samples near each extreme, within the cone
-                    hi = sel & qf & (qq[:, 1] >= y_hi - s.contact_band_m)
-                    lo = sel & qf & (qq[:, 1] <= y_lo + s.contact_band_m)
-                    ok_hi = hi.copy()
-                    ok_hi[hi] = qn[hi, 1] >= cos_cone
-                    ok_lo = lo.copy()
-                    ok_lo[lo] = -qn[lo, 1] >= cos_cone
-                    n_hi, n_lo = int(hi.sum()), int(lo.sum())
-                    f_hi = ok_hi.sum() / n_hi if n_hi else 0.0
-                    f_lo = ok_lo.sum() / n_lo if n_lo else 0.0
-                    align = float(min(f_hi, f_lo))
-                    if align < s.min_aligned_fraction:
-                        why["not_antipodal"] += 1
-                        continue
-                    origin = com + rot @ np.array([xc, yc2, zc])
-                    pose = geo.make_transform(rot, origin)
-                    if not self._above_turntable(pose, half_open, top_z, tt_centre, tt_radius):
-                        why["hits_turntable"] += 1
-                        continue
-                    # score: alignment, gravity torque about the closing axis, and the length
-                    # of the well-aligned contact along the pads
-                    lever = abs(float(np.dot(com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
-                    torque = weight_n * lever
-                    span = min(_span(qq[ok_hi, 2]), _span(qq[ok_lo, 2]))
-                    if span < s.min_contact_span_m:
-                        why["contact_too_short"] += 1
-                        continue
-                    # ... and across the pads: a contact on a sliver of the pad's width (a
-                    # lip, an edge) lets the object twist out
-                    width_span = min(_span(qq[ok_hi, 0]), _span(qq[ok_lo, 0]))
-                    cover = min(span / (2 * pad), 1.0)
-                    cover_x = min(width_span / (2 * hh), 1.0)
-                    score = (
-                        0.3 * align
-                        + 0.3 * (1.0 - min(torque / s.torque_scale_nm, 1.0))
-                        + 0.2 * cover
-                        + 0.2 * cover_x
-                        + (s.side_bonus if kind == "side" else 0.0)
-                    )
-                    grasp = Grasp(
-                        pose,
-                        width_m=float(min(max_open, 2 * half_open)),
-                        score=float(np.clip(score, 0.0, 1.0)),
-                        info={
-                            "planner": "oracle",
-                            "instance": int(target),
-                            "kind": kind,
-                            "object_width_m": round(width, 5),
-                            "lever_m": round(lever, 5),
-                        },
-                    )
-                    out.append((score, grasp))
+                for yc in _centres(sl.q[reg_t, 1], self.hand.max_aperture_m):
+                    sel = reg_t & (np.abs(sl.q[:, 1] - yc) <= self.hand.max_aperture_m / 2)
+                    if np.any(sel):
+                        hand = self._hand(kind, rot, tgt, sl, sel, why)
+                        if hand is not None:
+                            out.append(hand)
         return out
+
+    def _hand(
+        self,
+        kind: str,
+        rot: FloatArray,
+        tgt: _Target,
+        sl: _Slice,
+        sel: NDArray[np.bool_],
+        why: collections.Counter[str],
+    ) -> tuple[float, Grasp] | None:
+        """The hand closing on the target points ``sel`` of one slice, scored; None (and the
+        reason counted in ``why``) when a check fails."""
+        s = self.settings
+        max_open, fw = self.hand.max_aperture_m, self.hand.finger_width_m
+        hh, pad = self.half_height_m, self.pad_half_m
+        qq, qm, qs = sl.q, sl.target, sl.in_slab
+        dz = qq[:, 2] - sl.zc
+        region = sl.region(pad)
+        y_lo, y_hi = float(qq[sel, 1].min()), float(qq[sel, 1].max())
+        width = y_hi - y_lo
+        if width > max_open - 2 * s.min_clearance_m:
+            why["too_wide"] += 1
+            return None
+        yc2 = 0.5 * (y_lo + y_hi)
+        clear = min(s.clearance_m, (max_open - width) / 2)
+        half_open = width / 2 + clear
+        rel_y = qq[:, 1] - yc2
+        # nothing but target points between the pads
+        between = region & (np.abs(rel_y) <= half_open)
+        if np.any(between & ~qm):
+            why["other_object_between"] += 1
+            return None
+        # the open fingers, swept along the approach, hit nothing
+        finger_y = (np.abs(rel_y) > half_open) & (np.abs(rel_y) <= half_open + fw)
+        if np.any(qs & finger_y):
+            why["finger_collision"] += 1
+            return None
+        # the housing behind the fingers, swept too
+        housing = np.abs(rel_y) <= self.housing_half_y_m
+        if np.any(housing & (dz <= -self.finger_root_m)):
+            why["housing_collision"] += 1
+            return None
+        align, ok_hi, ok_lo = self._antipodal(sl, sel, y_lo, y_hi)
+        if align < s.min_aligned_fraction:
+            why["not_antipodal"] += 1
+            return None
+        origin = tgt.com + rot @ np.array([sl.xc, yc2, sl.zc])
+        pose = geo.make_transform(rot, origin)
+        if not self._above_turntable(pose, half_open, tgt.top_z, tgt.tt_centre, tgt.tt_radius):
+            why["hits_turntable"] += 1
+            return None
+        # score: alignment, gravity torque about the closing axis, and the length of the
+        # well-aligned contact along the pads
+        lever = abs(float(np.dot(tgt.com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
+        torque = tgt.weight_n * lever
+        span = min(_span(qq[ok_hi, 2]), _span(qq[ok_lo, 2]))
+        if span < s.min_contact_span_m:
+            why["contact_too_short"] += 1
+            return None
+        # ... and across the pads: a contact on a sliver of the pad's width (a lip, an
+        # edge) lets the object twist out
+        width_span = min(_span(qq[ok_hi, 0]), _span(qq[ok_lo, 0]))
+        cover = min(span / (2 * pad), 1.0)
+        cover_x = min(width_span / (2 * hh), 1.0)
+        score = (
+            0.3 * align
+            + 0.3 * (1.0 - min(torque / s.torque_scale_nm, 1.0))
+            + 0.2 * cover
+            + 0.2 * cover_x
+            + (s.side_bonus if kind == "side" else 0.0)
+        )
+        grasp = Grasp(
+            pose,
+            width_m=float(min(max_open, 2 * half_open)),
+            score=float(np.clip(score, 0.0, 1.0)),
+            info={
+                "planner": "oracle",
+                "instance": int(tgt.instance),
+                "kind": kind,
+                "object_width_m": round(width, 5),
+                "lever_m": round(lever, 5),
+            },
+        )
+        return score, grasp
+
+    def _antipodal(
+        self, sl: _Slice, sel: NDArray[np.bool_], y_lo: float, y_hi: float
+    ) -> tuple[float, NDArray[np.bool_], NDArray[np.bool_]]:
+        """Antipodal contacts: the face samples near each extreme of ``sel`` along the
+        closing axis whose normals lie within the friction cone. Returns the smaller of the
+        two sides' aligned fractions and the aligned samples of each side."""
+        s = self.settings
+        cos_cone = math.cos(math.radians(s.friction_cone_deg))
+        qq, qf = sl.q, sl.face
+        hi = sel & qf & (qq[:, 1] >= y_hi - s.contact_band_m)
+        lo = sel & qf & (qq[:, 1] <= y_lo + s.contact_band_m)
+        ok_hi = hi.copy()
+        ok_hi[hi] = sl.normals[hi, 1] >= cos_cone
+        ok_lo = lo.copy()
+        ok_lo[lo] = -sl.normals[lo, 1] >= cos_cone
+        n_hi, n_lo = int(hi.sum()), int(lo.sum())
+        f_hi = ok_hi.sum() / n_hi if n_hi else 0.0
+        f_lo = ok_lo.sum() / n_lo if n_lo else 0.0
+        return float(min(f_hi, f_lo)), ok_hi, ok_lo
 
     def _above_turntable(
         self,

@@ -11,11 +11,9 @@ are read with ``torch.load(weights_only=True)``: no pickled code runs.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Any
 
-import torch
-
+from redsim import io
 from redsim.errors import RedsimError
 from redsim.policies.networks import ActorCritic, NetworkConfig, build_network, config_from_dict
 
@@ -29,15 +27,7 @@ class CheckpointError(RedsimError):
 
 def load(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and check a checkpoint file."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a bad file
-        raise CheckpointError(f"checkpoint {path} is not a readable torch file: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a redsim viewpoint-policy checkpoint")
+    payload = io.load_torch_payload(path, FORMAT, CheckpointError, "viewpoint-policy checkpoint")
     if payload.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint format_version {payload.get('format_version')!r} is not "

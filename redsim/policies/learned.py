@@ -116,33 +116,23 @@ class LearnedPolicy(ViewpointPolicy):
         return torch.softmax(logits, -1)[0].double().numpy()
 
 
-@POLICIES.register
-class PointNetA2CPolicy(LearnedPolicy):
-    """PointNet actor-critic trained by A2C (shipped default weights)."""
-
-    name = "pointnet-a2c"
-    kind = "pointnet"
+def _learned(name: str, kind: str, doc: str) -> type[LearnedPolicy]:
+    """A registered :class:`LearnedPolicy` subclass for checkpoints of one method."""
+    cls = type(name, (LearnedPolicy,), {"name": name, "kind": kind, "__doc__": doc})
+    return POLICIES.register(cls)
 
 
-@POLICIES.register
-class CNNA2CPolicy(LearnedPolicy):
-    """CNN actor-critic on depth + target mask, trained by A2C."""
-
-    name = "cnn-a2c"
-    kind = "cnn"
-
-
-@POLICIES.register
-class PointNetILPolicy(LearnedPolicy):
-    """PointNet policy trained by behaviour cloning of an RL expert."""
-
-    name = "pointnet-il"
-    kind = "pointnet"
-
-
-@POLICIES.register
-class CNNILPolicy(LearnedPolicy):
-    """CNN policy trained by behaviour cloning of an RL expert."""
-
-    name = "cnn-il"
-    kind = "cnn"
+LEARNED_POLICIES: dict[str, type[LearnedPolicy]] = {
+    name: _learned(name, kind, doc)
+    for name, kind, doc in (
+        ("pointnet-a2c", "pointnet", "PointNet actor-critic trained by A2C (shipped weights)."),
+        ("cnn-a2c", "cnn", "CNN actor-critic on depth + target mask, trained by A2C."),
+        (
+            "pointnet-il",
+            "pointnet",
+            "PointNet policy trained by behaviour cloning of an RL expert.",
+        ),
+        ("cnn-il", "cnn", "CNN policy trained by behaviour cloning of an RL expert."),
+    )
+}
+"""The learned methods by name; each loads checkpoints of its own method and network."""

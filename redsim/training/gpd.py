@@ -233,25 +233,55 @@ class TargetViewData:
     scores: NDArray[np.float32] | None = None
 
 
+def _job_scene(job: SceneJob) -> Any:
+    """The job's settled scene: its seed, or (a layout that cannot be settled) the next seeds
+    of the job; None after five failures."""
+    from redsim import scene
+
+    for attempt in range(5):
+        try:
+            seed = _seed(job.scene_seed, attempt) if attempt else job.scene_seed
+            return scene.sample_scene(seed, names=list(job.names))
+        except SceneError:
+            continue
+    return None
+
+
+def _rank(
+    record: TargetViewData,
+    classifier: GraspClassifier,
+    cloud: Any,
+    cands: Any,
+    sub: NDArray[np.intp],
+    surface: SceneSurface,
+    inst: int,
+    cfg: TrainConfig,
+    cand_cfg: CandidateConfig,
+) -> None:
+    """Score all candidates with ``classifier`` and label the top five of gpd and of the
+    geometric baseline (what the planners would return) into ``record``."""
+    from redsim.grasping.gpd import rank_candidates
+
+    hand = hand_model()
+    scores = classifier.score(grasp_images(cloud, cands.world_T_tcp, hand, classifier.descriptor))
+    top = rank_candidates(cloud, cands, scores, hand, 5, cand_cfg.palm_depth_m)
+    record.gpd_topk = antipodal_labels(cands.world_T_tcp[top], surface, inst, hand, cfg.labels).good
+    record.scores = scores[sub].astype(np.float32)
+    poses, _, _ = top_down_grasps(cloud, hand, BaselineConfig(cloud=cfg.cloud))
+    record.baseline_topk = antipodal_labels(poses[:5], surface, inst, hand, cfg.labels).good
+
+
 def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewData]:
     """Render one scene's views and label candidates for each target (a worker process)."""
     job, cfg, weights = args
     torch.set_num_threads(1)
     from redsim import geometry as geo
     from redsim import render, scene
-    from redsim.grasping.gpd import rank_candidates, view_candidates
+    from redsim.grasping.gpd import view_candidates
 
     hand = hand_model()
     rng = np.random.default_rng(job.rng_seed)
-    sc = None
-    for attempt in range(5):  # a layout that cannot be settled: the next seed of this job
-        try:
-            sc = scene.sample_scene(
-                _seed(job.scene_seed, attempt) if attempt else job.scene_seed, names=list(job.names)
-            )
-            break
-        except SceneError:
-            continue
+    sc = _job_scene(job)
     if sc is None:
         return []
     sm = scene.build_model(sc, with_robot=False)
@@ -301,18 +331,7 @@ def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewD
                     len(cands),
                 )
                 if classifier is not None:
-                    scores = classifier.score(
-                        grasp_images(cloud, cands.world_T_tcp, hand, classifier.descriptor)
-                    )
-                    top = rank_candidates(cloud, cands, scores, hand, 5, cand_cfg.palm_depth_m)
-                    record.gpd_topk = antipodal_labels(
-                        cands.world_T_tcp[top], surface, inst, hand, cfg.labels
-                    ).good
-                    record.scores = scores[sub].astype(np.float32)
-                    poses, _, _ = top_down_grasps(cloud, hand, BaselineConfig(cloud=cfg.cloud))
-                    record.baseline_topk = antipodal_labels(
-                        poses[:5], surface, inst, hand, cfg.labels
-                    ).good
+                    _rank(record, classifier, cloud, cands, sub, surface, inst, cfg, cand_cfg)
                 out.append(record)
     return out
 
@@ -445,6 +464,39 @@ def tqdm_progress(it: Iterable[Any], total: int, desc: str) -> Iterable[Any]:
     return tqdm(it, total=total, desc=desc, unit="scene" if desc != "train" else "epoch")
 
 
+def evaluate_splits(test_data: Sequence[TargetViewData]) -> dict[str, Any]:
+    """Classifier metrics and top-k precision of gpd and the baseline on each test split."""
+    evaluation: dict[str, Any] = {}
+    for split in ("test_views", "test_objects"):
+        recs = [r for r in test_data if r.split == split]
+        if not recs:
+            continue
+        lab = np.concatenate([r.labels for r in recs])
+        sc = np.concatenate([r.scores for r in recs if r.scores is not None])
+        evaluation[split] = {
+            "scenes": len({r.job for r in recs}),
+            "target_views": len(recs),
+            **classification_metrics(sc, lab),
+            "gpd_top1_precision": topk_precision([r.gpd_topk for r in recs], 1),
+            "gpd_top5_precision": topk_precision([r.gpd_topk for r in recs], 5),
+            "baseline_top1_precision": topk_precision([r.baseline_topk for r in recs], 1),
+            "baseline_top5_precision": topk_precision([r.baseline_topk for r in recs], 5),
+            "per_object": {
+                name: {
+                    "target_views": sum(r.target == name for r in recs),
+                    "gpd_top1_precision": topk_precision(
+                        [r.gpd_topk for r in recs if r.target == name], 1
+                    ),
+                    "baseline_top1_precision": topk_precision(
+                        [r.baseline_topk for r in recs if r.target == name], 1
+                    ),
+                }
+                for name in sorted({r.target for r in recs})
+            },
+        }
+    return evaluation
+
+
 def train_gpd(
     out: str | Path,
     config: TrainConfig | None = None,
@@ -508,34 +560,7 @@ def train_gpd(
 
     if save_data is not None:
         _save_records(Path(save_data) / "test.npz", test_data)
-    evaluation: dict[str, Any] = {}
-    for split in ("test_views", "test_objects"):
-        recs = [r for r in test_data if r.split == split]
-        if not recs:
-            continue
-        lab = np.concatenate([r.labels for r in recs])
-        sc = np.concatenate([r.scores for r in recs if r.scores is not None])
-        evaluation[split] = {
-            "scenes": len({r.job for r in recs}),
-            "target_views": len(recs),
-            **classification_metrics(sc, lab),
-            "gpd_top1_precision": topk_precision([r.gpd_topk for r in recs], 1),
-            "gpd_top5_precision": topk_precision([r.gpd_topk for r in recs], 5),
-            "baseline_top1_precision": topk_precision([r.baseline_topk for r in recs], 1),
-            "baseline_top5_precision": topk_precision([r.baseline_topk for r in recs], 5),
-            "per_object": {
-                name: {
-                    "target_views": sum(r.target == name for r in recs),
-                    "gpd_top1_precision": topk_precision(
-                        [r.gpd_topk for r in recs if r.target == name], 1
-                    ),
-                    "baseline_top1_precision": topk_precision(
-                        [r.baseline_topk for r in recs if r.target == name], 1
-                    ),
-                }
-                for name in sorted({r.target for r in recs})
-            },
-        }
+    evaluation = evaluate_splits(test_data)
     meta["evaluation"] = evaluation
     meta["seconds"] = {
         "train_data": round(t_data, 1),

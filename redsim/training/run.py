@@ -356,6 +356,137 @@ class _BCTrainer(_Trainer):
         self.learner.load_state(state)
 
 
+class _Loop:
+    """One training run's loop: advance the trainer, log, validate, checkpoint, finish."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out: Path,
+        net: ActorCritic,
+        sim: EmbodiedSimulator,
+        trainer: _Trainer,
+        logs: dict[str, Any],
+    ) -> None:
+        self.config, self.out, self.net, self.sim = config, out, net, sim
+        self.trainer, self.logs = trainer, logs
+        self.observation = dataclasses.asdict(sim.obs_config)
+        self.task = dataclasses.asdict(config.episode)
+        self.run_info = {
+            "config": config.to_dict(),
+            "data": str(Path(config.data).resolve()) if config.data else "",
+        }
+        self.t_start = time.perf_counter()
+        self.wall0 = float(logs["wall_s"])
+
+    def wall(self) -> float:
+        """Wall seconds of the whole run, earlier sessions included."""
+        return self.wall0 + time.perf_counter() - self.t_start
+
+    def payload(
+        self, train_state: dict[str, Any] | None, metrics: dict[str, Any]
+    ) -> dict[str, Any]:
+        return ckpt.make_payload(
+            self.config.method,
+            self.net,
+            self.observation,
+            self.task,
+            train_state=train_state,
+            metrics=metrics,
+            run=self.run_info,
+        )
+
+    def save_checkpoint(self) -> None:
+        logs, trainer = self.logs, self.trainer
+        logs["wall_s"] = self.wall()
+        ckpt.save(
+            self.out / "checkpoint.pt",
+            self.payload({"trainer": trainer.state(), "logs": logs}, {"step": trainer.step}),
+        )
+        _write_csv(self.out / "train.csv", logs["train"])
+        _write_csv(self.out / "eval.csv", logs["eval"])
+
+    def evaluate(self) -> dict[str, Any]:
+        """Validate, log the row, and keep ``best.pt`` when it is the best so far."""
+        t0 = time.perf_counter()
+        r = evaluate_network(self.net, self.sim, self.config.eval_config("val")).summary()
+        row = {
+            "step": self.trainer.step,
+            "wall_s": round(self.wall(), 2),
+            "val_success": r["success_rate"],
+            "val_mean_steps": r["mean_steps"],
+            "val_mean_return": r["mean_return"],
+            "val_grasp_rate": r["grasp_rate"],
+            "eval_s": round(time.perf_counter() - t0, 2),
+        }
+        self.logs["eval"].append(row)
+        best = self.logs["best"]
+        if best is None or row["val_success"] > best["val_success"]:
+            self.logs["best"] = dict(row)
+            ckpt.save(
+                self.out / "best.pt", self.payload(None, {"val": r, "step": self.trainer.step})
+            )
+        return row
+
+    def train(self, bar: Any, stop_after_s: float | None) -> bool:
+        """Advance to ``config.steps``; False when stopped early by ``stop_after_s``."""
+        config, trainer, logs = self.config, self.trainer, self.logs
+        last_ckpt = time.perf_counter()
+        log_every = max(1, config.eval_every // 10)
+        next_log = (trainer.step // log_every + 1) * log_every
+        while trainer.step < config.steps:
+            if trainer.step >= logs["next_eval"]:
+                row = self.evaluate()
+                logs["next_eval"] = (trainer.step // config.eval_every + 1) * config.eval_every
+                if bar is not None:
+                    bar.set_postfix(val=f"{row['val_success']:.3f}")
+                self.save_checkpoint()
+                last_ckpt = time.perf_counter()
+            before = trainer.step
+            stats = trainer.advance()
+            window = logs["window"]
+            for k, v in stats.items():
+                window[k] = window.get(k, 0.0) + float(v)
+            window["updates"] = window.get("updates", 0.0) + 1
+            if bar is not None:
+                bar.update(trainer.step - before)
+            if trainer.step >= next_log:
+                logs["train"].append(_train_row(trainer.step, self.wall(), window))
+                logs["window"] = {}
+                next_log = (trainer.step // log_every + 1) * log_every
+            if time.perf_counter() - last_ckpt > config.checkpoint_every_s:
+                self.save_checkpoint()
+                last_ckpt = time.perf_counter()
+            if stop_after_s is not None and time.perf_counter() - self.t_start > stop_after_s:
+                return False
+        return True
+
+    def finish(self) -> dict[str, Any]:
+        """Final validation and checkpoints; the run's summary (also ``summary.json``)."""
+        config, trainer, logs = self.config, self.trainer, self.logs
+        if logs["window"]:
+            logs["train"].append(_train_row(trainer.step, self.wall(), logs["window"]))
+            logs["window"] = {}
+        if not logs["eval"] or logs["eval"][-1]["step"] != trainer.step:
+            self.evaluate()
+        self.save_checkpoint()
+        final = self.payload(None, {"step": trainer.step, "val": logs["eval"][-1]})
+        ckpt.save(self.out / "final.pt", final)
+        summary = {
+            "method": config.method,
+            "complete": True,
+            "steps": trainer.step,
+            "wall_s": round(self.wall(), 1),
+            "final_val": logs["eval"][-1],
+            "best_val": logs["best"],
+            "config": config.to_dict(),
+            "git_commit": provenance.git_commit(),
+            "parameters": int(sum(p.numel() for p in self.net.parameters())),
+        }
+        io.atomic_write_json(self.out / "summary.json", summary)
+        return summary
+
+
 def _loop(
     config: TrainConfig,
     out: Path,
@@ -368,122 +499,22 @@ def _loop(
     say: Callable[[str], None],
     resumed: bool,
 ) -> RunResult:
-    meta = {
-        "observation": dataclasses.asdict(sim.obs_config),
-        "task": dataclasses.asdict(config.episode),
-    }
-    run_info = {
-        "config": config.to_dict(),
-        "data": str(Path(config.data).resolve()) if config.data else "",
-    }
-
-    def payload(train_state: dict[str, Any] | None, metrics: dict[str, Any]) -> dict[str, Any]:
-        return ckpt.make_payload(
-            config.method,
-            net,
-            meta["observation"],
-            meta["task"],
-            train_state=train_state,
-            metrics=metrics,
-            run=run_info,
-        )
-
-    def save_checkpoint() -> None:
-        logs["wall_s"] = wall()
-        ckpt.save(
-            out / "checkpoint.pt",
-            payload({"trainer": trainer.state(), "logs": logs}, {"step": trainer.step}),
-        )
-        _write_csv(out / "train.csv", logs["train"])
-        _write_csv(out / "eval.csv", logs["eval"])
-
-    t_start = time.perf_counter()
-    wall0 = float(logs["wall_s"])
-
-    def wall() -> float:
-        return wall0 + time.perf_counter() - t_start
-
-    def evaluate() -> dict[str, Any]:
-        t0 = time.perf_counter()
-        r = evaluate_network(net, sim, config.eval_config("val")).summary()
-        row = {
-            "step": trainer.step,
-            "wall_s": round(wall(), 2),
-            "val_success": r["success_rate"],
-            "val_mean_steps": r["mean_steps"],
-            "val_mean_return": r["mean_return"],
-            "val_grasp_rate": r["grasp_rate"],
-            "eval_s": round(time.perf_counter() - t0, 2),
-        }
-        logs["eval"].append(row)
-        best = logs["best"]
-        if best is None or row["val_success"] > best["val_success"]:
-            logs["best"] = dict(row)
-            ckpt.save(out / "best.pt", payload(None, {"val": r, "step": trainer.step}))
-        return row
-
+    loop = _Loop(config, out, net, sim, trainer, logs)
     bar = None
     if progress:
         from tqdm import tqdm
 
         unit = "step" if config.algorithm == "a2c" else "grad"
         bar = tqdm(total=config.steps, initial=trainer.step, unit=unit, desc=config.method)
-    last_ckpt = time.perf_counter()
-    log_every = max(1, config.eval_every // 10)
-    next_log = (trainer.step // log_every + 1) * log_every
-    stopped_early = False
-    while trainer.step < config.steps:
-        if trainer.step >= logs["next_eval"]:
-            row = evaluate()
-            logs["next_eval"] = (trainer.step // config.eval_every + 1) * config.eval_every
-            if bar is not None:
-                bar.set_postfix(val=f"{row['val_success']:.3f}")
-            save_checkpoint()
-            last_ckpt = time.perf_counter()
-        before = trainer.step
-        stats = trainer.advance()
-        window = logs["window"]
-        for k, v in stats.items():
-            window[k] = window.get(k, 0.0) + float(v)
-        window["updates"] = window.get("updates", 0.0) + 1
-        if bar is not None:
-            bar.update(trainer.step - before)
-        if trainer.step >= next_log:
-            logs["train"].append(_train_row(trainer.step, wall(), window))
-            logs["window"] = {}
-            next_log = (trainer.step // log_every + 1) * log_every
-        if time.perf_counter() - last_ckpt > config.checkpoint_every_s:
-            save_checkpoint()
-            last_ckpt = time.perf_counter()
-        if stop_after_s is not None and time.perf_counter() - t_start > stop_after_s:
-            stopped_early = True
-            break
-    if stopped_early:
-        save_checkpoint()
+    complete = loop.train(bar, stop_after_s)
+    if not complete:
+        loop.save_checkpoint()
         if bar is not None:
             bar.close()
         return RunResult(out, config, {"stopped_at": trainer.step, "complete": False}, resumed)
-    if logs["window"]:
-        logs["train"].append(_train_row(trainer.step, wall(), logs["window"]))
-        logs["window"] = {}
-    if not logs["eval"] or logs["eval"][-1]["step"] != trainer.step:
-        evaluate()
-    save_checkpoint()
+    summary = loop.finish()
     if bar is not None:
         bar.close()
-    ckpt.save(out / "final.pt", payload(None, {"step": trainer.step, "val": logs["eval"][-1]}))
-    summary = {
-        "method": config.method,
-        "complete": True,
-        "steps": trainer.step,
-        "wall_s": round(wall(), 1),
-        "final_val": logs["eval"][-1],
-        "best_val": logs["best"],
-        "config": config.to_dict(),
-        "git_commit": provenance.git_commit(),
-        "parameters": int(sum(p.numel() for p in net.parameters())),
-    }
-    io.atomic_write_json(out / "summary.json", summary)
     return RunResult(out, config, summary, resumed)
 
 
