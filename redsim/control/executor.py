@@ -214,8 +214,10 @@ def _line_ik(
     end_T: FloatArray,
     settings: ExecutionSettings,
     width_m: float,
-) -> tuple[FloatArray | None, str, int]:
-    """IK along a straight line: ((P, 6) path incl. ``start_q``, reason, solves)."""
+    name: str,
+) -> tuple[FloatArray, int]:
+    """IK along a straight line: ((P, 6) path incl. ``start_q``, IK solves); raises
+    :class:`IKUnreachable` (``"<name> waypoint: ..."``) at the first unreachable waypoint."""
     path = [start_q]
     q = start_q
     solves = 0
@@ -223,12 +225,12 @@ def _line_ik(
         res = ik.solve(pose, q, gripper_width_m=width_m)
         solves += 1
         if not res.success:
-            return None, f"waypoint: {res.reason}", solves
+            raise IKUnreachable(f"{name} waypoint: {res.reason}", solves=solves)
         if np.abs(res.q - q).max() > settings.max_waypoint_jump_rad:
-            return None, "waypoint: IK jumped to another branch", solves
+            raise IKUnreachable(f"{name} waypoint: IK jumped to another branch", solves=solves)
         q = res.q
         path.append(q)
-    return np.asarray(path), "", solves
+    return np.asarray(path), solves
 
 
 def plan(
@@ -315,10 +317,11 @@ def _plan_pose(
         ("approach", pre, pose, open_width),
         ("lift", pose, lifted, 0.0),
     ):
-        path, why, n = _line_ik(ik, start, a, b, s, width)
+        try:
+            path, n = _line_ik(ik, start, a, b, s, width, name)
+        except IKUnreachable as exc:
+            raise IKUnreachable(str(exc), solves=solves + exc.solves) from None
         solves += n
-        if path is None:
-            raise IKUnreachable(f"{name} {why}", solves=solves)
         paths.append(path)
         start = path[-1]
     descent, approach, lift = paths
