@@ -67,7 +67,7 @@ def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
     top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
     assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
     data = json.loads((out / "summary.json").read_text())
-    assert set(data) == {"config", "commit", "rows"}
+    assert set(data) == {"config", "commit", "rows", "paired"}
     assert len(data["rows"]) == 2
     for row in data["rows"]:
         for key in (
@@ -185,6 +185,40 @@ def test_wilson_interval() -> None:
         1
     ] == pytest.approx(1.0)
     assert report.wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_mcnemar_exact_matches_the_binomial_test() -> None:
+    """The exact McNemar p-value equals scipy's two-sided binomial test of the discordant
+    pairs at one half (an independent computation), and is 1 without discordant pairs."""
+    from scipy.stats import binomtest
+
+    for a_only, b_only in ((0, 0), (3, 0), (10, 2), (7, 7), (1, 12), (25, 9)):
+        n = a_only + b_only
+        want = 1.0 if n == 0 else binomtest(a_only, n, 0.5).pvalue
+        assert report.mcnemar_exact(a_only, b_only) == pytest.approx(want, rel=1e-9)
+
+
+def test_summary_pairs_rows_on_shared_trials_and_splits_by_psi() -> None:
+    """The summary compares two policies on the trial indices both ran (discordant counts and
+    p) and splits each row's physical success at psi = delta."""
+
+    def rec(policy: str, index: int, ok: bool, psi: float) -> dict:
+        spec = {"policy": policy, "detector": "oracle", "planner": "gpd", "index": index}
+        return {
+            "spec": spec, "viewpoint_success": psi > 0.9, "physical_success": ok, "psi_grasp": psi,
+            "views": 1, "failure": None if ok else "empty_grasp", "timing": {"total": 1.0},
+        }  # fmt: skip
+
+    a = [rec("a", i, ok, 0.95) for i, ok in enumerate([1, 1, 1, 1, 0, 1])]
+    b = [rec("b", i, ok, 0.5) for i, ok in enumerate([0, 0, 1, 0, 0])]  # trial 5 not run
+    summary = report.summarize(a + b, {"delta": 0.9}, "abc")
+    (pair,) = summary["paired"]
+    assert (pair["trials"], pair["a_only"], pair["b_only"]) == (5, 3, 0)
+    assert pair["mcnemar_p"] == pytest.approx(0.25)
+    row_a = next(r for r in summary["rows"] if r["policy"] == "a")
+    assert row_a["by_psi"]["above_delta"]["trials"] == 6
+    assert row_a["by_psi"]["at_or_below_delta"]["trials"] == 0
+    assert "McNemar" in report.markdown_details(summary)
 
 
 def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(

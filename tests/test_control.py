@@ -327,6 +327,51 @@ def test_fingers_landing_on_another_object_is_a_collision(ik: IKSolver) -> None:
     out = execute(physics, grasp, target=1, ik=ik)
     assert out.reason == "collision_before_grasp", out
     assert "finger" in out.detail or "pad" in out.detail
+    hit = out.contacts_before_close[0]
+    assert hit["instance"] == 2 and hit["peak_force_n"] > 20.0 and hit["phase"] == "approach"
+
+
+def test_contacts_below_the_abort_force_are_recorded_and_the_run_goes_on(ik: IKSolver) -> None:
+    """The same fingers-on-the-box motion with the protective stop raised out of reach: nothing
+    aborts, every contact before the close is recorded with its geoms, the object's instance,
+    the peak force and the phase, and the pushed box's displacement on the turntable is
+    measured (the target's own is not)."""
+    sc = scene.sample_scene(2, names=["cube", "box"])
+    physics = ScenePhysics.from_scene(sc)
+    box = physics.object_pose(2)
+    top = max(
+        physics.data.geom_xpos[g][2]
+        for g in np.flatnonzero(physics.scene_model.instance_of_geom == 2)
+    )
+    rot = DOWN @ geo.rotation_z(0.3)
+    grasp = Grasp(geo.make_transform(rot, [box[0, 3], box[1, 3], top + 0.005]), width_m=0.02)
+    out = execute(physics, grasp, target=1, ik=ik, settings=ExecutionSettings(abort_force_n=1e9))
+    assert out.reason != "collision_before_grasp", out
+    assert "lift" in out.phases
+    on_box = [c for c in out.contacts_before_close if c["instance"] == 2]
+    assert on_box and {"robot", "other", "peak_force_n", "phase"} <= set(on_box[0])
+    assert all(c["peak_force_n"] > 1.0 for c in on_box)
+    assert set(out.disturbance_mm) == {"2"} and out.disturbance_mm["2"] >= 0.0
+
+
+def test_the_protocol_stops_on_world_contacts_and_heavy_pushes_only() -> None:
+    """first_collision: a brush of another object below abort_force_n is no collision, a push
+    above it is; any world contact is one (unless the old protocol is asked for); the target
+    never is."""
+    from redsim.control.executor import first_collision
+    from redsim.control.physics import RobotContact
+
+    s = ExecutionSettings()
+    brush = RobotContact("camera_collision", "obj2_box_collision_00", 2, 8.0)
+    push = RobotContact("left_pad", "obj3_cola_collision_00", 3, 35.0)
+    table = RobotContact("right_finger_collision", "turntable_platter", 0, 0.2)
+    target = RobotContact("left_pad", "obj1_cube_collision_00", 1, 80.0)
+    assert first_collision([brush, target], 1, s) is None
+    assert first_collision([brush, push], 1, s) == push
+    assert first_collision([table], 1, s) == table
+    old = ExecutionSettings(abort_force_n=1.0, abort_on_world_contact=False)
+    assert first_collision([table], 1, old) is None
+    assert first_collision([brush], 1, old) == brush
 
 
 def test_lifting_the_wrong_object_is_wrong_object(ik: IKSolver) -> None:

@@ -5,9 +5,11 @@
     redsim bench --task red_clutter --policy initial,oracle-greedy,pointnet-a2c \
         --planner gpd --trials 2 --workers 1 --resolution 120x160
 
-(commit dc677d2, before the episode-layer refactor). Rerunning the same trials must
-give the same records, wall times aside: the same scenes, start views, targets,
-visited viewpoints, psi, planner output and physical outcome.
+(commit dc677d2, before the episode-layer refactor), under the first scoring protocol,
+which ``tests/data/red_clutter_protocol_v1.toml`` selects (docs/protocol.md). Rerunning
+the same trials must give the same records, wall times aside: the same scenes, start
+views, targets, visited viewpoints, psi, planner output and physical outcome. Fields
+added to the records since are not compared.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from typing import Any
 from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
 
 GOLDEN = Path(__file__).parent / "data" / "golden_red_clutter.jsonl"
+TASK = Path(__file__).parent / "data" / "red_clutter_protocol_v1.toml"
+NEW_FIELDS = {"contacts_before_close", "passengers", "disturbance_mm"}
 WALL_CLOCK = {"timing", "wall_seconds"}
 
 
@@ -37,8 +41,8 @@ def _assert_same(a: Any, b: Any, where: str) -> None:
         assert isinstance(a, int | float) and isinstance(b, int | float), where
         assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a} != {b}"
     elif isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) == set(b), f"{where}: keys {set(a) ^ set(b)}"
-        for k in a:
+        assert isinstance(b, dict) and set(a) - NEW_FIELDS == set(b), f"{where}: {set(a) ^ set(b)}"
+        for k in b:
             _assert_same(a[k], b[k], f"{where}.{k}")
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{where}: {a} != {b}"
@@ -53,7 +57,7 @@ def test_recorded_trials_are_reproduced(tmp_path: Path) -> None:
     come out the same, field by field, as when they were recorded."""
     golden = {r["key"]: _stable(r) for r in map(json.loads, GOLDEN.read_text().splitlines())}
     config = BenchConfig(
-        "red_clutter",
+        str(TASK),
         ("initial", "oracle-greedy", "pointnet-a2c"),
         ("oracle",),
         ("gpd",),

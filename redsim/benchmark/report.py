@@ -5,7 +5,10 @@
 ``viewpoint_success``, ``physical_success`` (fractions in [0, 1]),
 ``physical_success_ci95`` ([low, high]), ``mean_views``, ``failures``
 (reason -> count), ``stage_seconds`` (stage -> mean wall seconds); rows also carry
-``viewpoint_success_ci95`` and ``mean_psi_grasp``.
+``viewpoint_success_ci95``, ``mean_psi_grasp`` and ``by_psi`` (physical success of
+the trials grasped at psi > delta and at psi <= delta). ``paired`` compares every two
+rows on the trials they share (the same scenes, start views and targets): McNemar's
+exact test on the discordant pairs of physical success.
 """
 
 from __future__ import annotations
@@ -33,9 +36,91 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def mcnemar_exact(a_only: int, b_only: int) -> float:
+    """Two-sided exact McNemar p-value from the discordant counts (a binomial test of
+    ``a_only`` out of ``a_only + b_only`` at one half)."""
+    n = a_only + b_only
+    if n == 0:
+        return 1.0
+    k = min(a_only, b_only)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return float(min(1.0, 2.0 * tail))
+
+
+def _rate(successes: int, trials: int) -> dict[str, Any]:
+    return {
+        "trials": trials,
+        "successes": successes,
+        "rate": successes / trials if trials else None,
+        "ci95": list(wilson_interval(successes, trials)),
+    }
+
+
+def psi_split(records: list[dict[str, Any]], delta: float) -> dict[str, Any]:
+    """Physical success of the trials grasped at psi > delta and at psi <= delta."""
+    high = [r for r in records if r.get("psi_grasp", 0.0) > delta]
+    low = [r for r in records if r.get("psi_grasp", 0.0) <= delta]
+    return {
+        "above_delta": _rate(sum(bool(r["physical_success"]) for r in high), len(high)),
+        "at_or_below_delta": _rate(sum(bool(r["physical_success"]) for r in low), len(low)),
+    }
+
+
+def execution_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the executions did to the scene: the largest neighbour displacement per trial
+    (mean and 90th percentile over the trials that moved the robot, mm), collision aborts,
+    and successes with passengers."""
+    worst = []
+    for r in records:
+        moved = (r.get("execution") or {}).get("disturbance_mm")
+        if moved is not None:
+            worst.append(max(moved.values(), default=0.0))
+    return {
+        "disturbance_mm": {
+            "trials": len(worst),
+            "mean": float(np.mean(worst)) if worst else None,
+            "p90": float(np.percentile(worst, 90)) if worst else None,
+        },
+        "collision_aborts": sum(r.get("failure") == "collision_before_grasp" for r in records),
+        "with_passengers": sum(
+            bool(r["physical_success"] and (r.get("execution") or {}).get("passengers"))
+            for r in records
+        ),
+    }
+
+
+def paired_tests(groups: dict[tuple[str, str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """McNemar's exact test between every two rows, on the trial indices both ran."""
+    by_index = {
+        key: {int(r["spec"]["index"]): bool(r["physical_success"]) for r in recs}
+        for key, recs in groups.items()
+    }
+    out = []
+    keys = sorted(by_index)
+    for i, a in enumerate(keys):
+        for b in keys[i + 1 :]:
+            common = sorted(set(by_index[a]) & set(by_index[b]))
+            a_only = sum(by_index[a][t] and not by_index[b][t] for t in common)
+            b_only = sum(by_index[b][t] and not by_index[a][t] for t in common)
+            out.append(
+                {
+                    "a": "/".join(a),
+                    "b": "/".join(b),
+                    "trials": len(common),
+                    "a_success": sum(by_index[a][t] for t in common),
+                    "b_success": sum(by_index[b][t] for t in common),
+                    "a_only": a_only,
+                    "b_only": b_only,
+                    "mcnemar_p": mcnemar_exact(a_only, b_only),
+                }
+            )
+    return out
+
+
 def summarize(
     records: Iterable[dict[str, Any]], config: dict[str, Any], commit: str
 ) -> dict[str, Any]:
+    delta = float(config.get("delta", 0.9))
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
     for rec in records:
         s = rec["spec"]
@@ -64,9 +149,11 @@ def summarize(
                 "mean_psi_grasp": float(np.mean([r["psi_grasp"] for r in recs])),
                 "failures": dict(sorted(failures.items(), key=lambda kv: (-kv[1], str(kv[0])))),
                 "stage_seconds": {k: float(np.mean(v)) for k, v in sorted(stages.items())},
+                "by_psi": psi_split(recs, delta),
+                **execution_stats(recs),
             }
         )
-    return {"config": config, "commit": commit, "rows": rows}
+    return {"config": config, "commit": commit, "rows": rows, "paired": paired_tests(groups)}
 
 
 def markdown_table(summary: dict[str, Any]) -> str:
@@ -87,6 +174,46 @@ def markdown_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def markdown_details(summary: dict[str, Any]) -> str:
+    """Physical success split by psi at the grasp, and the paired tests, as Markdown."""
+    delta = summary["config"].get("delta")
+    lines = [
+        f"Physical success by the target's psi at the grasp (delta {delta}):",
+        "",
+        "| policy | detector | planner | psi > delta: success / trials | psi <= delta: success / trials "
+        "| collision aborts | neighbour displacement mean / p90 [mm] | successes with passengers |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in summary["rows"]:
+        hi, lo = r["by_psi"]["above_delta"], r["by_psi"]["at_or_below_delta"]
+        d = r.get("disturbance_mm") or {}
+        moved = "-" if d.get("mean") is None else f"{d['mean']:.1f} / {d['p90']:.1f}"
+        lines.append(
+            f"| {r['policy']} | {r['detector']} | {r['planner']} | "
+            f"{_pct(hi['rate'])} ({hi['successes']} / {hi['trials']}) | "
+            f"{_pct(lo['rate'])} ({lo['successes']} / {lo['trials']}) | "
+            f"{r.get('collision_aborts', 0)} | {moved} | {r.get('with_passengers', 0)} |"
+        )
+    if summary.get("paired"):
+        lines += [
+            "",
+            "Paired comparisons on the same trials (McNemar's exact test on physical success):",
+            "",
+            "| a | b | trials | a successes | b successes | only a | only b | p |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for t in summary["paired"]:
+            lines.append(
+                f"| {t['a']} | {t['b']} | {t['trials']} | {t['a_success']} | {t['b_success']} | "
+                f"{t['a_only']} | {t['b_only']} | {t['mcnemar_p']:.3g} |"
+            )
+    return "\n".join(lines)
+
+
 def write_summary(out: Path, summary: dict[str, Any]) -> tuple[Path, Path, Path]:
     """summary.json, summary.md and success.png in ``out``."""
     out = Path(out)
@@ -100,6 +227,8 @@ def write_summary(out: Path, summary: dict[str, Any]) -> tuple[Path, Path, Path]
             f"delta {cfg.get('delta')}.",
             "",
             markdown_table(summary),
+            "",
+            markdown_details(summary),
             "",
             "Viewpoint success: the policy grasped at psi > delta (the paper's simulation metric). "
             "Physical success: the target was lifted and held (the end-to-end metric).",

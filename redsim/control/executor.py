@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.control import trajectory as tr
 from redsim.control.ik import IKResult, IKSolver
-from redsim.control.physics import ScenePhysics
+from redsim.control.physics import RobotContact, ScenePhysics
 from redsim.errors import IKUnreachable, InvalidValueError
 from redsim.grasping.base import Grasp
 
@@ -125,10 +125,29 @@ class ExecutionSettings:
     other_lift_m: float = 0.03
     """Another object raised more than this counts as lifted with it [m]."""
     collision_force_n: float = 1.0
-    """Before closing, a robot contact with the world or another object above this
-    normal force is a collision [N]."""
+    """Before closing, robot contacts above this normal force are recorded
+    (:attr:`GraspOutcome.contacts_before_close`) [N]."""
+    abort_force_n: float = 20.0
+    """Before closing, a robot contact with a non-target object above this normal force
+    stops the execution (a protective stop: ``collision_before_grasp``) [N]. Lighter
+    brushes are recorded, not failed (docs/protocol.md)."""
+    abort_on_world_contact: bool = True
+    """Before closing, any robot contact with the floor, the table or the turntable stops
+    the execution, whatever its force."""
     abort_on_collision: bool = True
-    """Stop at the first collision before the grasp (a protective stop)."""
+    """Stop at the first collision before the grasp (False: record and go on)."""
+    passengers_fail: bool = False
+    """Count objects lifted together with the target as ``wrong_object`` (the protocol
+    before docs/protocol.md); by default they are recorded as passengers."""
+    one_finger_slip: bool = True
+    """A target touched by one finger at the close that does not come up slipped (False:
+    only a target between both fingers slipped, the rest is ``wrong_object``)."""
+    close_settle_s: float = 0.1
+    """The fingers count as closed once their speed stays below 2 mm/s for this long [s]
+    (0: at the first slow sample)."""
+    hold_throughout: bool = True
+    """The target must stay ``success_height_m`` up during the whole hold (sampled), not
+    only at its end."""
     allow_flip: bool = True
     """Use the grasp turned 180 deg about its approach axis when that moves less."""
     monitor_every: int = 10
@@ -160,6 +179,20 @@ class GraspOutcome:
     detail: str = ""
     """A human-readable note on the reason (e.g. which geoms collided)."""
     info: dict[str, Any] = dataclasses.field(default_factory=dict)
+    contacts_before_close: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """Robot contacts above ``collision_force_n`` before the close: ``robot`` geom,
+    ``other`` geom, its ``instance`` (0: the world), ``peak_force_n`` and the ``phase``
+    where the peak was seen."""
+    passengers: list[int] = dataclasses.field(default_factory=list)
+    """Other objects that rose more than ``other_lift_m`` with the target."""
+    disturbance_mm: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Displacement of every other object (not the passengers) on the turntable from
+    its pose before the execution to its pose at the end [mm], by instance id."""
+
+    @property
+    def max_disturbance_mm(self) -> float:
+        """The largest displacement of a neighbour [mm] (0 alone on the table)."""
+        return max(self.disturbance_mm.values(), default=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -354,6 +387,22 @@ def _infer_target(physics: ScenePhysics, grasp: Grasp, target: int | None) -> in
     return int(np.argmin(dist)) + 1
 
 
+def first_collision(
+    contacts: list[RobotContact], target: int | None, settings: ExecutionSettings
+) -> RobotContact | None:
+    """The first of a sample's robot contacts that is a collision under the protocol: one
+    with the world (any force, with ``abort_on_world_contact``) or with another object
+    above ``abort_force_n``. Contacts with the target never are."""
+    for c in contacts:
+        if c.instance == target:
+            continue
+        if (
+            c.instance == 0 and settings.abort_on_world_contact
+        ) or c.force_n > settings.abort_force_n:
+            return c
+    return None
+
+
 class _Stop(Exception):
     """A phase ends the execution early with ``reason``."""
 
@@ -378,26 +427,57 @@ class _Execution:
     contacts: dict[str, list[int]] = dataclasses.field(
         default_factory=lambda: {"left": [], "right": [], "left_at_close": [], "right_at_close": []}
     )
+    poses0: FloatArray = dataclasses.field(default_factory=lambda: np.zeros((0, 4, 4)))
+    """Object poses on the turntable at the start (for the disturbance)."""
     info: dict[str, Any] = dataclasses.field(default_factory=dict)
     collisions: list[str] = dataclasses.field(default_factory=list)
+    touched: dict[tuple[str, str], dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Robot contacts before the close, by (robot geom, other geom)."""
+    phase: str = ""
     target_held_at_close: bool = False
+    target_touched_at_close: bool = False
     up_after_lift: bool = False
+    min_hold_rise_m: float = math.inf
 
     @property
     def settle_steps(self) -> int:
         return max(1, round(self.settings.settle_s / self.physics.timestep_s))
 
     def watch_before_grasp(self) -> str | None:
-        """Monitor until the fingers close: instability, or a robot contact above the
-        collision force with anything but the target."""
+        """Monitor until the fingers close: instability; every robot contact above
+        ``collision_force_n`` is recorded; one with the world, or with another object
+        above ``abort_force_n``, is a collision (docs/protocol.md)."""
         if not self.physics.is_stable():
             return FailureReason.SIM_UNSTABLE.value
-        for rg, og, f in self.physics.robot_contacts(exclude_instance=self.target):
-            if f > self.settings.collision_force_n:
-                self.collisions.append(f"{rg} / {og} ({f:.1f} N)")
-                if self.settings.abort_on_collision:
-                    return FailureReason.COLLISION_BEFORE_GRASP.value
-        return None
+        s = self.settings
+        contacts = self.physics.robot_contacts()
+        for c in contacts:
+            if c.force_n > s.collision_force_n or (c.instance == 0 and s.abort_on_world_contact):
+                self._record(c)
+        hit = first_collision(contacts, self.target, s)
+        if hit is None:
+            return None
+        self.collisions.append(f"{hit.robot} / {hit.other} ({hit.force_n:.1f} N)")
+        return FailureReason.COLLISION_BEFORE_GRASP.value if s.abort_on_collision else None
+
+    def _record(self, c: RobotContact) -> None:
+        key = (c.robot, c.other)
+        seen = self.touched.get(key)
+        if seen is None or c.force_n > seen["peak_force_n"]:
+            self.touched[key] = {
+                "robot": c.robot,
+                "other": c.other,
+                "instance": c.instance,
+                "peak_force_n": round(c.force_n, 3),
+                "phase": self.phase,
+            }
+
+    def watch_hold(self) -> str | None:
+        """Monitor the hold: stability, and the target's lowest rise."""
+        if self.target is not None and self.physics.is_stable():
+            rise = float(self.physics.object_height(self.target) - self.heights0[self.target - 1])
+            self.min_hold_rise_m = min(self.min_hold_rise_m, rise)
+        return self.watch_stable()
 
     def watch_stable(self) -> str | None:
         return None if self.physics.is_stable() else FailureReason.SIM_UNSTABLE.value
@@ -405,6 +485,7 @@ class _Execution:
     def run(self, name: str, traj: tr.JointTrajectory | None, monitor: Any, **kw: Any) -> None:
         """Run one motion of phase ``name``; a monitor's stop becomes :class:`_Stop`."""
         t = self.physics.time_s
+        self.phase = name
         why = self.physics.run(traj, monitor=monitor, every=self.settings.monitor_every, **kw)
         self.phases[name] = self.phases.get(name, 0.0) + self.physics.time_s - t
         if why:
@@ -419,9 +500,19 @@ class _Execution:
         lift = 0.0
         if tgt is not None and physics.is_stable():
             lift = float(physics.object_height(tgt) - self.heights0[tgt - 1])
+        disturbance: dict[str, float] = {}
+        passengers: list[int] = self.info.get("others_lifted", [])
         if physics.is_stable():
             left, right = physics.finger_contacts()
             self.contacts["left"], self.contacts["right"] = sorted(left), sorted(right)
+            moved = np.linalg.norm(
+                physics.object_poses_on_turntable()[:, :3, 3] - self.poses0[:, :3, 3], axis=1
+            )
+            disturbance = {
+                str(i + 1): round(float(d) * 1000.0, 2)
+                for i, d in enumerate(moved)
+                if i + 1 != tgt and i + 1 not in passengers
+            }
         return GraspOutcome(
             success=reason is None,
             reason=None if reason is None else reason.value,
@@ -433,6 +524,11 @@ class _Execution:
             phases=self.phases,
             detail=detail,
             info=self.info,
+            contacts_before_close=sorted(
+                self.touched.values(), key=lambda c: (-c["peak_force_n"], c["robot"], c["other"])
+            ),
+            passengers=[] if reason is not None else list(passengers),
+            disturbance_mm=disturbance,
         )
 
 
@@ -479,24 +575,33 @@ def _approach(ex: _Execution, gp: GraspPlan) -> None:
 
 
 def _close(ex: _Execution, gp: GraspPlan) -> None:
-    """Squeeze until the fingers stop; closing on nothing is an ``empty_grasp``."""
+    """Squeeze until the fingers have stopped for ``close_settle_s``; closing on nothing is
+    an ``empty_grasp``."""
     physics, s, dt = ex.physics, ex.settings, ex.physics.timestep_s
     physics.gripper.close(s.grasp_force_n)
     min_steps = max(1, round(s.close_min_s / dt))
     max_steps = max(min_steps, round(s.close_s / dt))
-    k = 0
+    settle_steps = round(s.close_settle_s / dt)
+    k = still = 0
     while k < max_steps:
         chunk = min_steps if k == 0 else s.monitor_every
         ex.run("close", None, ex.watch_stable, steps=chunk)
         k += chunk
-        if abs(physics.gripper.finger_speed(physics.data)) < 2e-3:
+        if abs(physics.gripper.finger_speed(physics.data)) >= 2e-3:
+            still = 0
+            continue
+        if still >= settle_steps:
             break
+        still += chunk
     left, right = physics.finger_contacts()
     ex.contacts["left_at_close"], ex.contacts["right_at_close"] = sorted(left), sorted(right)
     ex.info["width_at_close_m"] = physics.gripper_width()
+    ex.info["close_settled"] = k < max_steps
     if not left and not right:
         raise _Stop(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
-    ex.target_held_at_close = ex.target is not None and ex.target in left and ex.target in right
+    tgt = ex.target
+    ex.target_held_at_close = tgt is not None and tgt in left and tgt in right
+    ex.target_touched_at_close = tgt is not None and (tgt in left or tgt in right)
 
 
 def _lift(ex: _Execution, gp: GraspPlan) -> None:
@@ -526,25 +631,26 @@ def _hold(ex: _Execution, gp: GraspPlan) -> None:
         traj = tr.shake(q_hold, s.hold_s, dt, amp, s.shake_frequency_hz)
     else:
         traj = tr.hold(q_hold, max(1, round(s.hold_s / dt)) * dt, dt)
-    ex.run("hold", traj, ex.watch_stable)
+    ex.run("hold", traj, ex.watch_hold)
 
 
 def _judge(ex: _Execution) -> GraspOutcome:
-    """Success, or the failure label (see the module docstring for the order)."""
+    """Success, or the failure label (docs/protocol.md)."""
     s, tgt = ex.settings, ex.target
     rise = ex.rise()
     others = [int(i) + 1 for i in np.flatnonzero(rise > s.other_lift_m) if i + 1 != tgt]
-    up = tgt is not None and rise[tgt - 1] >= s.success_height_m
+    held_up = ex.min_hold_rise_m if s.hold_throughout else rise[tgt - 1] if tgt else 0.0
+    up = tgt is not None and min(float(held_up), float(rise[tgt - 1])) >= s.success_height_m
     left, right = ex.physics.finger_contacts()
     in_hand = tgt is not None and tgt in left and tgt in right
     ex.info["others_lifted"] = others
-    if up and in_hand and not others:
+    if up and in_hand and not (others and s.passengers_fail):
         return ex.outcome(None)
-    if others:
+    if others:  # lifted without the target held, or as passengers under the old protocol
         return ex.outcome(FailureReason.WRONG_OBJECT, f"objects {others} were lifted")
     if ex.up_after_lift:
         return ex.outcome(FailureReason.DROPPED_DURING_HOLD)
-    if ex.target_held_at_close:
+    if ex.target_touched_at_close if s.one_finger_slip else ex.target_held_at_close:
         return ex.outcome(FailureReason.SLIPPED_DURING_LIFT)
     closed_on = set(ex.contacts["left_at_close"]) | set(ex.contacts["right_at_close"])
     if closed_on:
@@ -592,6 +698,7 @@ def execute(
         wall0=wall0,
         sim0=physics.time_s,
         heights0=physics.object_heights(),
+        poses0=physics.object_poses_on_turntable(),
         info={"settings": s.to_dict()},
     )
     try:

@@ -17,6 +17,7 @@ It also owns the three low-level loops, all closed at the physics rate by
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -42,6 +43,20 @@ def _contiguous(adr: NDArray[np.int64]) -> slice | NDArray[np.int64]:
     if len(adr) and np.all(np.diff(adr) == 1):
         return slice(int(adr[0]), int(adr[-1]) + 1)
     return adr
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotContact:
+    """One contact between a robot geom and something else."""
+
+    robot: str
+    """The robot geom's name."""
+    other: str
+    """The other geom's name."""
+    instance: int
+    """The other geom's object instance id; 0 for the world (floor, table, turntable)."""
+    force_n: float
+    """Normal force [N]."""
 
 
 class ScenePhysics:
@@ -287,26 +302,34 @@ class ScenePhysics:
             right.update(int(i) for i in obj[self.is_right_finger[a] & (obj > 0)])
         return left, right
 
-    def robot_contacts(self, exclude_instance: int | None = None) -> list[tuple[str, str, float]]:
+    def robot_contacts(self, exclude_instance: int | None = None) -> list[RobotContact]:
         """Touching robot geoms and what they touch (not the robot itself, nor
-        ``exclude_instance``): ``(robot geom, other geom, normal force [N])``."""
+        ``exclude_instance``), with the contact's normal force."""
         d, m = self.data, self.model
         if d.ncon == 0:
             return []
         geom = d.contact.geom
         r1, r2 = self.is_robot[geom[:, 0]], self.is_robot[geom[:, 1]]
         pick = (r1 != r2) & (d.contact.dist <= 0)
+        inst = self.scene_model.instance_of_geom
         if exclude_instance is not None:
             other = np.where(r1, geom[:, 1], geom[:, 0])
-            pick &= self.scene_model.instance_of_geom[other] != exclude_instance
+            pick &= inst[other] != exclude_instance
         out = []
         force = np.zeros(6)
         for i in np.flatnonzero(pick):
             g1, g2 = int(geom[i, 0]), int(geom[i, 1])
             r, o = (g1, g2) if self.is_robot[g1] else (g2, g1)
             mujoco.mj_contactForce(m, d, int(i), force)
-            out.append((m.geom(r).name, m.geom(o).name, float(abs(force[0]))))
+            out.append(
+                RobotContact(m.geom(r).name, m.geom(o).name, int(inst[o]), float(abs(force[0])))
+            )
         return out
+
+    def object_poses_on_turntable(self) -> FloatArray:
+        """(N, 4, 4) object body poses in the turntable-top frame (they turn with it)."""
+        tt_T_world = geo.invert_transform(self.turntable_pose())
+        return tt_T_world @ self.scene_model.object_poses_world(self.data)
 
     def turntable_target(self, angle_rad: float) -> float:
         """Check a turntable angle against the servo's range [rad]."""

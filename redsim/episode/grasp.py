@@ -111,6 +111,22 @@ def execute_ranked(
     return RankedOutcome(none, None, None, tuple(reasons))
 
 
+def execution_settings(success: SuccessSpec) -> ExecutionSettings:
+    """The executor's settings for a task's scoring protocol (docs/protocol.md)."""
+    legacy = success.legacy_judging
+    return ExecutionSettings(
+        success_height_m=success.lift_height_m,
+        hold_s=success.hold_s,
+        shake=success.shake,
+        abort_force_n=success.abort_force_n,
+        passengers_fail=success.passengers_fail,
+        abort_on_world_contact=not legacy,
+        close_settle_s=0.0 if legacy else ExecutionSettings.close_settle_s,
+        hold_throughout=not legacy,
+        one_finger_slip=not legacy,
+    )
+
+
 @dataclasses.dataclass
 class GraspAttempt:
     """The grasp stage of a trial: what the planner returned and what the robot did."""
@@ -166,7 +182,7 @@ def plan_and_execute(
         result.grasps,
         target=target,
         turntable_angles=grasp_turntable_angles(view_index, float(physics.turntable_ctrl_range[1])),
-        settings=ExecutionSettings(success_height_m=success.lift_height_m, hold_s=success.hold_s),
+        settings=execution_settings(success),
         max_tries=MAX_GRASP_TRIES,
     )
     timing["execute"] = time.perf_counter() - t0

@@ -10,6 +10,7 @@ clear error naming the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,12 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+
+MAX_LIFT_M = 0.15
+"""The executor lifts the tcp 15 cm: a higher success height could never be reached."""
+MAX_HOLD_S = 60.0
+"""Longest hold a task may ask for [s]."""
 
 
 class TaskSpecError(RedsimError, ValueError):
@@ -47,10 +54,24 @@ class SceneSpec:
 
 @dataclasses.dataclass(frozen=True)
 class SuccessSpec:
+    """The scoring protocol of a physical grasp (docs/protocol.md)."""
+
     lift_height_m: float = 0.10
-    """The target must end at least this far above its start height [m]."""
+    """The target must rise at least this far above its start [m] ..."""
     hold_s: float = 2.0
-    """Hold time in the air before judging [s]."""
+    """... and stay that high for this long in the air [s]."""
+    shake: bool = False
+    """Shake the wrist during the hold."""
+    abort_force_n: float = 20.0
+    """Before closing, a robot contact with a non-target object above this normal force is
+    a protective stop (``collision_before_grasp``); lighter ones are recorded [N]."""
+    passengers_fail: bool = False
+    """Objects lifted together with the target fail the grasp (``wrong_object``); by
+    default they are recorded as passengers."""
+    legacy_judging: bool = False
+    """The judging of the first protocol: the close judged at the first slow sample,
+    the lift at the end of the hold only, a one-finger touch of the target not a slip,
+    and world contacts aborting only above 1 N like objects (for before/after rows)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,8 +169,18 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
         raise TaskSpecError(f"{source}: scenes.count must be >= 1 and scenes.seed >= 0")
     if sc.split not in ("train", "val", "test", "all"):
         raise TaskSpecError(f"{source}: scenes.split {sc.split!r}; valid: train, val, test, all")
-    if su.lift_height_m <= 0 or su.hold_s < 0:
-        raise TaskSpecError(f"{source}: success.lift_height_m must be > 0 and success.hold_s >= 0")
+    if not (math.isfinite(su.lift_height_m) and 0 < su.lift_height_m <= MAX_LIFT_M):
+        raise TaskSpecError(
+            f"{source}: success.lift_height_m must be in (0, {MAX_LIFT_M}] m, got {su.lift_height_m}"
+        )
+    if not (math.isfinite(su.hold_s) and 0 <= su.hold_s <= MAX_HOLD_S):
+        raise TaskSpecError(
+            f"{source}: success.hold_s must be in [0, {MAX_HOLD_S}] s, got {su.hold_s}"
+        )
+    if not (math.isfinite(su.abort_force_n) and su.abort_force_n > 0):
+        raise TaskSpecError(
+            f"{source}: success.abort_force_n must be a positive force [N], got {su.abort_force_n}"
+        )
     return TaskSpec(
         name=name,
         description=str(data.get("description", "")),
