@@ -227,32 +227,33 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
     """When the drop-and-settle cannot place the objects (SceneError), the trial's scene is
     sampled again with seeds derived from its own, the same ones every time, keeping the
     objects; after SCENE_ATTEMPTS failures the error says so."""
-    from redsim.episode import scenes
     from redsim.errors import SceneError
+    from redsim.scene import Scene, sampling
 
     calls: list[tuple[int, tuple[str, ...]]] = []
 
-    def fake(seed: int, *, names: list[str]) -> str:
+    def fake(seed: int, *, names: list[str], config: object = None) -> Scene:
         calls.append((seed, tuple(names)))
         if len(calls) < 3:
             raise SceneError("object 1 touches table_top")
-        return f"scene {seed}"
+        return Scene((), seed=seed)
 
-    monkeypatch.setattr(scenes, "sample_scene", fake)
-    assert scenes.sample_with_retries(123, ["cola", "cup"]) == f"scene {calls[-1][0]}"
+    monkeypatch.setattr(sampling, "sample_scene", fake)
+    got = sampling.sample_scene_with_retries(123, names=["cola", "cup"])
+    assert got.seed == calls[-1][0] and got.info["placement_attempt"] == 2
     seeds = [s for s, _ in calls]
     assert seeds[0] == 123 and len(set(seeds)) == 3 and {n for _, n in calls} == {("cola", "cup")}
     first = list(calls)
     calls.clear()
-    scenes.sample_with_retries(123, ["cola", "cup"])
+    sampling.sample_scene_with_retries(123, names=["cola", "cup"])
     assert calls == first
 
-    def never(seed: int, *, names: list[str]) -> str:
+    def never(seed: int, *, names: list[str], config: object = None) -> Scene:
         raise SceneError("object 1 touches table_top")
 
-    monkeypatch.setattr(scenes, "sample_scene", never)
-    with pytest.raises(SceneError, match=f"after {scenes.SCENE_ATTEMPTS} seeds"):
-        scenes.sample_with_retries(123, ["cola"])
+    monkeypatch.setattr(sampling, "sample_scene", never)
+    with pytest.raises(SceneError, match=f"after {sampling.SCENE_ATTEMPTS} seeds"):
+        sampling.sample_scene_with_retries(123, names=["cola"])
 
 
 def test_a_learned_policy_gets_the_observation_it_was_trained_with() -> None:

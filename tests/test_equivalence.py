@@ -5,11 +5,11 @@
     redsim bench --task red_clutter --policy initial,oracle-greedy,pointnet-a2c \
         --planner gpd --trials 2 --workers 1 --resolution 120x160
 
-(commit dc677d2, before the episode-layer refactor), under the first scoring protocol,
-which ``tests/data/red_clutter_protocol_v1.toml`` selects (docs/protocol.md). Rerunning
-the same trials must give the same records, wall times aside: the same scenes, start
-views, targets, visited viewpoints, psi, planner output and physical outcome. Fields
-added to the records since are not compared.
+and rewritten by ``python tests/test_equivalence.py --regenerate`` whenever a change is
+meant to alter outcomes (the commit says why; the last: scenes must come to rest,
+issue 11). Rerunning the same trials must give the same records, wall times aside:
+the same scenes, start views, targets, visited viewpoints, psi, planner output and
+physical outcome.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from typing import Any
 from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
 
 GOLDEN = Path(__file__).parent / "data" / "golden_red_clutter.jsonl"
-TASK = Path(__file__).parent / "data" / "red_clutter_protocol_v1.toml"
-NEW_FIELDS = {"contacts_before_close", "passengers", "disturbance_mm"}
+NEW_FIELDS: set[str] = set()
+"""Fields added to the records since the golden file was written (not compared)."""
 WALL_CLOCK = {"timing", "wall_seconds"}
 
 
@@ -52,21 +52,36 @@ def _assert_same(a: Any, b: Any, where: str) -> None:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
 
+CONFIG = BenchConfig(
+    "red_clutter",
+    ("initial", "oracle-greedy", "pointnet-a2c"),
+    ("oracle",),
+    ("gpd",),
+    2,
+    height=120,
+    width=160,
+)
+
+
 def test_recorded_trials_are_reproduced(tmp_path: Path) -> None:
     """The golden run's six red_clutter trials (three policies, gpd, physical execution)
     come out the same, field by field, as when they were recorded."""
     golden = {r["key"]: _stable(r) for r in map(json.loads, GOLDEN.read_text().splitlines())}
-    config = BenchConfig(
-        str(TASK),
-        ("initial", "oracle-greedy", "pointnet-a2c"),
-        ("oracle",),
-        ("gpd",),
-        2,
-        height=120,
-        width=160,
-    )
-    run_benchmark(config, tmp_path / "run", workers=1, progress=False)
+    run_benchmark(CONFIG, tmp_path / "run", workers=1, progress=False)
     now = {r["key"]: _stable(r) for r in read_records(tmp_path / "run" / "trials.jsonl")}
     assert set(now) == set(golden)
     for key in sorted(golden):
         _assert_same(now[key], golden[key], key)
+
+
+if __name__ == "__main__":
+    import sys
+    import tempfile
+
+    if sys.argv[1:] != ["--regenerate"]:
+        raise SystemExit("usage: python tests/test_equivalence.py --regenerate")
+    with tempfile.TemporaryDirectory() as tmp:
+        run_benchmark(CONFIG, Path(tmp) / "run", workers=1, progress=False)
+        lines = (Path(tmp) / "run" / "trials.jsonl").read_text()
+    GOLDEN.write_text(lines)
+    print(f"wrote {GOLDEN} ({len(lines.splitlines())} records)")

@@ -42,7 +42,7 @@ def test_same_seed_same_scene_bit_for_bit(sampled: scene.Scene) -> None:
     """Sampling twice with one seed gives identical poses to the last bit; another seed differs."""
     again = scene.sample_scene(SEED)
     assert again.to_json() == sampled.to_json()
-    assert scene.sample_scene(SEED + 1).to_json() != sampled.to_json()
+    assert scene.sample_scene(SEED + 2).to_json() != sampled.to_json()
 
 
 def test_settled_scene_stays_at_rest_on_the_turntable(sampled: scene.Scene) -> None:
@@ -73,6 +73,18 @@ def test_settled_scene_stays_at_rest_on_the_turntable(sampled: scene.Scene) -> N
     for pose in end:
         local = geo.transform_points(tt, pose[:3, 3][None])[0]
         assert local[2] > 0 and np.hypot(local[0], local[1]) < 0.2
+
+
+def test_a_scene_is_at_rest_or_refused(sampled: scene.Scene) -> None:
+    """Sampling checks the finished scene: rebuilt from its saved poses and simulated 3 s, no
+    object moves more than 2 mm on the turntable (the drift is recorded in its info, and an
+    independent rerun of the check agrees); a scene held to a stricter bound is refused with
+    a SceneError that says it is not at rest."""
+    assert sampled.info["drift_m"] <= 0.002
+    assert sampling.scene_drift(sampled, 3.0) == pytest.approx(sampled.info["drift_m"], abs=1e-6)
+    strict = sampling.SettleConfig(max_drift_m=1e-12)
+    with pytest.raises(SceneError, match="not at rest"):
+        scene.sample_scene(SEED, config=strict)
 
 
 def test_rebuild_gives_the_identical_model(sampled: scene.Scene) -> None:

@@ -286,7 +286,12 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
     return TrialRecord(
         key=spec.key,
         spec=spec.to_dict(),
-        scene={"seed": scene.seed, "objects": list(scene.names), "num_objects": len(scene.objects)},
+        scene={
+            "seed": scene.seed,
+            "objects": list(scene.names),
+            "num_objects": len(scene.objects),
+            "placement_attempt": int(scene.info.get("placement_attempt", 0)),
+        },
         target={"instance": target, "name": target_name},
         start_view=start,
         visited=look.visited,

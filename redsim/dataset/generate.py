@@ -204,7 +204,7 @@ def _generate_scene(task: tuple[str, int, dict[str, Any]]) -> tuple[str, int, fl
     if scene_path.is_file():
         sc = scene.Scene.load(scene_path)
     else:
-        sc = scene.sample_scene(scene_seed(cfg.seed, index))
+        sc = scene.sample_scene_with_retries(scene_seed(cfg.seed, index))
         sc.save(scene_path)
     missing = [v for v in range(geo.NUM_VIEWPOINTS) if not view_done(root, sid, v)]
     if missing:

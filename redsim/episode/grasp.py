@@ -119,6 +119,7 @@ def execution_settings(success: SuccessSpec) -> ExecutionSettings:
         hold_s=success.hold_s,
         shake=success.shake,
         abort_force_n=success.abort_force_n,
+        abort_on_collision=success.protective_stops,
         passengers_fail=success.passengers_fail,
         abort_on_world_contact=not legacy,
         close_settle_s=0.0 if legacy else ExecutionSettings.close_settle_s,

@@ -19,13 +19,12 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim import io
 from redsim.episode.tasks import TaskSpec
-from redsim.errors import RedsimError, SceneError
-from redsim.scene import Scene, sample_scene
+from redsim.errors import RedsimError
+from redsim.scene import Scene
+from redsim.scene.sampling import sample_scene_with_retries
 
 TABLE_RESOLUTION = (120, 160)
 """Rows x columns of the renders behind a live scene's visibility table."""
-SCENE_ATTEMPTS = 8
-"""Placement seeds tried for a trial's scene before the trial fails."""
 
 
 def trial_seed(task: TaskSpec, index: int) -> int:
@@ -70,7 +69,7 @@ def trial_scene(
             return Scene.from_dict(data["scene"]), np.asarray(data["visibility"], dtype=np.float64)
         except (ValueError, KeyError, RedsimError):
             pass  # rebuild a damaged cache entry
-    scene = sample_with_retries(scene_seed(task, index), scene_objects(task, index))
+    scene = sample_scene_with_retries(scene_seed(task, index), names=scene_objects(task, index))
     table = visibility_table(scene)
     if path is not None:
         io.atomic_write_json(
@@ -82,23 +81,6 @@ def trial_scene(
             },
         )
     return scene, table
-
-
-def sample_with_retries(seed: int, names: list[str]) -> Scene:
-    """Sample ``names`` with ``seed``, then with seeds derived from it (deterministic) while
-    the drop-and-settle cannot place them (an object rolling off the platter, say)."""
-    last: SceneError | None = None
-    for attempt in range(SCENE_ATTEMPTS):
-        s = (
-            seed
-            if attempt == 0
-            else int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
-        )
-        try:
-            return sample_scene(s, names=names)
-        except SceneError as err:
-            last = err
-    raise SceneError(f"no placement of {names} settles after {SCENE_ATTEMPTS} seeds; last: {last}")
 
 
 def visibility_table(

@@ -68,6 +68,9 @@ class SuccessSpec:
     passengers_fail: bool = False
     """Objects lifted together with the target fail the grasp (``wrong_object``); by
     default they are recorded as passengers."""
+    protective_stops: bool = True
+    """Stop at a collision before the close (False: record the contacts and go on, for
+    analyses that re-judge one run under several stop thresholds)."""
     legacy_judging: bool = False
     """The judging of the first protocol: the close judged at the first slow sample,
     the lift at the end of the hold only, a one-finger touch of the target not a slip,

@@ -19,7 +19,7 @@ from redsim.scene.compose import (
     turntable_top_pose,
 )
 from redsim.scene.data import MAX_OBJECTS, MIN_OBJECTS, SCENE_FORMAT_VERSION, PlacedObject, Scene
-from redsim.scene.sampling import SettleConfig, sample_scene, settle
+from redsim.scene.sampling import SettleConfig, sample_scene, sample_scene_with_retries, settle
 
 __all__ = [
     "MAX_OBJECTS",
@@ -37,6 +37,7 @@ __all__ = [
     "build_model",
     "build_spec",
     "sample_scene",
+    "sample_scene_with_retries",
     "settle",
     "turntable_top_pose",
 ]

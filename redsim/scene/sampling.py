@@ -47,14 +47,20 @@ class SettleConfig:
     """Random tilt added to every drop orientation [deg], so poses are not axis-aligned."""
     drop_gap_m: float = 0.01
     """Clearance below each object when it is dropped [m]."""
-    max_sim_time_s: float = 4.0
+    max_sim_time_s: float = 6.0
     """Give up settling after this much simulated time [s]."""
-    rest_time_s: float = 0.3
-    """Objects must stay below the speed thresholds for this long [s]."""
-    rest_linear_speed: float = 0.005
-    """[m/s]"""
-    rest_angular_speed: float = 0.05
+    rest_time_s: float = 1.0
+    """Objects must stay below the speed thresholds for this long [s] (was 0.3 s)."""
+    rest_linear_speed: float = 0.0005
+    """[m/s] (was 5 mm/s: 7 of 50 scenes then drifted more than 5 mm in 8 s)"""
+    rest_angular_speed: float = 0.005
     """[rad/s]"""
+    drift_check_s: float = 3.0
+    """The finished scene, rebuilt from its saved poses as a trial rebuilds it, is simulated
+    this long [s] ... (0: no check)"""
+    max_drift_m: float = 0.002
+    """... and no object may move more than this on the turntable [m]; else the scene
+    does not come to rest and sampling fails (trials resample with derived seeds)."""
     max_penetration_m: float = 0.003
     """A contact deeper than this at rest rejects the layout [m]."""
     max_attempts: int = 12
@@ -358,7 +364,61 @@ def sample_scene(
         "settle_sim_s": round(sim_total, 4),
         "rejected": failures,
     }
-    return Scene(tuple(objects), seed=int(seed), info=info)
+    sc = Scene(tuple(objects), seed=int(seed), info=info)
+    drift = scene_drift(sc, cfg.drift_check_s)
+    if drift > cfg.max_drift_m:
+        raise SceneError(
+            f"seed {seed}, objects {chosen}: the settled scene drifts {drift * 1000:.1f} mm in "
+            f"{cfg.drift_check_s:g} s (at most {cfg.max_drift_m * 1000:g} mm); it is not at rest"
+        )
+    return dataclasses.replace(sc, info={**info, "drift_m": round(drift, 6)})
+
+
+SCENE_ATTEMPTS = 8
+"""Placement seeds :func:`sample_scene_with_retries` tries before it gives up."""
+
+
+def sample_scene_with_retries(
+    seed: int,
+    *,
+    names: Sequence[str] | None = None,
+    config: SettleConfig | None = None,
+    attempts: int = SCENE_ATTEMPTS,
+) -> Scene:
+    """:func:`sample_scene` with ``seed``, then with seeds derived from it (deterministic)
+    while the scene cannot be placed or does not come to rest. The scene's
+    ``info["placement_attempt"]`` says which attempt succeeded (0: the seed itself)."""
+    last: SceneError | None = None
+    for attempt in range(attempts):
+        s = (
+            seed
+            if attempt == 0
+            else int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
+        )
+        try:
+            sc = sample_scene(s, names=names, config=config)
+        except SceneError as err:
+            last = err
+            continue
+        return dataclasses.replace(sc, info={**sc.info, "placement_attempt": attempt})
+    raise SceneError(
+        f"no placement of {names or 'the seed objects'} settles after {attempts} seeds; last: {last}"
+    )
+
+
+def scene_drift(scene: Scene, seconds: float) -> float:
+    """The largest displacement of an object on the turntable [m] when the scene is
+    rebuilt from its poses (zero velocity, no robot) and simulated ``seconds``."""
+    if seconds <= 0 or not scene.objects:
+        return 0.0
+    sm = build_model(scene, with_robot=False)
+    data = sm.make_data()
+    start = np.array([o.pos for o in scene.objects])
+    for _ in range(round(seconds / sm.model.opt.timestep)):
+        mujoco.mj_step(sm.model, data)
+    tt_T_world = geo.invert_transform(sm.turntable_pose(data))
+    now = geo.transform_points(tt_T_world, data.xpos[sm.object_body_ids])
+    return float(np.linalg.norm(now - start, axis=1).max())
 
 
 def _tuple3(v: NDArray[np.float64]) -> tuple[float, float, float]:
