@@ -33,20 +33,26 @@ def measure(slot: int, seconds: float) -> dict[str, Any]:
 
     task = load_task("red_clutter")
     t0 = time.perf_counter()
-    attempts: list[int] = []
-    orig = scenes.sample_scene
-
-    def counting(seed: int, **kw: Any) -> Any:
-        attempts.append(seed)
-        return orig(seed, **kw)
-
-    scenes.sample_scene = counting  # count the placement seeds a slot needs
+    seed, names = scenes.scene_seed(task, slot), scenes.scene_objects(task, slot)
     try:
-        sc = scenes.sample_with_retries(
-            scenes.scene_seed(task, slot), scenes.scene_objects(task, slot)
-        )
-    finally:
-        scenes.sample_scene = orig
+        from redsim.scene.sampling import sample_scene_with_retries
+    except ImportError:  # the first sampler (before commit fb5b445): count the seeds it tries
+        attempts: list[int] = []
+        orig = scenes.sample_scene
+
+        def counting(s: int, **kw: Any) -> Any:
+            attempts.append(s)
+            return orig(s, **kw)
+
+        scenes.sample_scene = counting
+        try:
+            sc = scenes.sample_with_retries(seed, names)
+        finally:
+            scenes.sample_scene = orig
+        tried = len(attempts)
+    else:
+        sc = sample_scene_with_retries(seed, names=names)
+        tried = int(sc.info["placement_attempt"]) + 1
     sample_s = time.perf_counter() - t0
     physics = ScenePhysics.from_scene(sc)
     start = physics.object_poses_on_turntable()[:, :3, 3]
@@ -59,7 +65,7 @@ def measure(slot: int, seconds: float) -> dict[str, Any]:
     return {
         "slot": slot,
         "objects": len(sc.objects),
-        "seeds_tried": len(attempts),
+        "seeds_tried": tried,
         "sample_s": sample_s,
         "drift_mm": [d * 1000 for d in drift],
         "max_drift_mm": max(drift) * 1000,
