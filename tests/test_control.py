@@ -354,6 +354,31 @@ def test_contacts_below_the_abort_force_are_recorded_and_the_run_goes_on(ik: IKS
     assert set(out.disturbance_mm) == {"2"} and out.disturbance_mm["2"] >= 0.0
 
 
+def test_plan_collision_sees_the_arm_meet_an_object_in_the_true_scene(
+    cube_scene: scene.Scene, ik: IKSolver
+) -> None:
+    """The privileged path check passes the oracle's first reachable grasp of a lone cube
+    (fingers may touch the target) and names the finger that a plan driving the fingers into
+    a neighbouring box would push 1.5 cm into it, before anything moves."""
+    from redsim.control.collision import plan_collision
+
+    physics = ScenePhysics.from_scene(cube_scene)
+    grasp = next(g for g in oracle_grasps(physics) if _reachable(physics, g, 0.0, ik))
+    assert plan_collision(physics, plan(physics, grasp, turntable_angle_rad=0.0, ik=ik), 1) is None
+    physics = ScenePhysics.from_scene(scene.sample_scene(2, names=["cube", "box"]))
+    box = physics.object_pose(2)
+    top = max(
+        physics.data.geom_xpos[g][2]
+        for g in np.flatnonzero(physics.scene_model.instance_of_geom == 2)
+    )
+    rot = DOWN @ geo.rotation_z(0.3)
+    onto_box = Grasp(geo.make_transform(rot, [box[0, 3], box[1, 3], top + 0.005]), width_m=0.02)
+    qpos0 = physics.data.qpos.copy()
+    hit = plan_collision(physics, plan(physics, onto_box, ik=ik), target=1)
+    assert hit is not None and "obj2_box" in hit and ("finger" in hit or "pad" in hit)
+    np.testing.assert_array_equal(physics.data.qpos, qpos0)  # a scratch copy: nothing moved
+
+
 def test_the_protocol_stops_on_world_contacts_and_heavy_pushes_only() -> None:
     """first_collision: a brush of another object below abort_force_n is no collision, a push
     above it is; any world contact is one (unless the old protocol is asked for); the target

@@ -43,8 +43,16 @@ def test_hand_model_matches_gripper_xml() -> None:
         assert abs(abs(inner) - hand.max_aperture_m / 2) < 1e-9
     base = model.body("gripper_base").id
     colliding = (model.geom_bodyid == base) & (model.geom_contype != 0)
-    assert len(hand.body_boxes) == int(colliding.sum())
+    # the gripper body's boxes (housing, camera) and the arm's last wrist link with the flange
+    assert len(hand.body_boxes) == int(colliding.sum()) + 1
     assert any(np.isclose(b.hi[2], hand.finger_root_z_m) for b in hand.body_boxes)
+    camera = min(hand.body_boxes, key=lambda b: b.lo[0])
+    assert camera.hi[0] < -0.04  # the wrist camera sits on the -x side only: the hand is not symmetric
+    flange = -(robot.gripper_geometry().flange_to_tcp_m)
+    wrist = min(hand.body_boxes, key=lambda b: b.lo[2])
+    assert np.isclose(wrist.hi[2], flange) and wrist.lo[2] < flange - 0.04
+    arm = robot.compile_spec(robot.arm_spec())
+    assert np.isclose(wrist.hi[0], arm.geom("wrist_3_collision").size[0])
 
 
 def test_voxelize_matches_brute_force(rng: np.random.Generator) -> None:

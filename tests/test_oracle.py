@@ -57,7 +57,9 @@ def test_oracle_needs_privileged_state(two_objects: tuple[scene.SceneModel, obje
 def test_oracle_grasps_are_ranked_fit_the_hand_and_name_the_object(
     two_objects: tuple[scene.SceneModel, object],
 ) -> None:
-    """Grasps come best first, open at most 85 mm, centre on the target, and their info names it."""
+    """Grasps come best first, open at most 85 mm, centre on the target, and their info names it;
+    top-down grasps approach straight down, side grasps horizontally, tilted ones at one of the
+    tilts from the vertical (20, 40, 60 deg)."""
     sm, data = two_objects
     hand = robot.gripper_geometry()
     for target, name in ((1, "cola"), (2, "bowl")):
@@ -70,19 +72,22 @@ def test_oracle_grasps_are_ranked_fit_the_hand_and_name_the_object(
             assert isinstance(g, Grasp)
             assert 0 < g.width_m <= hand.max_aperture_m + 1e-9
             assert g.info["object"] == name and g.info["instance"] == target
-            assert g.info["kind"] in ("top", "side")
+            assert g.info["kind"] in ("top", "side", "tilted")
             assert g.info["object_width_m"] < g.width_m
             assert np.linalg.norm(g.world_T_tcp[:3, 3] - centre) < 0.12
             if g.info["kind"] == "top":
                 np.testing.assert_allclose(g.approach, [0.0, 0.0, -1.0], atol=1e-9)
-            else:
+            elif g.info["kind"] == "side":
                 assert abs(g.approach[2]) < 1e-9
+            else:
+                tilt = np.degrees(np.arccos(-g.approach[2]))
+                assert min(abs(tilt - t) for t in (20.0, 40.0, 60.0)) < 1e-6
         assert result.info["object"] == name
 
 
 def test_bowl_is_grasped_by_its_rim() -> None:
     """The upright 150 mm bowl is wider than the hand: every oracle grasp closes across its thin
-    wall (< 25 mm), from above, at the rim."""
+    wall (< 25 mm), from above (straight or tilted), at the rim."""
     sm = scene.build_model(scene.sample_scene(0, names=["bowl"]), with_robot=True)
     data = sm.make_data()
     assert data.xmat[sm.object_body_ids[0]].reshape(3, 3)[2, 2] > 0.99  # upright
@@ -90,7 +95,7 @@ def test_bowl_is_grasped_by_its_rim() -> None:
     assert result.grasps
     centre = data.xpos[sm.object_body_ids[0]]
     for g in result.grasps:
-        assert g.info["object_width_m"] < 0.025 and g.info["kind"] == "top"
+        assert g.info["object_width_m"] < 0.025 and g.info["kind"] in ("top", "tilted")
         radial = np.linalg.norm(g.world_T_tcp[:2, 3] - centre[:2])
         assert 0.05 < radial < 0.08  # at the rim (radius 75 mm)
 

@@ -5,9 +5,10 @@ a :class:`~redsim.control.physics.ScenePhysics`:
 
 1. *plan* (:func:`plan`): IK for every pose before anything moves (a hover pose above the
    pre-grasp, the pre-grasp ``pregrasp_distance_m`` back along the approach axis,
-   1 cm waypoints of the straight approach and of the 15 cm lift). The grasp and
-   its 180 degree turn about the approach axis are the same grasp for the
-   symmetric 2F-85 hand; the one with less joint motion is used. An unreachable
+   1 cm waypoints of the straight approach and of the 15 cm lift). When the planner
+   checked the grasp turned 180 degrees about its approach too (the fingers are
+   symmetric, the wrist camera is not: ``Grasp.flip_checked``), the one of the two
+   with less joint motion is used. An unreachable
    pose (reach, joint limits, the robot hitting itself, the table or the turntable)
    raises :class:`~redsim.errors.IKUnreachable` (``execute`` reports it as
    ``ik_unreachable``);
@@ -54,10 +55,9 @@ from redsim.control import trajectory as tr
 from redsim.control.ik import IKResult, IKSolver
 from redsim.control.physics import RobotContact, ScenePhysics
 from redsim.errors import IKUnreachable, InvalidValueError
-from redsim.grasping.base import Grasp
+from redsim.grasping.base import TURN_ABOUT_APPROACH, Grasp
 
 FloatArray = NDArray[np.float64]
-_FLIP = np.diag([-1.0, -1.0, 1.0, 1.0])  # 180 deg about the approach axis
 
 
 class FailureReason(str, enum.Enum):
@@ -149,7 +149,8 @@ class ExecutionSettings:
     """The target must stay ``success_height_m`` up during the whole hold (sampled), not
     only at its end."""
     allow_flip: bool = True
-    """Use the grasp turned 180 deg about its approach axis when that moves less."""
+    """Use the grasp turned 180 deg about its approach axis when that moves less, if its
+    planner checked that side too (:attr:`Grasp.flip_checked`)."""
     monitor_every: int = 10
     """Check contacts and stability every this many physics steps."""
 
@@ -290,8 +291,8 @@ def plan(
     open_width = min(grasp.width_m, physics.gripper.max_width_m)
     q_now = physics.arm_qpos()
     candidates = [(pose, False)]
-    if s.allow_flip:
-        candidates.append((pose @ _FLIP, True))
+    if s.allow_flip and grasp.flip_checked:
+        candidates.append((pose @ TURN_ABOUT_APPROACH, True))
     best: tuple[float, GraspPlan] | None = None
     reasons = []
     t0 = time.perf_counter()

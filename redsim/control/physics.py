@@ -111,6 +111,9 @@ class ScenePhysics:
         self.is_left_finger[self.left_finger_geoms] = True
         self.is_right_finger = np.zeros(m.ngeom, dtype=bool)
         self.is_right_finger[self.right_finger_geoms] = True
+        self.finger_qpos_adr = np.array(
+            [m.jnt_qposadr[m.joint(j).id] for j in robot.FINGER_JOINTS], dtype=np.int64
+        )
         self.is_robot = np.zeros(m.ngeom, dtype=bool)
         self.is_robot[scene_model.robot_geoms] = True
         # ---- turntable

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from redsim import geometry as geo
 from redsim.control.camera_motion import turntable_angle_for
+from redsim.control.collision import plan_collision
 from redsim.control.executor import (
     ExecutionSettings,
     FailureReason,
@@ -72,9 +73,14 @@ def execute_ranked(
     settings: ExecutionSettings | None = None,
     ik: IKSolver | None = None,
     max_tries: int | None = None,
+    check_path: bool = False,
 ) -> RankedOutcome:
     """Plan the grasps in rank order (each at every turntable angle) and execute the
-    first reachable one; exactly one execution, or none when nothing is reachable."""
+    first reachable one; exactly one execution, or none when nothing is reachable.
+
+    With ``check_path`` (privileged planners only), a plan whose arm meets an object on
+    the way in, in the true scene, counts as unreachable too
+    (:func:`redsim.control.collision.plan_collision`)."""
     wall0 = time.perf_counter()
     s = settings or ExecutionSettings()
     reasons: list[str] = []
@@ -87,6 +93,10 @@ def execute_ranked(
                 gp = plan(physics, grasp, turntable_angle_rad=angle, settings=s, ik=ik)
             except IKUnreachable as exc:
                 reasons.append(str(exc))
+                continue
+            hit = plan_collision(physics, gp, target) if check_path else None
+            if hit is not None:
+                reasons.append(f"path: {hit}")
                 continue
             out = execute(physics, grasp, target=target, settings=s, ik=ik, grasp_plan=gp)
             out.info["tried"] = rank + 1
@@ -159,7 +169,8 @@ def plan_and_execute(
     pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
     roi = mask[rc[:, 0], rc[:, 1]]
     t0 = time.perf_counter()
-    result = make_planner(planner_name).plan(
+    planner = make_planner(planner_name)
+    result = planner.plan(
         PlanRequest(
             points_cam=pts,
             world_T_cam=view.world_T_cam,
@@ -185,6 +196,7 @@ def plan_and_execute(
         turntable_angles=grasp_turntable_angles(view_index, float(physics.turntable_ctrl_range[1])),
         settings=execution_settings(success),
         max_tries=MAX_GRASP_TRIES,
+        check_path=bool(getattr(planner, "uses_privileged_information", False)),
     )
     timing["execute"] = time.perf_counter() - t0
     if ranked.rank is not None:

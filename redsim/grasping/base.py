@@ -18,6 +18,9 @@ from redsim import geometry as geo
 from redsim.errors import InvalidValueError
 from redsim.registry import Registry
 
+TURN_ABOUT_APPROACH = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""A tcp-frame transform: 180 deg about the approach axis z."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Grasp:
@@ -31,6 +34,9 @@ class Grasp:
     """Planner confidence in [0, 1] (higher is better)."""
     info: dict[str, Any] = dataclasses.field(default_factory=dict, compare=False)
     """Planner-specific details (e.g. the object it targets); JSON-serialisable."""
+    flip_checked: bool = False
+    """The planner checked this grasp turned 180 deg about its approach axis too (the
+    wrist camera on the other side); only then may the executor run it turned."""
 
     def __post_init__(self) -> None:
         pose = geo.check_transform(self.world_T_tcp, "Grasp.world_T_tcp", rigid=True)
@@ -39,6 +45,10 @@ class Grasp:
         if not np.isfinite(self.score):
             raise InvalidValueError("Grasp.score must be finite")
         object.__setattr__(self, "world_T_tcp", pose)
+
+    def turned(self) -> NDArray[np.float64]:
+        """``world_T_tcp`` turned 180 deg about the approach axis (fingers swap sides)."""
+        return self.world_T_tcp @ TURN_ABOUT_APPROACH
 
     @property
     def approach(self) -> NDArray[np.float64]:
@@ -51,6 +61,7 @@ class Grasp:
             "width_m": float(self.width_m),
             "score": float(self.score),
             "info": self.info,
+            "flip_checked": bool(self.flip_checked),
         }
 
 
@@ -88,7 +99,8 @@ class PlanResult:
 
 @runtime_checkable
 class GraspPlanner(Protocol):
-    """The planner interface."""
+    """The planner interface. A planner that reads the simulation (``oracle``) sets the
+    class attribute ``uses_privileged_information = True``."""
 
     name: str
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
-from redsim.grasping.candidates import grasp_filter, hands_collide
+from redsim.grasping.candidates import grasp_filter, hands_collide, orient
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import CorridorConfig, corridor_check
 from redsim.grasping.hand import HandModel, hand_model
@@ -175,7 +175,7 @@ class BaselinePlanner:
             )
         corridor = corridor_check(request, self.hand, self.config.corridor)
         blocked = grasp_filter(cloud, self.hand, corridor, self.config.max_other_points)
-        free = ~blocked(poses) if blocked is not None else np.ones(len(poses), dtype=bool)
+        poses, free, both = orient(poses, blocked)
         if not free.any():
             return PlanResult(
                 [],
@@ -184,8 +184,8 @@ class BaselinePlanner:
                 info,
             )
         grasps = [
-            Grasp(p, self.hand.max_aperture_m, float(s), i)
-            for p, s, i, f in zip(poses, scores, infos, free, strict=True)
+            Grasp(p, self.hand.max_aperture_m, float(s), i, flip_checked=bool(b))
+            for p, s, i, f, b in zip(poses, scores, infos, free, both, strict=True)
             if f
         ]
         return PlanResult(grasps, None, time.perf_counter() - t0, info)

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
+from redsim.grasping.base import TURN_ABOUT_APPROACH
 from redsim.grasping.cloud import Cloud
 from redsim.grasping.corridor import Corridor, points_in_box, poses_hit_boxes
 from redsim.grasping.hand import Box, HandModel
@@ -444,6 +445,22 @@ def others_between_fingers(
     """(M,) voxels of the cloud outside the ROI (other objects, the table) between the open
     fingers of each hand: what the hand would squeeze besides the target."""
     return points_in_box(world_T_tcp, cloud.points[~cloud.roi], closing_region_box(hand))
+
+
+def orient(
+    poses: NDArray[np.float64], blocked: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Each hand as it is, or turned 180 deg about its approach when only that way the
+    body (the wrist camera is on one side) has a free way in: ``(poses, free, both)``,
+    ``both`` where either turn is free (the executor may then choose)."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    if blocked is None:
+        ones = np.ones(len(poses), dtype=bool)
+        return poses, ones, ones.copy()
+    turned = poses @ TURN_ABOUT_APPROACH
+    b0, b1 = blocked(poses), blocked(turned)
+    out = np.where((b0 & ~b1)[:, None, None], turned, poses)
+    return out, ~(b0 & b1), ~b0 & ~b1
 
 
 def grasp_filter(

@@ -14,8 +14,10 @@ not model, can hit one at the grasp itself. Those were most of the
 1. the **approach**: the fingers and every collision box of the gripper body,
    swept exactly along the approach axis from the pre-grasp to the grasp (in the
    tcp frame a sweep along ``z`` is a box grown along ``-z``);
-2. the **descent**: the whole hand at the pre-grasp raised by ``step_m`` steps up
-   to ``rise_m`` along the world ``+z`` (sampled);
+2. the **descent**: the whole hand at the pre-grasp raised by ``step_m`` steps along
+   the world ``+z`` up to the executor's hover height, ``hover_height_m`` above the
+   support (``rise_m`` above the pre-grasp when no support is seen), sampled: a side
+   grasp's pre-grasp is reached by coming straight down beside the clutter;
 3. the **support**: no corner of the hand, at the grasp or anywhere on the
    approach, may go below the supporting surface. Its height is the densest
    ``support_bin_m`` slab of the view's non-target points at or below the target's
@@ -52,7 +54,10 @@ class CorridorConfig:
     approach_m: float = 0.10
     """Approach length: the executor's ``ExecutionSettings.pregrasp_distance_m`` [m]."""
     rise_m: float = 0.10
-    """How far above the pre-grasp the descent is checked [m]."""
+    """How far above the pre-grasp the descent is checked when no support is seen [m]."""
+    hover_height_m: float = 0.30
+    """With a support, the descent is checked up to this height above it: the executor's
+    ``ExecutionSettings.hover_height_m`` [m]."""
     step_m: float = 0.01
     """Sampling step of the descent [m]."""
     margin_m: float = 0.35
@@ -291,12 +296,16 @@ def corridor_collides(
     if config.rise_m > 0:
         pre = poses.copy()
         pre[:, :3, 3] -= config.approach_m * poses[:, :3, 2]
-        for k in range(1, math.ceil(config.rise_m / config.step_m - 1e-9) + 1):
-            todo = np.flatnonzero(~out)
+        if support_z is not None and config.support:
+            rise = np.maximum(support_z + config.hover_height_m - pre[:, 2, 3], 0.0)
+        else:
+            rise = np.full(len(poses), config.rise_m)
+        for k in range(1, math.ceil(float(rise.max(initial=0.0)) / config.step_m - 1e-9) + 1):
+            todo = np.flatnonzero(~out & (rise > (k - 1) * config.step_m))
             if len(todo) == 0:
                 break
             up = pre[todo].copy()
-            up[:, 2, 3] += min(k * config.step_m, config.rise_m)
+            up[:, 2, 3] += np.minimum(k * config.step_m, rise[todo])
             out[todo[hit(up, solid, 0.0)]] = True
     return out
 

@@ -30,6 +30,7 @@ from redsim.grasping.candidates import (
     generate_candidates,
     grasp_filter,
     hands_collide,
+    orient,
 )
 from redsim.grasping.classifier import GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
@@ -80,6 +81,16 @@ def view_candidates(
     return cloud, cands
 
 
+@dataclasses.dataclass(frozen=True)
+class Ranked:
+    """The planner's pick: candidate indices in rank order, each hand's pose (turned when
+    only the turned hand is free) and whether both turns were checked free."""
+
+    order: NDArray[np.intp]
+    poses: NDArray[np.float64]
+    flip_checked: NDArray[np.bool_]
+
+
 def rank_candidates(
     cloud: Cloud,
     cands: Candidates,
@@ -88,44 +99,56 @@ def rank_candidates(
     limit: int,
     palm_depth_m: float,
     blocked: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
-) -> NDArray[np.intp]:
-    """Indices of the ``limit`` best-scoring candidates that are collision-free on the full cloud.
+) -> Ranked:
+    """The ``limit`` best-scoring candidates that are collision-free on the full cloud.
 
     Candidates were grown on the coarse collision grid; here they are checked in rank
     order (stable for ties), in blocks, against every voxel of the planner's cloud, so
     no returned hand has a point of it in a finger or the palm. ``blocked`` (poses ->
-    mask) drops more, e.g. grasps whose motion corridor is not free.
+    mask) drops more, e.g. grasps whose motion corridor is not free; it is asked of each
+    hand and of its 180-degree turn (:func:`~redsim.grasping.candidates.orient`).
     """
     order = np.argsort(-scores, kind="stable")
     raw = cloud.points
     if len(raw) == 0:
-        return order[:limit]
+        idx = order[:limit]
+        poses, _, both = orient(cands.world_T_tcp[idx], None)
+        return Ranked(idx, poses, both)
     tree = cKDTree(raw)
     keep: list[NDArray[np.intp]] = []
+    poses_kept: list[NDArray[np.float64]] = []
+    both_kept: list[NDArray[np.bool_]] = []
     found, block = 0, max(2 * limit, 32)
     for start in range(0, len(order), block):
         idx = order[start : start + block]
         ok = idx[~hands_collide(cands.world_T_tcp[idx], raw, hand, palm_depth_m, tree)]
-        if blocked is not None and len(ok):
-            ok = ok[~blocked(cands.world_T_tcp[ok])]
-        keep.append(ok)
-        found += len(ok)
+        poses, free, both = orient(cands.world_T_tcp[ok], blocked)
+        keep.append(ok[free])
+        poses_kept.append(poses[free])
+        both_kept.append(both[free])
+        found += int(free.sum())
         if found >= limit:
             break
-    return np.concatenate(keep)[:limit] if keep else order[:0]
+    if not keep:
+        return Ranked(order[:0], np.zeros((0, 4, 4)), np.zeros(0, dtype=bool))
+    return Ranked(
+        np.concatenate(keep)[:limit],
+        np.concatenate(poses_kept)[:limit],
+        np.concatenate(both_kept)[:limit],
+    )
 
 
 def to_grasps(
     cands: Candidates,
     scores: NDArray[np.float64],
     hand: HandModel,
-    order: NDArray[np.intp],
+    ranked: Ranked,
     source: str,
 ) -> list[Grasp]:
-    """Candidates ``order`` as :class:`Grasp` objects (at the full opening)."""
+    """The ranked candidates as :class:`Grasp` objects (at the full opening)."""
     return [
         Grasp(
-            cands.world_T_tcp[i],
+            pose,
             hand.max_aperture_m,
             float(scores[i]),
             {
@@ -134,8 +157,9 @@ def to_grasps(
                 "orientation": int(cands.orientation[i]),
                 "points_inside": int(cands.points_inside[i]),
             },
+            flip_checked=bool(both),
         )
-        for i in order
+        for i, pose, both in zip(ranked.order, ranked.poses, ranked.flip_checked, strict=True)
     ]
 
 
@@ -219,7 +243,7 @@ class GPDPlanner:
                 )
         images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
         scores = self.classifier.score(images)
-        order = rank_candidates(
+        ranked = rank_candidates(
             cloud,
             cands,
             scores,
@@ -228,12 +252,12 @@ class GPDPlanner:
             self.config.candidates.palm_depth_m,
             grasp_filter(cloud, self.hand, corridor, self.config.max_other_points),
         )
-        if len(order) == 0:
+        if len(ranked.order) == 0:
             return PlanResult(
                 [],
                 "every candidate touches the full-resolution cloud or has no free way in",
                 time.perf_counter() - t0,
                 info,
             )
-        grasps = to_grasps(cands, scores, self.hand, order, self.name)
+        grasps = to_grasps(cands, scores, self.hand, ranked, self.name)
         return PlanResult(grasps, None, time.perf_counter() - t0, info)

@@ -3,17 +3,24 @@
 Everything is expressed in the frame of the gripper's ``tcp`` site (base.py):
 +z approach, +y closing axis, +x = y cross z. The fingers, at the full opening,
 are boxes ``|x| <= hand_height / 2``, ``fingertip_z - hand_depth <= z <= fingertip_z``,
-``opening / 2 <= |y| <= opening / 2 + finger_width``; the gripper body behind the
-finger roots (housing, wrist camera) is a list of axis-aligned boxes read from the
-collision geoms of ``gripper_base``. No dimension is typed in by hand:
-:func:`hand_model` reads them all from the compiled MJCF
-(:func:`redsim.assets.robot.gripper_geometry` and the body's collision boxes).
+``opening / 2 <= |y| <= opening / 2 + finger_width``; the body behind the finger
+roots is a list of axis-aligned boxes: every collision geom that moves rigidly with
+the tcp (the gripper housing, the wrist camera on its -x side, and the arm's last
+wrist link with the tool flange), read from the composed arm and gripper. No
+dimension is typed in by hand: :func:`hand_model` reads them all from the compiled
+MJCF (:func:`redsim.assets.robot.gripper_geometry` and the collision geoms).
+
+This one hand model is what every planner checks (``gpd`` and ``baseline`` against the
+view's cloud, ``oracle`` against the true meshes). The camera makes it asymmetric:
+a grasp turned 180 degrees about its approach is another grasp, and the executor
+turns one only when its planner checked that side too (:attr:`Grasp.flip_checked`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -98,38 +105,56 @@ class HandModel:
         return any(bool(b.contains(points_tcp, pad_m).any()) for b in boxes)
 
 
+def _rigid_bodies(model: mujoco.MjModel, body: int) -> list[int]:
+    """``body`` and its ancestors up to the first one with a joint (all move with it)."""
+    out = [body]
+    while model.body_jntnum[body] == 0 and model.body_parentid[body] > 0:
+        body = int(model.body_parentid[body])
+        out.append(body)
+    return out
+
+
+def _geom_box(model: mujoco.MjModel, data: mujoco.MjData, gid: int, tcp: Any) -> Box:
+    """The tcp-frame box of a collision box or cylinder aligned with the tcp axes."""
+    tcp_R, tcp_p = tcp.xmat.reshape(3, 3), tcp.xpos
+    rot = tcp_R.T @ data.geom_xmat[gid].reshape(3, 3)
+    name = model.geom(gid).name
+    if np.abs(np.abs(rot) - np.eye(3)).max() > 1e-6:
+        raise AssetError(f"collision geom {name!r} is not aligned with tcp")
+    size = model.geom_size[gid]
+    if model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX:
+        local = np.array(size[:3])
+    elif model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        local = np.array([size[0], size[0], size[1]])  # the box around the cylinder
+    else:
+        raise AssetError(
+            f"collision geom {name!r} is neither a box nor a cylinder; the hand model reads "
+            "the parts that move with the tcp as boxes"
+        )
+    centre = tcp_R.T @ (data.geom_xpos[gid] - tcp_p)
+    half = np.abs(rot) @ local
+    return Box(
+        tuple(float(v) for v in np.round(centre - half, 6)),  # type: ignore[arg-type]
+        tuple(float(v) for v in np.round(centre + half, 6)),  # type: ignore[arg-type]
+    )
+
+
 @functools.lru_cache(maxsize=1)
 def hand_model() -> HandModel:
-    """Measure the hand from the compiled ``gripper.xml`` (cached)."""
+    """Measure the hand from the composed arm and gripper (cached)."""
     g = robot.gripper_geometry()
-    model = robot.compile_spec(robot.gripper_spec())
+    model = robot.compile_spec(robot.robot_spec())
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     tcp = data.site(robot.TCP_SITE)
-    tcp_R, tcp_p = tcp.xmat.reshape(3, 3), tcp.xpos.copy()
-    base = model.body("gripper_base").id
-    boxes = []
-    for gid in range(model.ngeom):
-        if model.geom_bodyid[gid] != base or model.geom_contype[gid] == 0:
-            continue
-        if model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_BOX:
-            raise AssetError(
-                f"gripper geom {model.geom(gid).name!r} is not a box; the GPD hand model "
-                "reads the gripper body as boxes"
-            )
-        rot = tcp_R.T @ data.geom_xmat[gid].reshape(3, 3)
-        if np.abs(np.abs(rot) - np.eye(3)).max() > 1e-6:
-            raise AssetError(f"gripper geom {model.geom(gid).name!r} is not aligned with tcp")
-        centre = tcp_R.T @ (data.geom_xpos[gid] - tcp_p)
-        half = np.abs(rot) @ model.geom_size[gid]
-        boxes.append(
-            Box(
-                tuple(float(v) for v in np.round(centre - half, 6)),  # type: ignore[arg-type]
-                tuple(float(v) for v in np.round(centre + half, 6)),  # type: ignore[arg-type]
-            )
-        )
+    rigid = set(_rigid_bodies(model, model.body("gripper_base").id))
+    boxes = [
+        _geom_box(model, data, gid, tcp)
+        for gid in range(model.ngeom)
+        if model.geom_bodyid[gid] in rigid and model.geom_contype[gid] != 0
+    ]
     if not boxes:
-        raise AssetError("gripper.xml: gripper_base has no collision geoms")
+        raise AssetError("the gripper has no collision geoms")
     return HandModel(
         finger_width_m=g.finger_width_m,
         hand_depth_m=g.hand_depth_m,

@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.assets import catalog, robot
 from redsim.errors import InvalidValueError
-from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
+from redsim.grasping.base import PLANNERS, TURN_ABOUT_APPROACH, Grasp, PlanRequest, PlanResult
+from redsim.grasping.hand import hand_model
 from redsim.scene import TURNTABLE_GEOM, TURNTABLE_SITE
 
 FloatArray = NDArray[np.float64]
@@ -58,6 +59,16 @@ class OracleSettings:
     """Closing-axis yaws tried for top-down grasps (over 180 deg), besides the object's axes."""
     side_angles_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0)
     """Side approaches, relative to the direction from the robot base to the object [deg]."""
+    tilt_deg: tuple[float, ...] = (20.0, 40.0, 60.0)
+    """Tilted approaches: angles of the approach from the vertical [deg] ..."""
+    tilt_azimuths_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
+    """... from these directions around the object, relative to the robot's [deg] (the
+    executor turns the turntable, so any side can face the robot) ..."""
+    tilt_yaws: int = 6
+    """... with this many closing-axis turns about the approach (over 180 deg)."""
+    pinch_side: bool = True
+    """Also side approaches that close vertically or at 45 deg (edge pinches of flat
+    objects lying on others)."""
     grid_step_m: float = 0.01
     """Spacing of the hand positions tried across and along the approach [m]."""
     clearance_m: float = 0.01
@@ -77,8 +88,17 @@ class OracleSettings:
     """Gravity torque about the closing axis that zeroes the torque term of the score [Nm]."""
     fingertip_clearance_m: float = 0.0015
     """Lowest point of the fingers above the turntable top [m]."""
+    body_pad_m: float = 0.004
+    """Clearance kept between the hand's body (housing, wrist camera, wrist link), swept
+    along the approach, and every object [m] (about the surface samples' spacing)."""
+    finger_contact_m: float = 0.002
+    """How far another object's surface may reach into an open finger's swept volume [m]:
+    a brush, which the protocol allows, instead of no contact at all."""
     max_grasps: int = 20
     """Grasps returned at most."""
+    enough_grasps: int = 8
+    """The pinch and tilted approaches are searched only while fewer distinct grasps than
+    this were found (they cost five times the first group's time)."""
     side_bonus: float = 0.0
     """Score added to side grasps (negative prefers top-down)."""
 
@@ -221,6 +241,8 @@ class OraclePlanner:
     """Reference grasps from privileged object pose and geometry (see module docstring)."""
 
     name = "oracle"
+    uses_privileged_information = True
+    """It reads the simulation; its plans are also checked against the true scene."""
 
     def __init__(self, settings: OracleSettings | None = None, **kwargs: Any) -> None:
         if kwargs:
@@ -232,8 +254,10 @@ class OraclePlanner:
         self.pad_half_m = g.tcp_to_fingertip_m
         self.finger_root_m = g.hand_depth_m - g.tcp_to_fingertip_m  # behind the tcp
         self.half_height_m = g.hand_height_m / 2
-        # housing behind the finger roots (gripper.xml housing_collision: 33 x 45 mm half sizes)
-        self.housing_half_x_m, self.housing_half_y_m = 0.033, 0.045
+        # the hand's body behind the fingers: housing, wrist camera (on -x), wrist link
+        self.body_boxes = hand_model().body_boxes
+        pad = self.settings.body_pad_m
+        self.body_reach_x_m = max(max(-b.lo[0], b.hi[0]) for b in self.body_boxes) + pad
 
     # ------------------------------------------------------------------ public
 
@@ -244,10 +268,14 @@ class OraclePlanner:
             return PlanResult([], reason="the target has no collision mesh", seconds=0.0)
         found: list[tuple[float, Grasp]] = []
         why: collections.Counter[str] = collections.Counter()
-        for kind, rot in self._frames(tgt):
-            found.extend(self._search(kind, rot, tgt, why))
-        found.sort(key=lambda sg: -sg[0])
-        grasps = _dedupe([g for _, g in found], self.settings.max_grasps)
+        grasps: list[Grasp] = []
+        for group in self._frames(tgt):
+            for kind, rot in group:
+                found.extend(self._search(kind, rot, tgt, why))
+            found.sort(key=lambda sg: -sg[0])
+            grasps = _dedupe([g for _, g in found], self.settings.max_grasps)
+            if len(grasps) >= self.settings.enough_grasps:
+                break  # the wider grasp space is searched only where the first one is thin
         name = tgt.name
         entry = catalog.load_catalog().get(name) if name in catalog.OBJECT_NAMES else None
         for g in grasps:
@@ -305,8 +333,10 @@ class OraclePlanner:
             robot_base=data.xpos[model.body(_ROBOT_BASE_BODY).id].copy(),
         )
 
-    def _frames(self, tgt: _Target) -> list[tuple[str, FloatArray]]:
-        """Hand orientations to search: top-down at many closing yaws, and from the side."""
+    def _frames(self, tgt: _Target) -> list[list[tuple[str, FloatArray]]]:
+        """Hand orientations to search, in three groups searched in turn: top-down at many
+        closing yaws and from the side closing horizontally; side edge pinches (closing
+        vertically or at 45 deg); tilted approaches."""
         s = self.settings
         # closing-axis yaws: a uniform fan plus the object's own horizontal axes (a box
         # that barely fits the hand only fits square to its faces)
@@ -315,6 +345,8 @@ class OraclePlanner:
             if math.hypot(axis[0], axis[1]) > 0.5:
                 yaws.append(math.atan2(axis[1], axis[0]) % math.pi)
         frames: list[tuple[str, FloatArray]] = []
+        pinches: list[tuple[str, FloatArray]] = []
+        tilted: list[tuple[str, FloatArray]] = []
         for psi in _distinct_angles(yaws, math.pi):
             y = np.array([math.cos(psi), math.sin(psi), 0.0])
             z = np.array([0.0, 0.0, -1.0])
@@ -330,9 +362,19 @@ class OraclePlanner:
                         approaches.append(a)
         for a in _distinct_angles(approaches, 2 * math.pi):
             z = np.array([math.cos(a), math.sin(a), 0.0])
-            y = np.array([-math.sin(a), math.cos(a), 0.0])
-            frames.append(("side", np.stack([np.cross(y, z), y, z], axis=1)))
-        return frames
+            frames.append(("side", _frame(z, a, 0.0)))  # closing horizontally
+            if s.pinch_side:  # closing vertically or at 45 deg: an edge pinch
+                pinches += [
+                    ("side", _frame(z, a, c)) for c in (math.pi / 2, math.pi / 4, -math.pi / 4)
+                ]
+        for theta in s.tilt_deg:
+            t = math.radians(theta)
+            for d in s.tilt_azimuths_deg:
+                a = alpha0 + math.radians(d)
+                z = np.array([math.sin(t) * math.cos(a), math.sin(t) * math.sin(a), -math.cos(t)])
+                for k in range(s.tilt_yaws):
+                    tilted.append(("tilted", _frame(z, a, math.pi * k / s.tilt_yaws)))
+        return [frames, pinches, tilted]
 
     # ------------------------------------------------------------------ search
 
@@ -356,22 +398,35 @@ class OraclePlanner:
             if deepest >= z_first:
                 zs = np.append(zs[zs < deepest], deepest)
         hh, pad = self.half_height_m, self.pad_half_m
+        # only points the hand can reach anywhere on this grid can matter: across and along
+        # the closing axis within the body's reach of the target, not ahead of the fingertips
+        reach_y = self.hand.max_aperture_m / 2 + self.hand.finger_width_m + self.body_reach_x_m
+        lo, hi = pt.min(axis=0), pt.max(axis=0)
+        window = (
+            (p[:, 0] >= lo[0] - self.body_reach_x_m)
+            & (p[:, 0] <= hi[0] + self.body_reach_x_m)
+            & (p[:, 1] >= lo[1] - reach_y)
+            & (p[:, 1] <= hi[1] + reach_y)
+            & (p[:, 2] <= zs.max() + pad)
+        )
+        p, nrm, mine, face = p[window], nrm[window], mine[window], face[window]
         for xc in xs:
-            # only points within the housing's width of this slab can matter
-            near = np.abs(p[:, 0] - xc) <= self.housing_half_x_m
+            # only points within the body's reach across this slab can matter, sorted along
+            # the approach: the points on the hand's side of the fingertips are a prefix
+            near = np.flatnonzero(np.abs(p[:, 0] - xc) <= self.body_reach_x_m)
+            near = near[np.argsort(p[near, 2], kind="stable")]
             pp, nn, mm, ff = p[near], nrm[near], mine[near], face[near]
             in_slab = np.abs(pp[:, 0] - xc) <= hh
             for zc in zs:
-                # every check concerns points on the hand's side of the fingertips
-                keep = pp[:, 2] <= zc + pad
+                k = int(np.searchsorted(pp[:, 2], zc + pad, side="right"))
                 sl = _Slice(
                     xc=float(xc),
                     zc=float(zc),
-                    q=pp[keep],
-                    normals=nn[keep],
-                    target=mm[keep],
-                    face=ff[keep],
-                    in_slab=in_slab[keep],
+                    q=pp[:k],
+                    normals=nn[:k],
+                    target=mm[:k],
+                    face=ff[:k],
+                    in_slab=in_slab[:k],
                 )
                 # candidate centre: the target's points in the region, near the COM line
                 reg_t = sl.region(pad) & sl.target
@@ -401,31 +456,40 @@ class OraclePlanner:
         max_open, fw = self.hand.max_aperture_m, self.hand.finger_width_m
         hh, pad = self.half_height_m, self.pad_half_m
         qq, qm, qs = sl.q, sl.target, sl.in_slab
-        dz = qq[:, 2] - sl.zc
         region = sl.region(pad)
         y_lo, y_hi = float(qq[sel, 1].min()), float(qq[sel, 1].max())
         width = y_hi - y_lo
         if width > max_open - 2 * s.min_clearance_m:
             why["too_wide"] += 1
             return None
-        yc2 = 0.5 * (y_lo + y_hi)
-        clear = min(s.clearance_m, (max_open - width) / 2)
-        half_open = width / 2 + clear
-        rel_y = qq[:, 1] - yc2
-        # nothing but target points between the pads
-        between = region & (np.abs(rel_y) <= half_open)
-        if np.any(between & ~qm):
+        # nothing but target points between the pads over the target's extent ...
+        if np.any(region & ~qm & (qq[:, 1] >= y_lo) & (qq[:, 1] <= y_hi)):
             why["other_object_between"] += 1
             return None
-        # the open fingers, swept along the approach, hit nothing
-        finger_y = (np.abs(rel_y) > half_open) & (np.abs(rel_y) <= half_open + fw)
+        # ... and each finger placed in the gap beside it: the opening on each side is the
+        # clearance, or less where a neighbour stands closer (down to min_clearance_m)
+        tol = s.finger_contact_m
+        gaps = self._side_gaps(qq[qs & ~qm, 1], y_lo, y_hi)
+        clears = [min(s.clearance_m, g - fw + tol) for g in gaps]
+        room = max_open - width
+        if sum(clears) > room:
+            clears = [c * room / sum(clears) for c in clears]
+        if min(clears) < s.min_clearance_m:
+            why["other_object_between"] += 1
+            return None
+        c_lo, c_hi = clears
+        yc2 = 0.5 * (y_lo - c_lo + y_hi + c_hi)
+        half_open = 0.5 * (width + c_lo + c_hi)
+        rel_y = qq[:, 1] - yc2
+        # the open fingers, swept along the approach, reach no object by more than a brush
+        finger_y = (np.abs(rel_y) > half_open + tol) & (np.abs(rel_y) <= half_open + fw - tol)
         if np.any(qs & finger_y):
             why["finger_collision"] += 1
             return None
-        # the housing behind the fingers, swept too
-        housing = np.abs(rel_y) <= self.housing_half_y_m
-        if np.any(housing & (dz <= -self.finger_root_m)):
-            why["housing_collision"] += 1
+        # the body behind the fingers (housing, camera, wrist), swept too, each way round
+        free = [self._body_free(sl, yc2, turned) for turned in (False, True)]
+        if not any(free):
+            why["body_collision"] += 1
             return None
         align, ok_hi, ok_lo = self._antipodal(sl, sel, y_lo, y_hi)
         if align < s.min_aligned_fraction:
@@ -433,9 +497,15 @@ class OraclePlanner:
             return None
         origin = tgt.com + rot @ np.array([sl.xc, yc2, sl.zc])
         pose = geo.make_transform(rot, origin)
-        if not self._above_turntable(pose, half_open, tgt.top_z, tgt.tt_centre, tgt.tt_radius):
+        turns = [pose, pose @ TURN_ABOUT_APPROACH]
+        free = [
+            ok and self._above_turntable(t, half_open, tgt.top_z, tgt.tt_centre, tgt.tt_radius)
+            for ok, t in zip(free, turns, strict=True)
+        ]
+        if not any(free):
             why["hits_turntable"] += 1
             return None
+        pose = turns[0] if free[0] else turns[1]
         # score: alignment, gravity torque about the closing axis, and the length of the
         # well-aligned contact along the pads
         lever = abs(float(np.dot(tgt.com - origin, np.cross([0.0, 0.0, 1.0], rot[:, 1]))))
@@ -467,8 +537,41 @@ class OraclePlanner:
                 "object_width_m": round(width, 5),
                 "lever_m": round(lever, 5),
             },
+            flip_checked=all(free),
         )
         return score, grasp
+
+    @staticmethod
+    def _side_gaps(others_y: FloatArray, y_lo: float, y_hi: float) -> tuple[float, float]:
+        """Free space along the closing axis below ``y_lo`` and above ``y_hi`` before the
+        nearest of ``others_y`` (other objects' points across the fingers' slab) [m]."""
+        below = others_y[others_y < y_lo]
+        above = others_y[others_y > y_hi]
+        return (
+            y_lo - float(below.max()) if len(below) else math.inf,
+            float(above.min()) - y_hi if len(above) else math.inf,
+        )
+
+    def _body_free(self, sl: _Slice, yc: float, turned: bool) -> bool:
+        """No object point inside the hand's body boxes, grown by ``body_pad_m`` and swept
+        back along the approach, for the hand at (``sl.xc``, ``yc``, ``sl.zc``) (turned 180
+        deg about the approach: the camera on the other side)."""
+        pad = self.settings.body_pad_m
+        sign = -1.0 if turned else 1.0
+        x = sign * (sl.q[:, 0] - sl.xc)
+        y = sign * (sl.q[:, 1] - yc)
+        dz = sl.q[:, 2] - sl.zc
+        for b in self.body_boxes:
+            inside = (
+                (x >= b.lo[0] - pad)
+                & (x <= b.hi[0] + pad)
+                & (y >= b.lo[1] - pad)
+                & (y <= b.hi[1] + pad)
+                & (dz <= b.hi[2] + pad)
+            )
+            if inside.any():
+                return False
+        return True
 
     def _antipodal(
         self, sl: _Slice, sel: NDArray[np.bool_], y_lo: float, y_hi: float
@@ -498,7 +601,7 @@ class OraclePlanner:
         tt_centre: FloatArray,
         tt_radius: float,
     ) -> bool:
-        """The open fingers and the hand housing behind them stay above the turntable top
+        """The open fingers and the hand's body behind them stay above the turntable top
         (or off it)."""
         g = self.hand
         ys = (half_open + g.finger_width_m, -half_open - g.finger_width_m, half_open, -half_open)
@@ -508,21 +611,31 @@ class OraclePlanner:
             for y in ys
             for z in (-self.finger_root_m, self.pad_half_m)
         ]
-        housing = [
+        body = [
             [x, y, z]
-            for x in (-self.housing_half_x_m, self.housing_half_x_m)
-            for y in (-self.housing_half_y_m, self.housing_half_y_m)
-            for z in (-g.flange_to_tcp_m, -self.finger_root_m)
+            for b in self.body_boxes
+            for x in (b.lo[0], b.hi[0])
+            for y in (b.lo[1], b.hi[1])
+            for z in (b.lo[2], b.hi[2])
         ]
         for corners, clearance in (
             (fingers, self.settings.fingertip_clearance_m),
-            (housing, 0.005),
+            (body, 0.005),
         ):
             world = np.asarray(corners) @ pose[:3, :3].T + pose[:3, 3]
             over = np.linalg.norm(world[:, :2] - tt_centre, axis=1) <= tt_radius + 0.01
             if np.any(over) and world[over, 2].min() < top_z + clearance:
                 return False
         return True
+
+
+def _frame(z: FloatArray, azimuth: float, turn: float) -> FloatArray:
+    """Hand axes (columns x, y = closing, z = approach) for approach ``z`` coming from
+    ``azimuth``, the closing axis turned by ``turn`` from the horizontal [rad]."""
+    u = np.array([-math.sin(azimuth), math.cos(azimuth), 0.0])  # horizontal, across z
+    v = np.cross(z, u)
+    y = math.cos(turn) * u + math.sin(turn) * v
+    return np.stack([np.cross(y, z), y, z], axis=1)
 
 
 def _distinct_angles(angles: list[float], period: float, tol: float = 0.02) -> list[float]:

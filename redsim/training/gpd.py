@@ -264,7 +264,7 @@ def _rank(
 
     hand = hand_model()
     scores = classifier.score(grasp_images(cloud, cands.world_T_tcp, hand, classifier.descriptor))
-    top = rank_candidates(cloud, cands, scores, hand, 5, cand_cfg.palm_depth_m)
+    top = rank_candidates(cloud, cands, scores, hand, 5, cand_cfg.palm_depth_m).order
     record.gpd_topk = antipodal_labels(cands.world_T_tcp[top], surface, inst, hand, cfg.labels).good
     record.scores = scores[sub].astype(np.float32)
     poses, _, _ = top_down_grasps(cloud, hand, BaselineConfig(cloud=cfg.cloud))
