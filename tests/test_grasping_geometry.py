@@ -47,7 +47,9 @@ def test_hand_model_matches_gripper_xml() -> None:
     assert len(hand.body_boxes) == int(colliding.sum()) + 1
     assert any(np.isclose(b.hi[2], hand.finger_root_z_m) for b in hand.body_boxes)
     camera = min(hand.body_boxes, key=lambda b: b.lo[0])
-    assert camera.hi[0] < -0.04  # the wrist camera sits on the -x side only: the hand is not symmetric
+    assert (
+        camera.hi[0] < -0.04
+    )  # the wrist camera sits on the -x side only: the hand is not symmetric
     flange = -(robot.gripper_geometry().flange_to_tcp_m)
     wrist = min(hand.body_boxes, key=lambda b: b.lo[2])
     assert np.isclose(wrist.hi[2], flange) and wrist.lo[2] < flange - 0.04
