@@ -64,10 +64,15 @@ def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
         assert set(rec["timing"]) >= {"scene", "views", "policy", "plan", "execute", "total"}
         if not rec["physical_success"]:
             assert rec["failure"] is not None
+    for rec in records:  # feasibility: judged once per scene and target, cached with the scene
+        t = rec["target"]
+        assert t["achievable"] == (t["best_psi"] > 0.9 and t["oracle_grasp"])
+    assert list((out / "scenes").glob("single_object_scene_*_grasp_*.json"))
     top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
     assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
     data = json.loads((out / "summary.json").read_text())
     assert set(data) == {"config", "commit", "rows", "paired"}
+    assert all({"achievable", "by_psi", "disturbance_mm"} <= set(row) for row in data["rows"])
     assert len(data["rows"]) == 2
     for row in data["rows"]:
         for key in (

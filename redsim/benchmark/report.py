@@ -56,6 +56,13 @@ def _rate(successes: int, trials: int) -> dict[str, Any]:
     }
 
 
+def achievable_rate(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Physical success over the trials whose target was achievable (some view shows it with
+    psi > delta and the oracle can grasp it)."""
+    mine = [r for r in records if (r.get("target") or {}).get("achievable")]
+    return _rate(sum(bool(r["physical_success"]) for r in mine), len(mine))
+
+
 def psi_split(records: list[dict[str, Any]], delta: float) -> dict[str, Any]:
     """Physical success of the trials grasped at psi > delta and at psi <= delta."""
     high = [r for r in records if r.get("psi_grasp", 0.0) > delta]
@@ -150,6 +157,7 @@ def summarize(
                 "failures": dict(sorted(failures.items(), key=lambda kv: (-kv[1], str(kv[0])))),
                 "stage_seconds": {k: float(np.mean(v)) for k, v in sorted(stages.items())},
                 "by_psi": psi_split(recs, delta),
+                "achievable": achievable_rate(recs),
                 **execution_stats(recs),
             }
         )
@@ -182,6 +190,21 @@ def markdown_details(summary: dict[str, Any]) -> str:
     """Physical success split by psi at the grasp, and the paired tests, as Markdown."""
     delta = summary["config"].get("delta")
     lines = [
+        "Physical success over all targets and over the achievable ones (some view shows the "
+        "target with psi > delta and the privileged oracle can grasp it):",
+        "",
+        "| policy | detector | planner | all targets | achievable targets |",
+        "|---|---|---|---:|---:|",
+    ]
+    for r in summary["rows"]:
+        a = r.get("achievable") or {"rate": None, "successes": 0, "trials": 0}
+        lines.append(
+            f"| {r['policy']} | {r['detector']} | {r['planner']} | "
+            f"{_pct(r['physical_success'])} ({round(r['physical_success'] * r['trials'])} / "
+            f"{r['trials']}) | {_pct(a['rate'])} ({a['successes']} / {a['trials']}) |"
+        )
+    lines += [
+        "",
         f"Physical success by the target's psi at the grasp (delta {delta}):",
         "",
         "| policy | detector | planner | psi > delta: success / trials | psi <= delta: success / trials "

@@ -14,6 +14,10 @@ Rules worth knowing:
   episode chooser (:mod:`redsim.episode.rules`) from the scene's visibility table;
   for live views the table comes from a 120 x 160 pass over the grid, computed once
   per scene and cached with it (:mod:`redsim.episode.scenes`).
+* The target is *achievable* when some viewpoint shows it with psi > delta and the
+  privileged ``oracle`` planner finds a grasp of it that the robot can carry out
+  (:func:`redsim.episode.grasp.oracle_can_grasp`, cached per scene and target); the
+  summary reports physical success over all targets and over the achievable ones.
 * When the policy has not grasped after ``max_steps`` moves, the robot grasps from
   where it is; viewpoint success then counts as failed (the paper's metric needs the
   policy to choose the grasp).
@@ -38,7 +42,7 @@ from redsim.detection import DetectionInput, Detector, make_detector
 from redsim.envs import rewards
 from redsim.episode.grasp import plan_and_execute
 from redsim.episode.rules import choose_episode
-from redsim.episode.scenes import trial_scene, trial_seed
+from redsim.episode.scenes import target_feasible, trial_scene, trial_seed
 from redsim.episode.tasks import TaskSpec
 from redsim.errors import RedsimError
 from redsim.observation import ObservationConfig, cloud_observation, grid_images
@@ -252,6 +256,10 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
         instance_ids = [o.instance_id for o in scene.objects]
         start, col = choose_episode(task.episode, table, instance_ids, np.random.default_rng(seed))
         target, target_name = instance_ids[col], scene.objects[col].name
+        t0 = time.perf_counter()
+        psi_best = float(np.max(table[:, col]))
+        oracle_grasp = target_feasible(task, spec.index, scene, target, scene_cache)
+        timing["feasibility"] = time.perf_counter() - t0
         policy = make_policy(spec.policy, seed=seed)
         obs_cfg = getattr(policy, "observation_config", None) or ObservationConfig(
             num_points=spec.num_points
@@ -292,7 +300,13 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
             "num_objects": len(scene.objects),
             "placement_attempt": int(scene.info.get("placement_attempt", 0)),
         },
-        target={"instance": target, "name": target_name},
+        target={
+            "instance": target,
+            "name": target_name,
+            "best_psi": psi_best,
+            "oracle_grasp": oracle_grasp,
+            "achievable": bool(psi_best > task.episode.delta and oracle_grasp),
+        },
         start_view=start,
         visited=look.visited,
         viewpoints=[

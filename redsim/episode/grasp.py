@@ -207,3 +207,35 @@ def plan_and_execute(
     failure = "no_grasp" if not result.grasps else FailureReason.IK_UNREACHABLE.value
     detail = (ranked.reasons[0] if ranked.reasons else result.reason) or ""
     return GraspAttempt(planner_out, {"reason": failure, "detail": detail}, False, failure, timing)
+
+
+def oracle_can_grasp(scene: Any, target: int, *, max_tries: int = MAX_GRASP_TRIES) -> bool:
+    """Whether the privileged ``oracle`` planner finds a grasp of ``target`` in ``scene``
+    that the robot can carry out: one of its first ``max_tries`` grasps has an IK plan at
+    one of four turntable angles (a quarter turn apart) whose whole path is free in the
+    true scene. Nothing is executed; the answer does not depend on any view."""
+    physics = ScenePhysics.from_scene(scene)
+    result = make_planner("oracle").plan(
+        PlanRequest(
+            points_cam=np.zeros((0, 3)),
+            world_T_cam=np.eye(4),
+            roi=np.zeros(0, dtype=bool),
+            scene_model=physics.scene_model,
+            data=physics.data,
+            target_instance=target,
+        )
+    )
+    if not result.grasps:
+        return False
+    ik = IKSolver()
+    settings = ExecutionSettings()
+    angles = grasp_turntable_angles(0, float(physics.turntable_ctrl_range[1]))
+    for grasp in result.grasps[:max_tries]:
+        for angle in angles:
+            try:
+                gp = plan(physics, grasp, turntable_angle_rad=angle, settings=settings, ik=ik)
+            except IKUnreachable:
+                continue
+            if plan_collision(physics, gp, target) is None:
+                return True
+    return False

@@ -98,3 +98,27 @@ def visibility_table(
             view = r.render_viewpoint(data, geo.viewpoint_from_index(v), rgb=False, depth=False)
             table[v] = view.need("visibility")
     return table
+
+
+def target_feasible(
+    task: TaskSpec, index: int, scene: Scene, target: int, cache_dir: Path | None
+) -> bool:
+    """:func:`redsim.episode.grasp.oracle_can_grasp` for trial ``index``'s scene and
+    ``target``, cached beside the scene (one small file per slot and instance)."""
+    from redsim.episode.grasp import oracle_can_grasp
+
+    slot = index % task.scenes.count
+    path = (
+        cache_dir / f"{task.name}_scene_{slot:04d}_grasp_{int(target)}.json"
+        if cache_dir is not None
+        else None
+    )
+    if path is not None and path.is_file():
+        try:
+            return bool(json.loads(path.read_text())["oracle_grasp"])
+        except (ValueError, KeyError):
+            pass  # rebuild a damaged entry
+    feasible = oracle_can_grasp(scene, target)
+    if path is not None:
+        io.atomic_write_json(path, {"oracle_grasp": feasible, "instance": int(target)})
+    return feasible
