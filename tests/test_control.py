@@ -231,9 +231,13 @@ def test_failure_reasons_are_the_fixed_set() -> None:
 
 
 def test_oracle_grasp_of_the_cube_succeeds(cube_run: tuple[ScenePhysics, GraspOutcome]) -> None:
-    """The oracle grasp lifts the cube >= 10 cm and holds it 2 s between both fingers."""
+    """The oracle grasp lifts the cube >= 10 cm and holds it 2 s between both fingers; the close
+    settled (the fingers stopped) on the cube's 5 cm width, and alone on the turntable nothing
+    else was disturbed or lifted."""
     physics, outcome = cube_run
     assert outcome.success and outcome.reason is None, outcome
+    assert outcome.close["settled"] and 0.04 < outcome.close["width_m"] < 0.06, outcome.close
+    assert outcome.disturbance_mm == {} and outcome.passengers == []
     assert outcome.lift_height_m > 0.10
     assert outcome.contacts["left"] == [1] and outcome.contacts["right"] == [1]
     assert outcome.phases["hold"] == pytest.approx(2.0, abs=0.01)

@@ -76,12 +76,16 @@ def psi_split(records: list[dict[str, Any]], delta: float) -> dict[str, Any]:
 def execution_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     """What the executions did to the scene: the largest neighbour displacement per trial
     (mean and 90th percentile over the trials that moved the robot, mm), collision aborts,
-    and successes with passengers."""
+    closes whose fingers settled, and successes with passengers."""
     worst = []
+    closes = []
     for r in records:
-        moved = (r.get("execution") or {}).get("disturbance_mm")
+        ex = r.get("execution") or {}
+        moved = ex.get("disturbance_mm")
         if moved is not None:
             worst.append(max(moved.values(), default=0.0))
+        if ex.get("close"):
+            closes.append(bool(ex["close"].get("settled")))
     return {
         "disturbance_mm": {
             "trials": len(worst),
@@ -89,6 +93,7 @@ def execution_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
             "p90": float(np.percentile(worst, 90)) if worst else None,
         },
         "collision_aborts": sum(r.get("failure") == "collision_before_grasp" for r in records),
+        "closes_settled": {"closes": len(closes), "settled": sum(closes)},
         "with_passengers": sum(
             bool(r["physical_success"] and (r.get("execution") or {}).get("passengers"))
             for r in records

@@ -189,6 +189,9 @@ class GraspOutcome:
     disturbance_mm: dict[str, float] = dataclasses.field(default_factory=dict)
     """Displacement of every other object (not the passengers) on the turntable from
     its pose before the execution to its pose at the end [mm], by instance id."""
+    close: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """How the close ended: ``width_m`` between the pads, ``settled`` (the fingers
+    stopped within the longest closing time) and ``seconds`` of squeezing."""
 
     @property
     def max_disturbance_mm(self) -> float:
@@ -435,6 +438,7 @@ class _Execution:
     touched: dict[tuple[str, str], dict[str, Any]] = dataclasses.field(default_factory=dict)
     """Robot contacts before the close, by (robot geom, other geom)."""
     phase: str = ""
+    close: dict[str, Any] = dataclasses.field(default_factory=dict)
     target_held_at_close: bool = False
     target_touched_at_close: bool = False
     up_after_lift: bool = False
@@ -530,6 +534,7 @@ class _Execution:
             ),
             passengers=[] if reason is not None else list(passengers),
             disturbance_mm=disturbance,
+            close=dict(self.close),
         )
 
 
@@ -597,7 +602,13 @@ def _close(ex: _Execution, gp: GraspPlan) -> None:
     left, right = physics.finger_contacts()
     ex.contacts["left_at_close"], ex.contacts["right_at_close"] = sorted(left), sorted(right)
     ex.info["width_at_close_m"] = physics.gripper_width()
-    ex.info["close_settled"] = k < max_steps
+    ex.close = {
+        "width_m": round(physics.gripper_width(), 5),
+        "settled": bool(
+            still >= settle_steps and abs(physics.gripper.finger_speed(physics.data)) < 2e-3
+        ),
+        "seconds": round(k * dt, 4),
+    }
     if not left and not right:
         raise _Stop(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
     tgt = ex.target

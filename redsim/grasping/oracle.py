@@ -2,24 +2,36 @@
 
 It reads the simulation (privileged fields of :class:`PlanRequest`): the target's
 collision meshes at their current world pose (exactly what the physics touches),
-its centre of mass, the other objects and the turntable. For many hand poses,
-top-down (approach straight down, the closing axis at 12 yaws) and from the side
-(approach horizontal from the robot's side, closing axis horizontal), it checks
-the hand geometry of ``gripper.xml``
-(:func:`redsim.assets.robot.gripper_geometry`):
+its centre of mass, the other objects and the turntable. It is the benchmark's
+ceiling: what a planner that knew the scene exactly would do with this hand.
 
-* the *closing region* (between the pads: pad length along the approach, hand
-  height across) holds target points only, whose extent along the closing axis
-  fits the opening with a margin; the grasp is centred on that extent;
+Hand poses are searched on a 1 cm grid across and along the approach, in three groups
+of orientations, the later ones only while the earlier gave fewer than
+``enough_grasps`` distinct grasps: top-down (approach straight down, the closing axis
+at 12 yaws and square to the object's faces) and from the side (horizontal, from the
+robot's side, closing horizontally); side edge pinches (closing vertically or at 45
+degrees: a flat object lying on others); tilted approaches (20, 40 and 60 degrees from
+the vertical, from four sides, six closing turns each). Each hand is checked with the
+one hand model of :mod:`redsim.grasping.hand`:
+
+* the *closing region* (between the pads: pad length along the approach, hand height
+  across) holds no other object over the target's extent; each finger opens into the
+  gap beside the target, by the clearance or less where a neighbour stands closer
+  (at least ``min_clearance_m``);
 * the two extreme contacts are antipodal: the mean outward surface normal there is
   within ``friction_cone_deg`` of the closing axis on both sides;
-* the open fingers, swept along the approach, and the hand housing behind them
-  touch no object point, and the fingertips stay above the turntable.
+* the open fingers, swept along the approach, reach no object by more than a brush
+  (``finger_contact_m``); the hand's body (housing, the wrist camera on one side, the
+  wrist link) swept too, with ``body_pad_m`` to spare, touches nothing, checked both
+  ways round (``Grasp.flip_checked`` when both are free); fingers and body stay above
+  the turntable.
 
 Feasible grasps are scored by normal alignment, by the lever arm of the centre of
 mass about the closing axis (gravity torque), and by how much of the pads the
 contact covers, and returned best first. ``Grasp.width_m`` is the opening before
-closing (object width plus the margin); ``info`` names the object.
+closing; ``info`` names the object. The benchmark also checks each of its plans
+against the true scene along the arm's whole path (``uses_privileged_information``,
+:func:`redsim.control.collision.plan_collision`).
 """
 
 from __future__ import annotations
