@@ -21,12 +21,18 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-VARIANTS: dict[str, dict[str, Any]] = {
+VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
-    "cone60": {"max_approach_up_deg": -30.0},
-    "cone45": {"max_approach_up_deg": -45.0},
-    "min10": {"min_points": 10},
-    "cone60_min10": {"max_approach_up_deg": -30.0, "min_points": 10},
+    "cone60": {"candidates": {"max_approach_up_deg": -30.0}},
+    "cone45": {"candidates": {"max_approach_up_deg": -45.0}},
+    "min10": {"candidates": {"min_points": 10}},
+    "cone60_min10": {"candidates": {"max_approach_up_deg": -30.0, "min_points": 10}},
+    "pad8": {"corridor": {"pad_m": 0.008}},
+    "samples1000": {"candidates": {"num_samples": 1000}},
+    "cone60_min10_pad8": {
+        "candidates": {"max_approach_up_deg": -30.0, "min_points": 10},
+        "corridor": {"pad_m": 0.008},
+    },
 }
 _STATE: dict[str, Any] = {}
 
@@ -34,9 +40,14 @@ _STATE: dict[str, Any] = {}
 def _init(variant: str, task_path: str, cache: str) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from redsim.grasping import candidates as cd
+    from redsim.grasping import corridor as co
     from redsim.grasping import gpd
 
-    cfg = gpd.GPDConfig(candidates=cd.CandidateConfig(**VARIANTS[variant]))
+    v = VARIANTS[variant]
+    cfg = gpd.GPDConfig(
+        candidates=cd.CandidateConfig(**v.get("candidates", {})),
+        corridor=co.CorridorConfig(**v.get("corridor", {})),
+    )
     defaults = list(gpd.GPDPlanner.__init__.__defaults__ or ())
     defaults[0] = cfg  # GPDPlanner(config=None) builds this variant
     gpd.GPDPlanner.__init__.__defaults__ = tuple(defaults)

@@ -145,6 +145,10 @@ class ExecutionSettings:
     close_settle_s: float = 0.1
     """The fingers count as closed once their speed stays below 2 mm/s for this long [s]
     (0: at the first slow sample)."""
+    empty_width_m: float = 0.002
+    """Pads closed to less than this have nothing between them: an ``empty_grasp``, even
+    when a finger touches something from outside [m] (with ``one_finger_slip``; the first
+    protocol judged such a close by the contacts alone)."""
     hold_throughout: bool = True
     """The target must stay ``success_height_m`` up during the whole hold (sampled), not
     only at its end."""
@@ -611,6 +615,9 @@ def _close(ex: _Execution, gp: GraspPlan) -> None:
     }
     if not left and not right:
         raise _Stop(FailureReason.EMPTY_GRASP, "the fingers closed on nothing")
+    if s.one_finger_slip and physics.gripper_width() < s.empty_width_m:
+        # closed to nothing between the pads; what they touch, they touch from outside
+        raise _Stop(FailureReason.EMPTY_GRASP, "the pads closed on each other")
     tgt = ex.target
     ex.target_held_at_close = tgt is not None and tgt in left and tgt in right
     ex.target_touched_at_close = tgt is not None and (tgt in left or tgt in right)
