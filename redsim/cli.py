@@ -258,6 +258,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"done in {time.perf_counter() - t0:.0f} s; records {args.out}/trials.jsonl, summary "
         f"{args.out}/summary.json and summary.md, chart {args.out}/success.png"
     )
+    errors = summary.get("errors") or []
+    if errors:
+        first = errors[0]["error"].splitlines()[0] if errors[0]["error"] else "?"
+        print(
+            f"redsim: error: {len(errors)} trial(s) did not run to an outcome (not counted as "
+            f"grasp failures; they run again on resume); first: {errors[0]['key']}: {first}",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -71,7 +71,7 @@ def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
     top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
     assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
     data = json.loads((out / "summary.json").read_text())
-    assert set(data) == {"config", "commit", "rows", "paired"}
+    assert set(data) == {"config", "commit", "rows", "paired", "errors"}
     assert all({"achievable", "by_psi", "disturbance_mm"} <= set(row) for row in data["rows"])
     assert len(data["rows"]) == 2
     for row in data["rows"]:
@@ -273,3 +273,83 @@ def test_a_learned_policy_gets_the_observation_it_was_trained_with() -> None:
     assert record.observation is not None
     assert record.observation["num_points"] == trained.num_points != spec.num_points
     assert record.observation["stride"] == trained.stride
+
+
+def _die_once(item: tuple[str, int]) -> int:
+    """A worker function that kills its process the first time it sees item 3."""
+    marker, value = item
+    if value == 3 and not Path(marker).exists():
+        Path(marker).write_text("died")
+        os._exit(17)  # like an OOM kill: no exception, no cleanup
+    return value * 10
+
+
+def _die_always(item: tuple[str, int]) -> int:
+    if item[1] == 3:
+        os._exit(17)
+    return item[1] * 10
+
+
+def test_a_dead_worker_is_replaced_or_named_never_a_hang(tmp_path: Path) -> None:
+    """A worker process that dies (os._exit, as an OOM kill would) breaks its pool: the
+    unfinished items run again in a new pool, and a second death is one clear RedsimError
+    instead of a hang. (redsim bench used to wait forever for the lost task.)"""
+    from redsim.parallel import LocalBackend
+    from redsim.errors import RedsimError
+
+    marker = str(tmp_path / "died")
+    items = [(marker, v) for v in range(6)]
+    with pytest.warns(RuntimeWarning, match="worker process died"):
+        out = sorted(LocalBackend(2).map(_die_once, items))
+    assert out == [0, 10, 20, 30, 40, 50] and Path(marker).exists()
+    with pytest.warns(RuntimeWarning), pytest.raises(RedsimError, match="died twice"):
+        list(LocalBackend(2).map(_die_always, items))
+
+
+def test_a_corrupt_record_line_loses_nothing_else(
+    two_trials: tuple[Path, dict], tmp_path: Path
+) -> None:
+    """One unreadable line in the middle of trials.jsonl: reading warns, returns every other
+    record and leaves every byte of the file in place; resuming reruns only that trial and
+    appends its record (it used to truncate the file there, deleting the later results)."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(two_trials[0], out)
+    records = out / "trials.jsonl"
+    lines = records.read_bytes().splitlines(keepends=True)
+    broken = lines[1].replace(b"{", b"X", 1)
+    records.write_bytes(lines[0] + broken + b"".join(lines[2:]))
+    before = records.read_bytes()
+    with pytest.warns(RuntimeWarning, match="1 record line"):
+        kept = read_records(records)
+    assert len(kept) == len(lines) - 1 and records.read_bytes() == before
+    seen: list[dict] = []
+    with pytest.warns(RuntimeWarning):
+        run_benchmark(
+            _config(2, ("initial", "top-down")), out, workers=1, progress=False, on_record=seen.append
+        )
+    assert len(seen) == 1 and records.read_bytes().startswith(before)
+    reference = {r["key"]: _stable(r) for r in read_records(two_trials[0] / "trials.jsonl")}
+    with pytest.warns(RuntimeWarning):
+        assert {r["key"]: _stable(r) for r in read_records(records)} == reference
+
+
+def test_trials_that_error_are_not_grasp_failures(tmp_path: Path) -> None:
+    """With --data naming a folder that does not exist every trial is a trial_error: the
+    command exits non-zero naming the error, the summary counts them apart from grasp
+    failures (no 0 % row), and a resume runs them again instead of counting them done."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "redsim.cli", "bench", "--task", "single_object",
+           "--policy", "initial", "--planner", "oracle", "--trials", "2", "--workers", "1",
+           "--resolution", "120x160", "--data", str(tmp_path / "missing"), "--out", str(out),
+           "--quiet"]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    assert res.returncode == 1, res.stderr
+    assert "2 trial(s) did not run" in res.stderr and "missing" in res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    (row,) = summary["rows"]
+    assert row["trials"] == 0 and row["trial_errors"] == 2 and len(summary["errors"]) == 2
+    again = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    assert again.returncode == 1
+    assert len(read_records(out / "trials.jsonl")) == 4  # rerun, appended

@@ -134,12 +134,26 @@ def summarize(
 ) -> dict[str, Any]:
     delta = float(config.get("delta", 0.9))
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
+    errors: list[dict[str, Any]] = []
+    error_count: Counter[tuple[str, str, str]] = Counter()
     for rec in records:
         s = rec["spec"]
-        groups[(s["policy"], s["detector"], s["planner"])].append(rec)
+        key = (s["policy"], s["detector"], s["planner"])
+        if rec.get("failure") == "trial_error":  # not a grasp failure: kept apart
+            errors.append({"key": rec["key"], "error": str(rec.get("error", ""))})
+            error_count[key] += 1
+            groups.setdefault(key, [])
+            continue
+        groups[key].append(rec)
     rows = []
     for (policy, detector, planner), recs in sorted(groups.items()):
         n = len(recs)
+        if n == 0:
+            rows.append(
+                {"policy": policy, "detector": detector, "planner": planner, "trials": 0,
+                 "trial_errors": error_count[(policy, detector, planner)]}
+            )  # fmt: skip
+            continue
         vs = sum(bool(r["viewpoint_success"]) for r in recs)
         ps = sum(bool(r["physical_success"]) for r in recs)
         failures = Counter(r["failure"] for r in recs if not r["physical_success"])
@@ -161,12 +175,19 @@ def summarize(
                 "mean_psi_grasp": float(np.mean([r["psi_grasp"] for r in recs])),
                 "failures": dict(sorted(failures.items(), key=lambda kv: (-kv[1], str(kv[0])))),
                 "stage_seconds": {k: float(np.mean(v)) for k, v in sorted(stages.items())},
+                "trial_errors": error_count[(policy, detector, planner)],
                 "by_psi": psi_split(recs, delta),
                 "achievable": achievable_rate(recs),
                 **execution_stats(recs),
             }
         )
-    return {"config": config, "commit": commit, "rows": rows, "paired": paired_tests(groups)}
+    return {
+        "config": config,
+        "commit": commit,
+        "rows": rows,
+        "paired": paired_tests({k: v for k, v in groups.items() if v}),
+        "errors": errors,
+    }
 
 
 def markdown_table(summary: dict[str, Any]) -> str:
@@ -176,8 +197,16 @@ def markdown_table(summary: dict[str, Any]) -> str:
         "|---|---|---|---:|---:|---:|---:|---|---:|",
     ]
     for r in summary["rows"]:
+        if not r["trials"]:
+            lines.append(
+                f"| {r['policy']} | {r['detector']} | {r['planner']} | 0 | - | - | - | "
+                f"trial_error {r['trial_errors']} (not counted) | - |"
+            )
+            continue
         lo, hi = r["physical_success_ci95"]
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "-"
+        if r.get("trial_errors"):
+            fails += f"; trial_error {r['trial_errors']} (not counted)"
         lines.append(
             f"| {r['policy']} | {r['detector']} | {r['planner']} | {r['trials']} | "
             f"{100 * r['viewpoint_success']:.0f} % | {100 * r['physical_success']:.0f} % "
@@ -201,7 +230,7 @@ def markdown_details(summary: dict[str, Any]) -> str:
         "| policy | detector | planner | all targets | achievable targets |",
         "|---|---|---|---:|---:|",
     ]
-    for r in summary["rows"]:
+    for r in (r for r in summary["rows"] if r["trials"]):
         a = r.get("achievable") or {"rate": None, "successes": 0, "trials": 0}
         lines.append(
             f"| {r['policy']} | {r['detector']} | {r['planner']} | "
@@ -216,7 +245,7 @@ def markdown_details(summary: dict[str, Any]) -> str:
         "| collision aborts | neighbour displacement mean / p90 [mm] | successes with passengers |",
         "|---|---|---|---:|---:|---:|---:|---:|",
     ]
-    for r in summary["rows"]:
+    for r in (r for r in summary["rows"] if r["trials"]):
         hi, lo = r["by_psi"]["above_delta"], r["by_psi"]["at_or_below_delta"]
         d = r.get("disturbance_mm") or {}
         moved = "-" if d.get("mean") is None else f"{d['mean']:.1f} / {d['p90']:.1f}"
@@ -226,6 +255,16 @@ def markdown_details(summary: dict[str, Any]) -> str:
             f"{_pct(lo['rate'])} ({lo['successes']} / {lo['trials']}) | "
             f"{r.get('collision_aborts', 0)} | {moved} | {r.get('with_passengers', 0)} |"
         )
+    if summary.get("errors"):
+        lines += [
+            "",
+            f"Trials that did not run to an outcome ({len(summary['errors'])}; rerun on resume):",
+            "",
+        ]
+        lines += [
+            f"- `{e['key']}`: {e['error'].splitlines()[0] if e['error'] else ''}"
+            for e in summary["errors"][:20]
+        ]
     if summary.get("paired"):
         lines += [
             "",
@@ -273,7 +312,7 @@ def write_summary(out: Path, summary: dict[str, Any]) -> tuple[Path, Path, Path]
 
 def success_chart(summary: dict[str, Any], width: int = 900, row_h: int = 56) -> np.ndarray:
     """Horizontal bars of viewpoint and physical success with 95 % intervals (RGB image)."""
-    rows = summary["rows"]
+    rows = [r for r in summary["rows"] if r["trials"]]
     left, right, top = 260, 40, 50
     h = top + row_h * max(1, len(rows)) + 40
     img = np.full((h, width, 3), 255, dtype=np.uint8)

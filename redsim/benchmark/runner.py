@@ -13,13 +13,12 @@ whatever the number of workers (wall times aside).
 
 from __future__ import annotations
 
-import abc
 import dataclasses
 import json
-import multiprocessing
 import os
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Sequence
+import warnings
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -30,34 +29,10 @@ from redsim.detection import DETECTORS
 from redsim.episode.tasks import TaskSpec, load_task
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.grasping import PLANNERS
+from redsim.parallel import Backend, LocalBackend
 from redsim.policies import POLICIES
 
 RECORDS = "trials.jsonl"
-
-
-class Backend(abc.ABC):
-    """Runs a function over items, yielding results as they finish (any order)."""
-
-    @abc.abstractmethod
-    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]: ...
-
-
-class LocalBackend(Backend):
-    """In-process (workers = 1) or a local pool of spawned processes."""
-
-    def __init__(self, workers: int = 1) -> None:
-        if workers < 1:
-            raise InvalidValueError(f"workers must be >= 1, got {workers}")
-        self.workers = workers
-
-    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
-        if self.workers == 1 or len(items) <= 1:
-            for item in items:
-                yield fn(item)
-            return
-        ctx = multiprocessing.get_context("spawn")  # GL contexts must not be forked
-        with ctx.Pool(processes=min(self.workers, len(items)), maxtasksperchild=20) as pool:
-            yield from pool.imap_unordered(fn, items, chunksize=1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,24 +73,40 @@ def _run_one(item: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:
-    """Whole records of a JSONL file; a torn last line (a crash mid-write) is dropped."""
+    """The whole records of a JSONL file, nothing else changed in it but a torn last line.
+
+    A line that does not parse is skipped with a warning (its trial runs again and its
+    new record is appended); only an unfinished last line (no newline: a crash in the
+    middle of a write) is cut off, so that appends stay line-aligned. Every other byte
+    of the file is left as it was.
+    """
     if not path.is_file():
         return []
     raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline
     records = []
-    good = 0
-    for line in raw.split(b"\n"):
+    bad = 0
+    for line in lines:
         if not line.strip():
-            good += len(line) + 1
             continue
         try:
-            records.append(json.loads(line))
+            rec = json.loads(line)
         except ValueError:
-            break
-        good += len(line) + 1
-    if good < len(raw):
+            rec = None
+        if isinstance(rec, dict) and isinstance(rec.get("key"), str):
+            records.append(rec)
+        else:
+            bad += 1
+    if bad:
+        warnings.warn(
+            f"{path}: {bad} record line(s) are not valid records; left in place, their trials run again",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    if tail.strip():
         with open(path, "r+b") as fh:  # cut the torn tail so appends stay line-aligned
-            fh.truncate(min(good, len(raw)))
+            fh.truncate(len(raw) - len(tail))
     return records
 
 
@@ -185,7 +176,7 @@ def run_benchmark(
     out = Path(out)
     _claim_output(out, config, task)
     records_path = out / RECORDS
-    done = {r["key"]: r for r in read_records(records_path)}
+    done = {r["key"]: r for r in read_records(records_path) if r.get("failure") != "trial_error"}
     specs = trial_specs(config, task)
     pending = [s for s in specs if s.key not in done]
     cache = out / "scenes"

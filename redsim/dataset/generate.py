@@ -11,7 +11,6 @@ record ``NNN.json`` exists (written after its images).
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -323,11 +322,6 @@ def generate(
 def _run(
     tasks: list[tuple[str, int, dict[str, Any]]], workers: int
 ) -> Iterator[tuple[str, int, float]]:
-    if workers == 1 or len(tasks) <= 1:
-        for task in tasks:
-            yield _generate_scene(task)
-        return
-    # spawn: each worker creates its own GL context; never fork a process that may hold one
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(processes=min(workers, len(tasks))) as pool:
-        yield from pool.imap_unordered(_generate_scene, tasks)
+    from redsim.parallel import LocalBackend
+
+    yield from LocalBackend(workers).map(_generate_scene, tasks)

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import platform
 import time
@@ -343,17 +342,15 @@ def _map_jobs(
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]],
     desc: str,
 ) -> list[TargetViewData]:
+    from redsim.parallel import LocalBackend
+
     args = [(j, cfg, weights) for j in jobs]
-    results: list[TargetViewData] = []
-    if cfg.workers == 1:
-        for r in progress(map(_run_job, args), len(args), desc):
-            results.extend(r)
-        return results
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(cfg.workers, maxtasksperchild=8) as pool:
-        for r in progress(pool.imap(_run_job, args, chunksize=1), len(args), desc):
-            results.extend(r)
-    return results
+    per_job = [
+        r for r in progress(LocalBackend(cfg.workers).map(_run_job, args), len(args), desc) if r
+    ]
+    order = {job.index: k for k, job in enumerate(jobs)}
+    per_job.sort(key=lambda records: order[records[0].job])  # job order, whatever finished first
+    return [r for records in per_job for r in records]
 
 
 # --------------------------------------------------------------------------- training
