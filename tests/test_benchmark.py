@@ -294,8 +294,8 @@ def test_a_dead_worker_is_replaced_or_named_never_a_hang(tmp_path: Path) -> None
     """A worker process that dies (os._exit, as an OOM kill would) breaks its pool: the
     unfinished items run again in a new pool, and a second death is one clear RedsimError
     instead of a hang. (redsim bench used to wait forever for the lost task.)"""
-    from redsim.parallel import LocalBackend
     from redsim.errors import RedsimError
+    from redsim.parallel import LocalBackend
 
     marker = str(tmp_path / "died")
     items = [(marker, v) for v in range(6)]
@@ -327,7 +327,11 @@ def test_a_corrupt_record_line_loses_nothing_else(
     seen: list[dict] = []
     with pytest.warns(RuntimeWarning):
         run_benchmark(
-            _config(2, ("initial", "top-down")), out, workers=1, progress=False, on_record=seen.append
+            _config(2, ("initial", "top-down")),
+            out,
+            workers=1,
+            progress=False,
+            on_record=seen.append,
         )
     assert len(seen) == 1 and records.read_bytes().startswith(before)
     reference = {r["key"]: _stable(r) for r in read_records(two_trials[0] / "trials.jsonl")}

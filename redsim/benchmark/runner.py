@@ -13,12 +13,14 @@ whatever the number of workers (wall times aside).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import os
 import traceback
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -174,6 +176,39 @@ def run_benchmark(
     if config.trials < 1:
         raise InvalidValueError(f"trials must be >= 1, got {config.trials}")
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):
+        return _run(config, task, out, workers, backend, progress, on_record)
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``out`` for this run: a second run on the same folder fails at once (it would
+    run the same trials twice and interleave their records)."""
+    fh = open(out / ".lock", "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.close()
+        raise RedsimError(
+            f"{out} is in use by another redsim bench; wait for it to finish or use another --out"
+        ) from None
+    try:
+        yield
+    finally:
+        fcntl.flock(fh, fcntl.LOCK_UN)
+        fh.close()
+
+
+def _run(
+    config: BenchConfig,
+    task: TaskSpec,
+    out: Path,
+    workers: int,
+    backend: Backend | None,
+    progress: bool,
+    on_record: Callable[[dict[str, Any]], None] | None,
+) -> dict[str, Any]:
     _claim_output(out, config, task)
     records_path = out / RECORDS
     done = {r["key"]: r for r in read_records(records_path) if r.get("failure") != "trial_error"}

@@ -58,6 +58,10 @@ class SceneInfo:
     """The :class:`redsim.scene.Scene` when the scene can be rebuilt in MuJoCo."""
 
 
+SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+"""What a scene id or a file name read from a dataset may look like (no path parts)."""
+
+
 class DatasetReader(abc.ABC):
     """Read-only access to a dataset of 180-view scenes."""
 
@@ -174,8 +178,20 @@ class RedsimReader(DatasetReader):
             raise DatasetError(
                 f"{self.root}: format_version {version!r} is not supported; valid: {fmt.FORMAT_VERSION}"
             )
-        self._intrinsics = geo.Intrinsics(**self.manifest["intrinsics"])
-        self._scene_ids = tuple(self.manifest["scenes"])
+        try:
+            self._intrinsics = geo.Intrinsics(**self.manifest["intrinsics"])
+            scenes = self.manifest["scenes"]
+            if not isinstance(scenes, list):
+                raise TypeError("scenes is not a list")
+        except (KeyError, TypeError, ValueError, RedsimError) as exc:
+            raise DatasetError(f"{self.root / 'dataset.json'}: malformed manifest ({exc})") from exc
+        for sid in scenes:  # ids name folders: nothing may point outside the dataset
+            if not isinstance(sid, str) or not SAFE_NAME.fullmatch(sid):
+                raise DatasetError(
+                    f"{self.root / 'dataset.json'}: scene id {sid!r} is not a plain folder name "
+                    "(letters, digits, '_', '-', '.')"
+                )
+        self._scene_ids = tuple(scenes)
 
     @property
     def world_T_center(self) -> NDArray[np.float64]:
@@ -238,6 +254,11 @@ class RedsimReader(DatasetReader):
 
         def payload(kind: str) -> bytes:
             meta = rec["files"][kind]
+            if meta["name"] != fmt.view_filename(int(index), kind):
+                raise DatasetError(
+                    f"{folder}: view {index:03d} names its {kind} file {meta['name']!r}; "
+                    f"valid: {fmt.view_filename(int(index), kind)!r}"
+                )
             path = folder / meta["name"]
             data = _read_bytes(path, f"view {index:03d} {kind}")
             if len(data) != meta["bytes"]:

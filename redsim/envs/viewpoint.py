@@ -25,7 +25,7 @@ from redsim import geometry as geo
 from redsim.envs import rewards
 from redsim.envs.simulator import EmbodiedSimulator, NoiseConfig
 from redsim.episode.rules import EpisodeRules, choose_episodes
-from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.errors import DatasetError, InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 
 ACTION_ENCODINGS = ("redsim", "released")
@@ -91,6 +91,14 @@ class BatchedViewpointEnv:
         if not ids:
             raise InvalidValueError(f"split {cfg.split!r} of {simulator.reader.root} has no scenes")
         self.scene_rows = np.array([simulator.scene_index(s) for s in ids], dtype=np.int64)
+        empty = [
+            s for s, r in zip(ids, self.scene_rows, strict=True) if not simulator.present[r].any()
+        ]
+        if empty:
+            raise DatasetError(
+                f"{simulator.reader.root}: scenes {empty} have no usable view (an interrupted "
+                "generation? run `redsim dataset generate` again, or `redsim dataset verify`)"
+            )
         self.rng = np.random.default_rng(seed)
         self._present = simulator.present
         self._vis = simulator.visibility  # (S, 180, I)

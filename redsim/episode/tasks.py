@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+TASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 MAX_LIFT_M = 0.15
 """The executor lifts the tcp 15 cm: a higher success height could never be reached."""
 MAX_HOLD_S = 60.0
@@ -153,8 +155,10 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
         if key not in top:
             raise TaskSpecError(f"{source}: unknown key {key!r}; valid: {', '.join(sorted(top))}")
     name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise TaskSpecError(f"{source}: 'name' must be a non-empty string")
+    if not isinstance(name, str) or not TASK_NAME.fullmatch(name):
+        raise TaskSpecError(
+            f"{source}: 'name' must be letters, digits, '_' or '-' (it names files), got {name!r}"
+        )
     sections = {}
     for key, cls in _SECTIONS.items():
         raw = data.get(key, {})
@@ -167,6 +171,11 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
     if ep.target_rule == "fixed":  # instance ids differ from scene to scene
         raise TaskSpecError(
             f"{source}: episode.target_rule {ep.target_rule!r}; valid: least_visible, uniform"
+        )
+    if sc.objects and not sc.cycle_objects and sc.num_objects[1] > len(sc.objects):
+        raise TaskSpecError(
+            f"{source}: scenes.num_objects {list(sc.num_objects)} asks for more objects than "
+            f"scenes.objects names ({len(sc.objects)}); valid: a maximum of at most {len(sc.objects)}"
         )
     if sc.count < 1 or sc.seed < 0:
         raise TaskSpecError(f"{source}: scenes.count must be >= 1 and scenes.seed >= 0")

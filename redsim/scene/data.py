@@ -102,6 +102,12 @@ class Scene:
                     raise InvalidValueError(
                         f"{source}: object {name!r} needs a finite pos[3] and quat[4]"
                     )
+                norm = math.sqrt(sum(q * q for q in quat))
+                if abs(norm - 1.0) > 1e-3:
+                    raise InvalidValueError(
+                        f"{source}: object {name!r} has a quaternion of norm {norm:.4g}; "
+                        "valid: a unit quaternion (w, x, y, z)"
+                    )
                 if int(entry.get("class_id", spec.class_id)) != spec.class_id:
                     raise InvalidValueError(
                         f"{source}: object {name!r} has class_id {entry['class_id']}, expected {spec.class_id}"
@@ -109,6 +115,8 @@ class Scene:
                 objects.append(
                     PlacedObject(int(entry["instance_id"]), name, spec.class_id, pos, quat)  # type: ignore[arg-type]
                 )
+            if not objects:
+                raise InvalidValueError(f"{source}: a scene needs at least one object")
             seed = data.get("seed")
             return cls(
                 tuple(objects), None if seed is None else int(seed), dict(data.get("info", {}))
