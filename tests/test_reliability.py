@@ -47,13 +47,13 @@ def test_scene_json_without_objects_or_with_a_zero_quaternion_is_refused(tmp_pat
     good = Scene.from_dict(_scene_doc(), "ok.json")
     assert len(good.objects) == 1
     empty = {**_scene_doc(), "objects": []}
-    with pytest.raises(InvalidValueError, match="empty.json.*at least one object"):
+    with pytest.raises(InvalidValueError, match=r"empty\.json.*at least one object"):
         Scene.from_dict(empty, "empty.json")
     zero = _scene_doc()
     zero["objects"][0]["quat"] = [0, 0, 0, 0]
     path = tmp_path / "zero.json"
     path.write_text(json.dumps(zero))
-    with pytest.raises(InvalidValueError, match="zero.json.*unit quaternion"):
+    with pytest.raises(InvalidValueError, match=r"zero\.json.*unit quaternion"):
         Scene.load(path)
 
 
