@@ -130,7 +130,9 @@ def _cmd_dataset_generate(args: argparse.Namespace) -> int:
 
     height, width = geometry.parse_resolution(args.resolution)
     config = gen.GenerateConfig(scenes=args.scenes, seed=args.seed, height=height, width=width)
-    report = gen.generate(args.out, config, workers=args.workers, progress=not args.quiet)
+    report = gen.generate(
+        args.out, config, workers=args.workers, progress=not args.quiet, repair=args.repair
+    )
     print(
         f"{report.root}: {report.scenes_total} scenes ({report.scenes_written} written now, "
         f"{report.views_written} views) in {report.seconds:.1f} s"
@@ -351,6 +353,11 @@ def _add_dataset(sub: Any) -> None:
         "--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes"
     )
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
+    p.add_argument(
+        "--repair",
+        action="store_true",
+        help="check finished scenes against their checksums and redo the views that differ",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_dataset_generate)
     p = dataset.add_parser("verify", help="check completeness, checksums and mask consistency")

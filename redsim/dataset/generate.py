@@ -161,17 +161,41 @@ def view_record(
     }
 
 
-def view_done(root: Path, sid: str, index: int) -> bool:
-    """Whether a view's record exists and names files of the recorded sizes."""
+def view_done(root: Path, sid: str, index: int, *, checksums: bool = False) -> bool:
+    """Whether a view's record exists and names files of the recorded sizes (and, with
+    ``checksums``, of the recorded sha256)."""
     record = read_view_record(root, sid, index)
     if record is None:
         return False
     folder = fmt.scene_dir(root, sid) / "views"
-    for meta in record["files"].values():
-        path = folder / meta["name"]
-        if not path.is_file() or path.stat().st_size != meta["bytes"]:
-            return False
+    try:
+        for kind, meta in record["files"].items():
+            path = folder / fmt.view_filename(index, kind)
+            if not path.is_file() or path.stat().st_size != meta["bytes"]:
+                return False
+            if checksums and io.sha256_file(path) != meta["sha256"]:
+                return False
+    except (KeyError, TypeError, AttributeError):
+        return False
     return True
+
+
+def _mark_broken_views(root: Path, scenes: int) -> list[int]:
+    """Drop the record (and the scene's complete.json) of every view whose files do not
+    match their checksums, so that generation redoes them; the affected scene indices."""
+    broken = []
+    for i in range(scenes):
+        sid = fmt.scene_id(i)
+        done = fmt.scene_dir(root, sid) / "complete.json"
+        if not done.is_file():
+            continue
+        bad = [v for v in range(geo.NUM_VIEWPOINTS) if not view_done(root, sid, v, checksums=True)]
+        for v in bad:
+            fmt.view_file(root, sid, v, "json").unlink(missing_ok=True)
+        if bad:
+            done.unlink()
+            broken.append(i)
+    return broken
 
 
 def read_view_record(root: Path, sid: str, index: int) -> dict[str, Any] | None:
@@ -284,12 +308,17 @@ def generate(
     workers: int = 1,
     progress: bool = True,
     on_scene: Callable[[str, int, float], None] | None = None,
+    repair: bool = False,
 ) -> GenerateReport:
-    """Generate (or resume) a dataset in ``root``."""
+    """Generate (or resume) a dataset in ``root``. With ``repair``, finished scenes are
+    checked against their checksums first and the views that do not match are redone
+    (a resume alone trusts finished scenes)."""
     if workers < 1:
         raise InvalidValueError(f"workers must be >= 1, got {workers}")
     root = Path(root)
     _check_or_write_manifest(root, config)
+    if repair:
+        _mark_broken_views(root, config.scenes)
     t0 = time.perf_counter()
     pending = [
         i

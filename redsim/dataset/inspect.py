@@ -15,6 +15,7 @@ from redsim import io
 from redsim.dataset import format as fmt
 from redsim.dataset.readers import DatasetReader, RedsimReader, open_dataset
 from redsim.errors import DatasetError, RedsimError
+from redsim.view import View
 
 
 @dataclasses.dataclass
@@ -137,6 +138,22 @@ def _verify_view(
     return out
 
 
+def _red_view_consistency(sid: str, v: int, view: View) -> list[str]:
+    """A RED view's visibility file against its class mask: an object said to be visible
+    must have pixels in the mask, and every class in the mask must be listed."""
+    out = []
+    modal = view.need("modal")
+    visible = set(np.unique(modal).tolist()) - {0}
+    psi = view.need("visibility")
+    for iid, p in zip(view.instance_ids, psi, strict=True):
+        if p > 0 and iid not in visible:
+            out.append(f"{sid} view {v:03d}: class {iid} has visibility {p:.3f} but no mask pixel")
+    extra = sorted(visible - set(view.instance_ids))
+    if extra:
+        out.append(f"{sid} view {v:03d}: the mask has classes {extra} the scene does not list")
+    return out
+
+
 def _verify_red_original(reader: DatasetReader) -> VerifyReport:
     from redsim.dataset.readers import RedOriginalReader, red_view_paths
 
@@ -154,9 +171,11 @@ def _verify_red_original(reader: DatasetReader) -> VerifyReport:
             problems += missing
             if not missing:
                 try:
-                    reader.view(sid, v, rgb=True)
+                    view = reader.view(sid, v, rgb=True)
                 except DatasetError as exc:
                     problems.append(f"{sid} view {v:03d}: {exc}")
+                    continue
+                problems += _red_view_consistency(sid, v, view)
     return VerifyReport(reader.root, len(reader.scene_ids), checked, problems)
 
 

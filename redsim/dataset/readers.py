@@ -20,8 +20,10 @@ import abc
 import dataclasses
 import functools
 import json
+import math
 import os
 import re
+from collections import Counter
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -96,6 +98,10 @@ class DatasetReader(abc.ABC):
 
     @abc.abstractmethod
     def scene_info(self, scene_id: str) -> SceneInfo: ...
+
+    @abc.abstractmethod
+    def scene_dir(self, scene_id: str) -> Path:
+        """The folder that holds one scene's files."""
 
     @abc.abstractmethod
     def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
@@ -229,6 +235,10 @@ class RedsimReader(DatasetReader):
     def is_complete(self, scene_id: str) -> bool:
         return (fmt.scene_dir(self.root, scene_id) / "complete.json").is_file()
 
+    def scene_dir(self, scene_id: str) -> Path:
+        self.check_scene(scene_id)
+        return fmt.scene_dir(self.root, scene_id)
+
     @functools.lru_cache(maxsize=512)  # noqa: B019
     def visibility_table(self, scene_id: str) -> NDArray[np.float64]:
         self.check_scene(scene_id)
@@ -337,14 +347,23 @@ class RedOriginalReader(DatasetReader):
         self._scene_ids = tuple(scenes)
         self._split_seed = split_seed
         self._names_by_class = {s.class_id: s.name for s in catalog.OBJECT_SPECS}
-        first = self._first_depth()
-        self._intrinsics = geo.D435.scaled(*first.shape)
+        self._intrinsics = geo.D435.scaled(*self._resolution())
 
-    def _first_depth(self) -> NDArray[np.uint16]:
+    def _resolution(self, sample: int = 7) -> tuple[int, int]:
+        """The image size most of the first depth files share (one odd file does not set
+        the resolution of the whole dataset: it is blamed on its own)."""
+        shapes: Counter[tuple[int, int]] = Counter()
         for folder in self._dirs.values():
-            for path in sorted((folder / "depth").glob("*_depth_*.npy")):
-                return self._load_depth_mm(path)
-        raise DatasetError(f"{self.root}: no depth/*.npy file in any scene")
+            for path in sorted((folder / "depth").glob("*_depth_*.npy"))[:sample]:
+                try:
+                    shapes[tuple(self._load_depth_mm(path).shape)] += 1  # type: ignore[index]
+                except DatasetError:
+                    continue
+            if sum(shapes.values()) >= sample:
+                break
+        if not shapes:
+            raise DatasetError(f"{self.root}: no readable depth/*.npy file in any scene")
+        return shapes.most_common(1)[0][0]
 
     @staticmethod
     def _load_depth_mm(path: Path) -> NDArray[np.uint16]:
@@ -356,6 +375,16 @@ class RedOriginalReader(DatasetReader):
             raise DatasetError(f"depth file {path} is corrupt: {exc}") from exc
         if depth.ndim != 2:
             raise DatasetError(f"depth file {path} has shape {depth.shape}, expected 2-D")
+        if depth.dtype.kind not in "iu":
+            raise DatasetError(
+                f"depth file {path} holds {depth.dtype} values; valid: integer millimetres "
+                "(uint16, as RED stores depth)"
+            )
+        if depth.size and (depth.min() < 0 or depth.max() > np.iinfo(np.uint16).max):
+            raise DatasetError(
+                f"depth file {path} has values in [{depth.min()}, {depth.max()}] mm; "
+                "valid: 0..65535 (0 = no return)"
+            )
         return depth.astype(np.uint16, copy=False)
 
     def scene_dir(self, scene_id: str) -> Path:
@@ -378,12 +407,19 @@ class RedOriginalReader(DatasetReader):
         if not isinstance(data, dict):
             raise DatasetError(f"{path} must map object names to visibility")
         valid = set(catalog.OBJECT_NAMES)
-        for name in data:
+        out = {}
+        for name, value in data.items():
             if name not in valid:
                 raise DatasetError(
                     f"{path}: unknown object {name!r}; valid: {', '.join(sorted(valid))}"
                 )
-        return {str(k): float(v) for k, v in data.items()}
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise DatasetError(
+                    f"{path}: visibility of {name!r} is {value!r}; valid: a number in [0, 1]"
+                )
+            out[str(name)] = float(value)
+        return out
 
     @functools.lru_cache(maxsize=512)  # noqa: B019
     def scene_info(self, scene_id: str) -> SceneInfo:
@@ -439,10 +475,10 @@ class RedOriginalReader(DatasetReader):
             if mask.ndim == 3:
                 mask = mask[..., 0]
             modal_img = mask.astype(np.uint8)
-        for name, img in (("depth", depth_img), ("mask", modal_img), ("RGB", rgb_img)):
+        for kind, img in (("depth", depth_img), ("modal", modal_img), ("rgb", rgb_img)):
             if img is not None and img.shape[:2] != (k.height, k.width):
                 raise DatasetError(
-                    f"scene {scene_id} view {index}: {name} is {img.shape[:2]}, expected {(k.height, k.width)}"
+                    f"{paths[kind]}: image is {img.shape[:2]}, the dataset's is {(k.height, k.width)}"
                 )
         vp = geo.viewpoint_from_index(int(index))
         return View(

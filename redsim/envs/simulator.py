@@ -28,6 +28,7 @@ import math
 import os
 import shutil
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -139,7 +140,21 @@ class EmbodiedSimulator:
         manifest = r.root / "dataset.json"
         if manifest.is_file():
             ident["manifest_sha256"] = io.sha256(manifest.read_bytes())
+        ident["files"] = self._files_digest()
         return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+    def _files_digest(self) -> str:
+        """Name, size and modification time of every file the cache is built from: a view
+        repaired or replaced on disk makes a new cache (a stat per file, no reading)."""
+        h = hashlib.sha256()
+        for sid in self.scene_ids:
+            for path in sorted(self.reader.scene_dir(sid).rglob("*")):
+                if path.is_file() and path.suffix in (".json", ".png", ".npy"):
+                    st = path.stat()
+                    h.update(
+                        f"{path.relative_to(self.reader.root)}:{st.st_size}:{st.st_mtime_ns};".encode()
+                    )
+        return h.hexdigest()[:16]
 
     def _cache_folder(self, cache_dir: str | os.PathLike[str] | None) -> Path:
         name = (
@@ -192,6 +207,7 @@ class EmbodiedSimulator:
 
             iterator = tqdm(iterator, total=n_scenes, unit="scene", desc="simulator cache")
         t0 = time.perf_counter()
+        skipped: list[str] = []
         for si, sid in iterator:
             info = r.scene_info(sid)
             inst[si, : len(info.instance_ids)] = info.instance_ids
@@ -200,8 +216,9 @@ class EmbodiedSimulator:
             for v in range(n_views):
                 try:
                     rec = r.view(sid, v, depth=True, modal=True)
-                except DatasetError:
-                    continue  # a missing view: the environment never starts or moves there
+                except DatasetError as exc:  # the environment never starts or moves there
+                    skipped.append(f"{sid} view {v:03d}: {exc}")
+                    continue
                 present[si, v] = True
                 poses[si, v] = rec.world_T_cam
                 d_mm = np.rint(rec.need("depth_m")[::s, ::s] * geo.DEPTH_SCALE).astype(np.uint16)
@@ -211,6 +228,13 @@ class EmbodiedSimulator:
                 n_valid[si, v] = self._sample_view(
                     d_mm, ids, _view_seed(sid, v), samples[si, v], cloud[si, v]
                 )
+        if skipped:
+            warnings.warn(
+                f"{r.root}: {len(skipped)} of {n_scenes * n_views} views are missing or "
+                f"unreadable and left out (`redsim dataset verify` lists them); first: {skipped[0]}",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         for mapped in (depth, modal, samples, cloud):
             mapped.flush()
         del depth, modal, samples, cloud
