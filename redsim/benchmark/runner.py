@@ -35,6 +35,8 @@ from redsim.parallel import Backend, LocalBackend
 from redsim.policies import POLICIES
 
 RECORDS = "trials.jsonl"
+MAX_TRIALS = 100_000
+"""Trials per row at most (3,000,000 used to list 1.1 GB of specs before the first ran)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,8 +175,11 @@ def run_benchmark(
     """Run (or resume) a benchmark; returns the summary."""
     task: TaskSpec = load_task(config.task)
     validate_names(config.policies, config.detectors, config.planners)
-    if config.trials < 1:
-        raise InvalidValueError(f"trials must be >= 1, got {config.trials}")
+    if not 1 <= config.trials <= MAX_TRIALS:
+        raise InvalidValueError(
+            f"trials must be in 1..{MAX_TRIALS} per policy x detector x planner, got "
+            f"{config.trials} (every trial's record is kept in memory for the summary)"
+        )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _exclusive(out):

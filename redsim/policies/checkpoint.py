@@ -61,10 +61,13 @@ def network_from_payload(
     net = build_network(config)
     try:
         net.load_state_dict(payload["state_dict"], strict=True)
-    except (KeyError, RuntimeError) as exc:
+    except (KeyError, RuntimeError, TypeError, AttributeError) as exc:
         first = str(exc).strip().splitlines()
         raise CheckpointError(
             f"{source}: the weights do not fit its {config.kind} network: "
             f"{first[1].strip() if len(first) > 1 else first[0] if first else exc}"
         ) from exc
+    bad = [name for name, t in net.state_dict().items() if not bool(t.isfinite().all())]
+    if bad:
+        raise CheckpointError(f"{source}: non-finite weights in {', '.join(bad[:3])}")
     return net

@@ -121,7 +121,7 @@ class Scene:
             return cls(
                 tuple(objects), None if seed is None else int(seed), dict(data.get("info", {}))
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
             if isinstance(exc, UnknownNameError | InvalidValueError):
                 raise
             raise InvalidValueError(
