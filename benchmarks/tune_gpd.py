@@ -13,6 +13,7 @@ reported trials.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import os
 import re
@@ -29,6 +30,11 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "cone60_min10": {"candidates": {"max_approach_up_deg": -30.0, "min_points": 10}},
     "pad8": {"corridor": {"pad_m": 0.008}},
     "samples1000": {"candidates": {"num_samples": 1000}},
+    "bite0": {"candidates": {"min_bite_m": 0.0}},
+    "no_arm_check": {"episode": {"arm_cloud_check": False}},
+    "bite5": {"candidates": {"min_bite_m": 0.005}},
+    "bite8": {"candidates": {"min_bite_m": 0.008}},
+    "bite10": {"candidates": {"min_bite_m": 0.010}},
     "cone60_min10_pad8": {
         "candidates": {"max_approach_up_deg": -30.0, "min_points": 10},
         "corridor": {"pad_m": 0.008},
@@ -44,6 +50,10 @@ def _init(variant: str, task_path: str, cache: str) -> None:
     from redsim.grasping import gpd
 
     v = VARIANTS[variant]
+    if not v.get("episode", {}).get("arm_cloud_check", True):
+        from redsim.episode import grasp as eg
+
+        eg.plan_cloud_collision = lambda *a, **k: None  # the check before it existed
     cfg = gpd.GPDConfig(
         candidates=cd.CandidateConfig(**v.get("candidates", {})),
         corridor=co.CorridorConfig(**v.get("corridor", {})),
@@ -71,6 +81,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=9001)
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--cache", type=Path, default=Path("results/tune_gpd_scenes"))
+    parser.add_argument("--out", type=Path, default=None, help="per-trial outcomes (JSON)")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from redsim import paths
@@ -101,6 +112,8 @@ def main() -> None:
             f"vs default +{a} -{b}, McNemar p {report.mcnemar_exact(a, b):.3g}; failures {fails}",
             flush=True,
         )
+        if args.out is not None:
+            args.out.write_text(json.dumps({"seed": args.seed, "results": results}, indent=1))
 
 
 if __name__ == "__main__":

@@ -487,3 +487,43 @@ def test_min_jerk_path_velocity_is_the_derivative_of_position() -> None:
     assert traj.duration_s == pytest.approx(1.0)
     corner = tr.along_path(np.array([[0.0, 0.0], [0.5, 0.0], [0.5, 0.5]]), 1.0, 0.002)
     assert np.min(np.linalg.norm(corner.q - [0.5, 0.0], axis=1)) < 1e-3
+
+
+def test_plan_cloud_collision_sees_the_arm_links_meet_seen_points(
+    cube_scene: scene.Scene, ik: IKSolver
+) -> None:
+    """The cloud path check: no cloud or only support points pass; a blob of seen points
+    where wrist 1 will be at the grasp is named, turned with the turntable to the plan's
+    angle; the hand itself is not this check's business (the planners test it)."""
+    import mujoco
+
+    from redsim.control.collision import arm_link_geoms, plan_cloud_collision
+
+    physics = ScenePhysics.from_scene(cube_scene)
+    grasp = next(g for g in oracle_grasps(physics) if _reachable(physics, g, 0.0, ik))
+    gp = plan(physics, grasp, turntable_angle_rad=0.5, ik=ik)
+    names = {physics.model.geom(g).name for g in arm_link_geoms(physics)}
+    assert "wrist_1_collision" in names and "forearm_tube_collision" in names
+    assert not names & {"wrist_3_collision", "housing_collision", "left_pad"}
+    assert plan_cloud_collision(physics, gp, np.zeros((0, 3))) is None
+    top = physics.turntable_pose()[2, 3]
+    support = np.array([[0.0, 0.0, top + 0.002], [0.05, 0.02, top + 0.004]])
+    assert plan_cloud_collision(physics, gp, support) is None
+    # where wrist 1 is at the grasp (after the turn), carried back to the current angle
+    data = mujoco.MjData(physics.model)
+    data.qpos[:] = physics.data.qpos
+    data.qpos[physics.arm_qpos_adr] = gp.approach[-1]
+    mujoco.mj_kinematics(physics.model, data)
+    at_grasp = data.geom_xpos[physics.model.geom("wrist_1_collision").id].copy()
+    assert at_grasp[2] > top + 0.02
+    centre = physics.turntable_pose()[:3, 3]
+    back = geo.rotation_z(-(0.5 - physics.turntable_angle()))
+    blob = (
+        (at_grasp - centre) @ back.T + centre + np.random.default_rng(0).normal(0, 0.003, (20, 3))
+    )
+    hit = plan_cloud_collision(physics, gp, blob)
+    assert hit is not None and hit.startswith("wrist_1_collision / cloud")
+    # the same blob below the support band is the support: ignored
+    low = blob.copy()
+    low[:, 2] = top + 0.005
+    assert plan_cloud_collision(physics, gp, low) is None

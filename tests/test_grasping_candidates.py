@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -239,3 +240,38 @@ def test_turned_hand_images_are_the_images_of_the_turned_hand() -> None:
             direct,
             atol=2e-5,
         )
+
+
+def test_bite_keeps_hands_whose_target_points_lie_deep_enough() -> None:
+    """``biting``: a hand passes when min_points ROI voxels lie min_bite behind its
+    fingertips; one whose target voxels only graze the fingertips does not."""
+    cloud = _cylinder_cloud(True)
+    hand = hand_model()
+    cfg = cd.CandidateConfig(num_samples=120, min_bite_m=0.0)
+    cands = cd.generate_candidates(cloud, hand, np.random.default_rng(0), cfg)
+    poses = cands.world_T_tcp
+    assert cd.biting(poses, cloud, hand, cfg).all()  # 0: off
+    bite = dataclasses.replace(cfg, min_bite_m=0.01)
+    ok = cd.biting(poses, cloud, hand, bite)
+    target = cloud.points[cloud.roi]
+    for pose, keep in zip(poses, ok, strict=True):
+        local = geo.transform_points(geo.invert_transform(pose), target)
+        deep = (
+            (np.abs(local[:, 0]) <= hand.hand_height_m / 2)
+            & (np.abs(local[:, 1]) <= hand.max_aperture_m / 2)
+            & (local[:, 2] >= hand.finger_root_z_m)
+            & (local[:, 2] <= hand.fingertip_z_m - 0.01)
+        )
+        assert keep == (deep.sum() >= cfg.min_points)
+    # backing a kept hand out along its approach until only 4 mm of bite is left drops it
+    i = int(np.flatnonzero(ok)[0])
+    local = geo.transform_points(geo.invert_transform(poses[i]), target)
+    between = (np.abs(local[:, 0]) <= hand.hand_height_m / 2) & (
+        np.abs(local[:, 1]) <= hand.max_aperture_m / 2
+    )
+    shallowest = float(local[between, 2].min())
+    back = poses[i].copy()
+    back[:3, 3] -= (hand.fingertip_z_m - 0.004 - shallowest) * back[:3, 2]
+    assert not cd.biting(back[None], cloud, hand, bite)[0]
+    with pytest.raises(Exception, match="bite"):
+        cd.CandidateConfig(min_bite_m=-0.001)

@@ -11,6 +11,11 @@ the turntable to the plan's angle), on a scratch copy of the simulation state.
 
 Contacts allowed: the fingers (and pads) may touch the target, and brush another
 object by at most ``finger_brush_m``; nothing else of the robot may touch an object.
+
+:func:`plan_cloud_collision` is the check a planner without privileged information
+gets: the arm links the hand model does not cover (shoulder to wrist 2) along the same
+path, against the view's cloud (the points on the turntable turned with it), kept
+``pad_m`` away from every seen point. What the camera did not see is not checked.
 """
 
 from __future__ import annotations
@@ -21,8 +26,10 @@ import math
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from redsim import geometry as geo
+from redsim.assets import robot as robot_assets
 from redsim.control.executor import GraspPlan
 from redsim.control.physics import ScenePhysics
 
@@ -90,4 +97,88 @@ def plan_collision(
             if fingers[r] and (obj == target or c.dist > -finger_brush_m):
                 continue
             return f"{model.geom(r).name} / {model.geom(o).name} at waypoint {k}"
+    return None
+
+
+ARM_CLOUD_PAD_M = 0.005
+"""Clearance kept between the arm links and the seen cloud [m]."""
+_SUPPORT_BAND_M = 0.01
+"""Points less than this above the turntable top are the support (the IK keeps the arm
+off it) [m]."""
+
+
+def arm_link_geoms(physics: ScenePhysics) -> list[int]:
+    """Collision geoms of the links moved by the shoulder .. wrist 2 joints: the arm the
+    hand model (the gripper with wrist 3, :mod:`redsim.grasping.hand`) leaves out."""
+    model = physics.model
+    bodies = {int(model.joint(j).bodyid[0]) for j in robot_assets.ARM_JOINTS[:5]}
+    return [
+        g
+        for g in range(model.ngeom)
+        if physics.is_robot[g]
+        and int(model.geom_bodyid[g]) in bodies
+        and (model.geom_contype[g] or model.geom_conaffinity[g])
+    ]
+
+
+def _inside_geom(
+    model: mujoco.MjModel, data: mujoco.MjData, g: int, points: FloatArray, pad_m: float
+) -> NDArray[np.bool_]:
+    """Which world ``points`` lie inside geom ``g`` grown by ``pad_m`` (capsules,
+    cylinders, boxes and spheres; other types by their bounding sphere)."""
+    local = (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)
+    size = model.geom_size[g]
+    kind = model.geom_type[g]
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        z = np.clip(local[:, 2], -size[1], size[1])
+        d = np.linalg.norm(local - np.stack([0 * z, 0 * z, z], axis=1), axis=1)
+        return np.asarray(d <= size[0] + pad_m)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        r = np.hypot(local[:, 0], local[:, 1])
+        return np.asarray((r <= size[0] + pad_m) & (np.abs(local[:, 2]) <= size[1] + pad_m))
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.asarray(np.all(np.abs(local) <= size[:3] + pad_m, axis=1))
+    radius = size[0] if kind == mujoco.mjtGeom.mjGEOM_SPHERE else model.geom_rbound[g]
+    return np.asarray(np.linalg.norm(local, axis=1) <= radius + pad_m)
+
+
+def plan_cloud_collision(
+    physics: ScenePhysics,
+    plan: GraspPlan,
+    points_world: NDArray[np.floating],
+    *,
+    pad_m: float = ARM_CLOUD_PAD_M,
+) -> str | None:
+    """The first arm link along ``plan`` that comes within ``pad_m`` of a seen point
+    (``"<geom> / cloud (n points) at waypoint k"``), or None (see the module docstring).
+
+    ``points_world``: the view's cloud in the world frame at the current turntable angle;
+    points above the turntable top are carried to the plan's turntable angle."""
+    pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    top = physics.turntable_pose()
+    pts = pts[pts[:, 2] > top[2, 3] + _SUPPORT_BAND_M]
+    if len(pts) == 0:
+        return None
+    if plan.turntable_angle_rad is not None:
+        delta = (
+            physics.turntable_target(float(plan.turntable_angle_rad)) - physics.turntable_angle()
+        )
+        centre = top[:3, 3]
+        pts = (pts - centre) @ geo.rotation_z(delta)[:3, :3].T + centre
+    model = physics.model
+    geoms = arm_link_geoms(physics)
+    data = mujoco.MjData(model)
+    data.qpos[:] = physics.data.qpos
+    tree = cKDTree(pts)
+    for k, q in enumerate(_path(physics, plan)):
+        data.qpos[physics.arm_qpos_adr] = q
+        mujoco.mj_kinematics(model, data)
+        for g in geoms:
+            near = tree.query_ball_point(data.geom_xpos[g], float(model.geom_rbound[g]) + pad_m)
+            if not near:
+                continue
+            hit = _inside_geom(model, data, g, pts[near], pad_m)
+            if hit.any():
+                return f"{model.geom(g).name} / cloud ({int(hit.sum())} points) at waypoint {k}"
     return None

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from redsim import geometry as geo
 from redsim.control.camera_motion import turntable_angle_for
-from redsim.control.collision import plan_collision
+from redsim.control.collision import plan_cloud_collision, plan_collision
 from redsim.control.executor import (
     ExecutionSettings,
     FailureReason,
@@ -74,13 +74,16 @@ def execute_ranked(
     ik: IKSolver | None = None,
     max_tries: int | None = None,
     check_path: bool = False,
+    path_cloud: NDArray[np.floating] | None = None,
 ) -> RankedOutcome:
     """Plan the grasps in rank order (each at every turntable angle) and execute the
     first reachable one; exactly one execution, or none when nothing is reachable.
 
     With ``check_path`` (privileged planners only), a plan whose arm meets an object on
     the way in, in the true scene, counts as unreachable too
-    (:func:`redsim.control.collision.plan_collision`)."""
+    (:func:`redsim.control.collision.plan_collision`). Without it, ``path_cloud`` (the
+    view's cloud in the world frame) checks the arm links along the path against what
+    the camera saw (:func:`redsim.control.collision.plan_cloud_collision`)."""
     wall0 = time.perf_counter()
     s = settings or ExecutionSettings()
     reasons: list[str] = []
@@ -94,7 +97,12 @@ def execute_ranked(
             except IKUnreachable as exc:
                 reasons.append(str(exc))
                 continue
-            hit = plan_collision(physics, gp, target) if check_path else None
+            if check_path:
+                hit = plan_collision(physics, gp, target)
+            elif path_cloud is not None:
+                hit = plan_cloud_collision(physics, gp, path_cloud)
+            else:
+                hit = None
             if hit is not None:
                 reasons.append(f"path: {hit}")
                 continue
@@ -189,6 +197,7 @@ def plan_and_execute(
         "roi_points": int(roi.sum()),
     }
     t0 = time.perf_counter()
+    privileged = bool(getattr(planner, "uses_privileged_information", False))
     ranked = execute_ranked(
         physics,
         result.grasps,
@@ -196,7 +205,8 @@ def plan_and_execute(
         turntable_angles=grasp_turntable_angles(view_index, float(physics.turntable_ctrl_range[1])),
         settings=execution_settings(success),
         max_tries=MAX_GRASP_TRIES,
-        check_path=bool(getattr(planner, "uses_privileged_information", False)),
+        check_path=privileged,
+        path_cloud=None if privileged else geo.transform_points(view.world_T_cam, pts),
     )
     timing["execute"] = time.perf_counter() - t0
     if ranked.rank is not None:

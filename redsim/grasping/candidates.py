@@ -70,6 +70,12 @@ class CandidateConfig:
     """Collision points the closing region must hold after deepening."""
     max_approach_up_deg: float = 10.0
     """Largest upward tilt of the approach above the horizontal [deg] (no grasps from below)."""
+    min_bite_m: float = 0.005
+    """At the final pose, at least ``min_points`` target (ROI) points must lie this far
+    behind the fingertips along the approach [m]: a hand whose fingertips only graze the
+    seen surface closes past a bevelled edge or a 2 mm blade. Chosen on validation clutter
+    (benchmarks/tune_gpd.py: 5 mm 48/60 vs off 42/60; 8 and 10 mm drop thin targets). 0:
+    off (GPD)."""
 
     def __post_init__(self) -> None:
         if self.num_samples < 1 or self.num_orientations < 1:
@@ -80,7 +86,7 @@ class CandidateConfig:
             raise InvalidValueError("CandidateConfig.num_finger_placements must be >= 2")
         if self.frame_neighbours < 3 or self.frame_radius_m <= 0:
             raise InvalidValueError("CandidateConfig: frame_neighbours >= 3, frame_radius_m > 0")
-        if min(self.init_bite_m, self.max_deepen_m, self.deepen_clearance_m) < 0:
+        if min(self.init_bite_m, self.max_deepen_m, self.deepen_clearance_m, self.min_bite_m) < 0:
             raise InvalidValueError("CandidateConfig: bite, deepening and clearance must be >= 0")
         if self.palm_depth_m < 0 or self.min_points < 1:
             raise InvalidValueError("CandidateConfig: palm_depth_m >= 0, min_points >= 1")
@@ -437,6 +443,18 @@ def closing_region_box(hand: HandModel) -> Box:
         (-hand.hand_height_m / 2.0, -hand.max_aperture_m / 2.0, hand.finger_root_z_m),
         (hand.hand_height_m / 2.0, hand.max_aperture_m / 2.0, hand.fingertip_z_m),
     )
+
+
+def biting(
+    world_T_tcp: NDArray[np.float64], cloud: Cloud, hand: HandModel, config: CandidateConfig
+) -> NDArray[np.bool_]:
+    """(M,) hands holding ``min_points`` target voxels at least ``min_bite_m`` behind the
+    fingertips (all True when the test is off)."""
+    if config.min_bite_m <= 0:
+        return np.ones(len(world_T_tcp), dtype=bool)
+    box = closing_region_box(hand)
+    deep = Box(box.lo, (box.hi[0], box.hi[1], hand.fingertip_z_m - config.min_bite_m))
+    return points_in_box(world_T_tcp, cloud.points[cloud.roi], deep) >= config.min_points
 
 
 def others_between_fingers(

@@ -26,6 +26,7 @@ from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
 from redsim.grasping.candidates import (
     CandidateConfig,
     Candidates,
+    biting,
     closing_region_box,
     generate_candidates,
     grasp_filter,
@@ -238,6 +239,17 @@ class GPDPlanner:
                 return PlanResult(
                     [],
                     "no hand encloses the target above its support",
+                    time.perf_counter() - t0,
+                    info,
+                )
+        deep = biting(cands.world_T_tcp, cloud, self.hand, self.config.candidates)
+        if not deep.all():
+            cands = cands.subset(np.flatnonzero(deep))
+            info["biting_candidates"] = len(cands)
+            if len(cands) == 0:
+                return PlanResult(
+                    [],
+                    f"no hand bites {self.config.candidates.min_bite_m * 1000:.0f} mm into the target",
                     time.perf_counter() - t0,
                     info,
                 )
