@@ -15,7 +15,6 @@ from __future__ import annotations
 import abc
 import concurrent.futures as cf
 import multiprocessing
-import sys
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures.process import BrokenProcessPool
@@ -68,9 +67,10 @@ class LocalBackend(Backend):
         self, fn: Callable[[Any], Any], items: list[Any], done: set[int]
     ) -> Iterator[Any]:
         ctx = multiprocessing.get_context("spawn")  # GL contexts must not be forked
-        extra: dict[str, Any] = {"max_tasks_per_child": 20} if sys.version_info >= (3, 11) else {}
+        # No max_tasks_per_child: on CPython 3.11 a pool whose workers retire that way
+        # never starts their replacements and hangs (tests/test_reliability.py).
         with cf.ProcessPoolExecutor(
-            max_workers=min(self.workers, len(items)), mp_context=ctx, **extra
+            max_workers=min(self.workers, len(items)), mp_context=ctx
         ) as pool:
             futures = {pool.submit(fn, item): k for k, item in enumerate(items)}
             for fut in cf.as_completed(futures):

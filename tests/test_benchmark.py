@@ -306,6 +306,31 @@ def test_a_dead_worker_is_replaced_or_named_never_a_hang(tmp_path: Path) -> None
         list(LocalBackend(2).map(_die_always, items))
 
 
+_MANY_ITEMS = """
+import sys
+from redsim.parallel import LocalBackend
+
+def square(x):
+    return x * x
+
+if __name__ == "__main__":
+    out = sorted(LocalBackend(2).map(square, list(range(60))))
+    assert out == [x * x for x in range(60)], out
+    print("ok")
+"""
+
+
+def test_a_pool_finishes_more_items_than_a_worker_lifetime(tmp_path: Path) -> None:
+    """Many more items than workers finish (a pool with max_tasks_per_child hung for good
+    on CPython 3.11 once its first workers retired, after 40 trials of a bench run)."""
+    script = tmp_path / "many.py"
+    script.write_text(_MANY_ITEMS)
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=240
+    )
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
 def test_a_corrupt_record_line_loses_nothing_else(
     two_trials: tuple[Path, dict], tmp_path: Path
 ) -> None:
