@@ -12,6 +12,7 @@ silently served garbage. The fast profile (a few dozen cases per loader) runs in
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -276,10 +277,21 @@ def test_fuzz_red_layout(
 def test_fuzz_long(
     loader: str, dataset_dir: Path, red_dir: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
-    """The long profile: LONG cases per loader (``make test-slow``)."""
+    """The long profile: LONG cases per loader (LONG / 5 for the slower dataset views),
+    ``make test-slow``; the number of cases run is printed (``pytest -s``)."""
+    ran = [0]
+
+    def counted(fn: Any) -> Any:
+        @functools.wraps(fn)
+        def run_case(*args: Any, **kwargs: Any) -> None:
+            ran[0] += 1
+            fn(*args, **kwargs)
+
+        return run_case
+
     cases = {
-        "task": (given(c=corruption(len(TASK_TEXT))), lambda c: _task_case(tmp_path_factory.mktemp("t"), c)),
-        "checkpoint": (given(c=corruption(CKPT.stat().st_size)), lambda c: _ckpt_case(tmp_path_factory.mktemp("c"), c)),
+        "task": (given(c=corruption(len(TASK_TEXT))), counted(lambda c: _task_case(tmp_path_factory.mktemp("t"), c))),
+        "checkpoint": (given(c=corruption(CKPT.stat().st_size)), counted(lambda c: _ckpt_case(tmp_path_factory.mktemp("c"), c))),
     }  # fmt: skip
     if loader in cases:
         strategy, body = cases[loader]
@@ -289,7 +301,11 @@ def test_fuzz_long(
             c=st.one_of(st.none(), corruption(200)),
             where=st.lists(st.integers(0, 20), max_size=4),
             value=WEIRD,
-        )(lambda c, where, value: _scene_case(tmp_path_factory.mktemp("s"), c, where, value))
+        )(
+            counted(
+                lambda c, where, value: _scene_case(tmp_path_factory.mktemp("s"), c, where, value)
+            )
+        )
         settings(max_examples=LONG, **SETTINGS)(run)()
     elif loader == "ours":
         run = given(
@@ -297,13 +313,23 @@ def test_fuzz_long(
             view=st.integers(0, 179),
             c=corruption(4000),
         )(
-            lambda kind, view, c: _dataset_case(
-                dataset_dir, tmp_path_factory.mktemp("d"), kind, view, c
+            counted(
+                lambda kind, view, c: _dataset_case(
+                    dataset_dir, tmp_path_factory.mktemp("d"), kind, view, c
+                )
             )
         )
         settings(max_examples=LONG // 5, **SETTINGS)(run)()
     else:
         run = given(
             kind=st.sampled_from(["modal", "rgb"]), view=st.integers(0, 179), c=corruption(2000)
-        )(lambda kind, view, c: _red_case(red_dir, tmp_path_factory.mktemp("r"), kind, view, c))
+        )(
+            counted(
+                lambda kind, view, c: _red_case(
+                    red_dir, tmp_path_factory.mktemp("r"), kind, view, c
+                )
+            )
+        )
         settings(max_examples=LONG // 5, **SETTINGS)(run)()
+    print(f"fuzz {loader}: {ran[0]} cases")
+    assert ran[0] > 0
