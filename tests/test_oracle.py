@@ -121,6 +121,22 @@ def test_oracle_is_deterministic(two_objects: tuple[scene.SceneModel, object]) -
         assert ga.width_m == gb.width_m and ga.score == gb.score
 
 
+def test_oracle_is_a_function_of_the_scene(two_objects: tuple[scene.SceneModel, object]) -> None:
+    """By default the request's seed does not change the oracle's grasps (the feasibility
+    check and the executed plan see the same ones); ``sample_seed=None`` uses it."""
+    sm, data = two_objects
+
+    def poses(planner: OraclePlanner, seed: int) -> np.ndarray:
+        return np.stack(
+            [g.world_T_tcp for g in planner.plan(request_for(sm, data, 1, seed)).grasps]
+        )
+
+    np.testing.assert_array_equal(poses(OraclePlanner(), 0), poses(OraclePlanner(), 7))
+    seeded = OraclePlanner(OracleSettings(sample_seed=None))
+    a, b = poses(seeded, 0), poses(seeded, 7)
+    assert a.shape != b.shape or not np.array_equal(a, b)
+
+
 def test_object_cloud_lies_on_the_collision_meshes(
     two_objects: tuple[scene.SceneModel, object],
 ) -> None:

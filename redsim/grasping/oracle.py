@@ -67,6 +67,11 @@ class OracleSettings:
     """Mean spacing of the surface samples on the collision meshes [m] ..."""
     min_points: int = 3000
     """... finer on small objects, so that each has at least this many samples."""
+    sample_seed: int | None = 0
+    """Seed of the surface samples. The oracle is a function of the scene: with a fixed
+    seed the trial's executed plan and the feasibility check of the achievable targets
+    (:func:`redsim.episode.grasp.oracle_can_grasp`) see the same grasps. None: the
+    request's seed."""
     top_yaws: int = 12
     """Closing-axis yaws tried for top-down grasps (over 180 deg), besides the object's axes."""
     side_angles_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0)
@@ -322,8 +327,9 @@ class OraclePlanner:
             raise InvalidValueError(f"target instance {target!r} does not exist; valid: 1..{n}")
         s = self.settings
         model = sm.model
+        seed = request.seed if s.sample_seed is None else s.sample_seed
         cloud = object_cloud(
-            model, data, sm.instance_of_geom, s.point_spacing_m, request.seed, s.min_points
+            model, data, sm.instance_of_geom, s.point_spacing_m, seed, s.min_points
         )
         mine = cloud.owner == target
         if not np.any(mine):
