@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -74,6 +75,7 @@ def resources() -> dict[str, Any]:
         "fds": len(os.listdir("/proc/self/fd")),
         "py_threads": threading.active_count(),
         "os_threads": int(status["Threads"]),
+        "loadavg_1min": round(os.getloadavg()[0], 2),
     }
 
 
@@ -295,9 +297,19 @@ def run_episodes(args: argparse.Namespace, state: dict[str, Any], save: Any) -> 
     return part
 
 
+def trial_records(out: Path) -> dict[str, dict[str, Any]]:
+    """The latest record of each trial in ``out/trials.jsonl`` (a rerun error replaced)."""
+    from redsim.benchmark.runner import RECORDS, read_records
+
+    latest: dict[str, dict[str, Any]] = {}
+    for rec in read_records(out / RECORDS):
+        latest[rec["key"]] = rec
+    return latest
+
+
 def run_trials(args: argparse.Namespace, state: dict[str, Any], save: Any) -> dict[str, Any]:
     """Part 3: ``args.trials`` live trials in this process (run_benchmark, one worker)."""
-    from redsim.benchmark.runner import RECORDS, BenchConfig, read_records, run_benchmark
+    from redsim.benchmark.runner import BenchConfig, run_benchmark
 
     part: dict[str, Any] = {"complete": False}
     state["trials"] = part
@@ -335,9 +347,7 @@ def run_trials(args: argparse.Namespace, state: dict[str, Any], save: Any) -> di
         summary = None
     wall = time.perf_counter() - t_part
     log.sample(seen["records"], force=True)
-    latest: dict[str, dict[str, Any]] = {}
-    for rec in read_records(out / RECORDS):
-        latest[rec["key"]] = rec
+    latest = trial_records(out)
     outcomes = Counter(
         "success" if r["physical_success"] else str(r["failure"]) for r in latest.values()
     )
@@ -386,12 +396,90 @@ def _fmt_res(r: dict[str, Any]) -> tuple[str, str, str]:
     return rss, fds, thr
 
 
+def scene_notes(part: dict[str, Any]) -> list[str]:
+    """Facts about the hardest slots, the rejected first seeds and the RSS steps."""
+    rows = part["rows"]
+    out = []
+    slow = max(rows, key=lambda r: r["seconds"])
+    out.append(
+        f"Slowest slot: {slow['slot']} ({slow['objects']} objects), {slow['seconds']:.0f} s"
+        + (
+            f", accepted at placement seed index {slow['placement_attempt']} "
+            f"({slow['drops']} drops in the accepted placement)."
+            if slow["ok"]
+            else f", not settled: {slow['error'][:200]}"
+        )
+    )
+    reasons = [r for r in rows if r.get("first_seed_reason")]
+    if reasons:
+        kinds = Counter(
+            "an object could not be placed in 12 drops"
+            if "could not place" in r["first_seed_reason"]
+            else "the settled scene drifted when rebuilt"
+            if "drifts" in r["first_seed_reason"]
+            else "other"
+            for r in reasons
+        )
+        drifts = [
+            r["first_seed_reason"].split("drifts ")[1].split(" in")[0]
+            for r in reasons
+            if "drifts " in r["first_seed_reason"]
+        ]
+        out.append(
+            f"Why the slot's own seed was rejected, for the first {len(reasons)} resampled "
+            "slots (that seed sampled again alone: the sampler keeps no message): "
+            + ", ".join(f"{k} ({v})" for k, v in kinds.most_common())
+            + (f"; the drifts: {', '.join(drifts)}." if drifts else ".")
+        )
+    res = part.get("resources_last_run") or []
+    steps = []
+    for a, b in itertools.pairwise(res):
+        seg = rows[a["done"] : b["done"]]
+        if seg:
+            worst = max(seg, key=lambda r: r["seconds"])
+            steps.append((b["rss_mib"] - a["rss_mib"], a["done"], b["done"], worst))
+    steps.sort(key=lambda t: -t[0])
+    if steps:
+        out.append(
+            "The sampler's RSS (no goal is set for it) rose in steps; the largest: "
+            + "; ".join(
+                f"{d:+.0f} MiB over slots {a}-{b - 1} (its slowest: slot {w['slot']}, "
+                f"{w['seconds']:.0f} s, {w.get('drops', '-')} drops)"
+                for d, a, b, w in steps[:4]
+            )
+            + "."
+        )
+    return [" ".join(out)]
+
+
+def trial_notes(out: Path) -> str:
+    """Failed trials by target object, with whether the target was achievable."""
+    if not (out / "trials.jsonl").is_file():
+        return ""
+    fails = Counter(
+        (r["target"]["name"], str(r["failure"]), bool(r["target"]["achievable"]))
+        for r in trial_records(out).values()
+        if not r["physical_success"] and r.get("target")
+    )
+    if not fails:
+        return ""
+    return (
+        " Failures by target: "
+        + ", ".join(
+            f"{name} {failure} {n} ({'achievable' if ach else 'not achievable: no oracle grasp'})"
+            for (name, failure, ach), n in fails.most_common()
+        )
+        + "."
+    )
+
+
 def markdown(state: dict[str, Any], args: argparse.Namespace) -> str:
     info, commit = state["machine"], state["commit"]
+    note = f" ({args.machine_note})" if args.machine_note else ""
     lines = [
         "## Soak (`benchmarks/soak.py`, issue 16)",
         "",
-        f"Machine: {info['cpu']}, {info['cores']} cores (shared with another benchmark), "
+        f"Machine: {info['cpu']}, {info['cores']} cores{note}, "
         f"one process, one worker; commit `{commit}`, {info['date']}. "
         f"Scene seed {args.seed}; total wall time {state.get('wall_s', 0) / 60:.0f} min.",
         "",
@@ -452,6 +540,8 @@ def markdown(state: dict[str, Any], args: argparse.Namespace) -> str:
         )
     ep = state.get("episodes", {}).get("summary")
     tr = state.get("trials", {}).get("summary")
+    if sc:
+        lines += ["", *scene_notes(state["scenes"])]
     if ep:
         lines += [
             "",
@@ -468,7 +558,8 @@ def markdown(state: dict[str, Any], args: argparse.Namespace) -> str:
             f"Trials: `{cfgt['task']}`, policy `{cfgt['policies'][0]}`, detector and planner "
             f"`oracle`, live rendering {cfgt['height']} x {cfgt['width']}, through "
             f"`run_benchmark` with one worker (in this process); {tr['seconds_mean']:.1f} s "
-            f"per trial (mean). Outcomes: {outcomes}; trial errors {tr['trial_errors']}.",
+            f"per trial (mean). Outcomes: {outcomes}; trial errors {tr['trial_errors']}."
+            + trial_notes(args.out / "trials"),
         ]
     lines += ["", "Goals:"]
     if sc:
@@ -494,11 +585,14 @@ def markdown(state: dict[str, Any], args: argparse.Namespace) -> str:
             "10 %); this includes the trials' own start-up (renderer, GL context, physics), "
             "which the per-part figures leave in the warm-up."
         )
-    if state.get("resumed"):
-        lines.append("")
-        lines.append(
-            "This run was resumed: the resource figures are those of the last process only."
-        )
+    working = [r for r in state.get("runs", []) if r["parts"]]
+    if len(working) > 1:
+        lines += [
+            "",
+            f"The parts ran in {len(working)} processes (resumed): "
+            + "; ".join(f"{', '.join(r['parts'])} (pid {r['pid']})" for r in working)
+            + ". Each part's resource figures are those of the process that finished it.",
+        ]
     return "\n".join(lines)
 
 
@@ -526,6 +620,7 @@ def main() -> None:
     parser.add_argument("--explain-resamples", type=int, default=10)
     parser.add_argument("--max-errors", type=int, default=100)
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--machine-note", default="", help="e.g. other work sharing the cores")
     parser.add_argument("--no-write", action="store_true", help="leave RESULTS.md alone")
     args = parser.parse_args()
     args.parts = tuple(p for p in args.parts.split(",") if p)
@@ -542,7 +637,7 @@ def main() -> None:
     config = {
         k: (str(v) if isinstance(v, Path) else v)
         for k, v in vars(args).items()
-        if k not in ("resume", "quiet", "no_write")
+        if k not in ("resume", "quiet", "no_write", "machine_note")
     }
     state: dict[str, Any] = {}
     if args.resume and path.is_file():
@@ -550,30 +645,47 @@ def main() -> None:
         if previous.get("config") != json.loads(json.dumps(config)):
             raise SystemExit(f"{path} holds a soak with other settings; use another --out")
         state = previous
-        state["resumed"] = True
+        if "runs" not in state:  # a file of the first version: one run of every part in it
+            state["runs"] = [
+                {
+                    "pid": state.get("pid"),
+                    "commit": state.get("commit"),
+                    "started": state.get("started"),
+                    "wall_s": state.get("wall_s", 0.0),
+                    "parts": [p for p in PARTS if state.get(p, {}).get("complete")],
+                }
+            ]
         for name in PARTS:  # an unfinished part starts again (scenes keep their rows)
             if name in state and not state[name].get("complete") and name != "scenes":
                 del state[name]
-    state.update(config=config, commit=git_commit(), machine=machine(), pid=os.getpid())
-    state.setdefault("started", time.strftime("%Y-%m-%dT%H:%M:%S"))
+    run: dict[str, Any] = {
+        "pid": os.getpid(),
+        "commit": git_commit(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "wall_s": 0.0,
+        "parts": [],
+    }
+    state.setdefault("runs", []).append(run)
+    state.update(config=config, machine=state.get("machine") or machine())
+    state.setdefault("started", run["started"])
 
     def save() -> None:
         io.atomic_write_json(path, state)
 
     t0 = time.perf_counter()
     runners = {"scenes": run_scenes, "episodes": run_episodes, "trials": run_trials}
-    ran: set[str] = set()
     for name in args.parts:
         if state.get(name, {}).get("complete"):
             print(f"[{name}] already complete in {path}", flush=True)
             continue
         print(f"[{name}] start {time.strftime('%H:%M:%S')}", flush=True)
+        run["parts"].append(name)
         try:
             runners[name](args, state, save)
-            ran.add(name)
         except Exception as exc:  # one broken part does not lose the others
             state.setdefault(name, {})["error"] = _error(exc)
             print(f"[{name}] failed: {exc}", flush=True)
+        run["wall_s"] = round(time.perf_counter() - t0, 1)
         save()
         print(f"[{name}] done {time.strftime('%H:%M:%S')}", flush=True)
     ep, tr = state.get("episodes", {}), state.get("trials", {})
@@ -581,15 +693,20 @@ def main() -> None:
     tr_res = tr.get("resources_last_run") or []
     ep_warm_items = ep.get("summary", {}).get("resources", {}).get("warmup_items", 0)
     warm = next((s for s in ep_res if s["done"] >= ep_warm_items), None)
-    state.pop("combined", None)
-    if warm and tr_res and {"episodes", "trials"} <= ran:
-        end = tr_res[-1]
-        state["combined"] = {
-            "warm_rss_mib": warm["rss_mib"],
-            "end_rss_mib": end["rss_mib"],
-            "rss_growth_pct": round(100 * (end["rss_mib"] - warm["rss_mib"]) / warm["rss_mib"], 2),
-        }
-    state["wall_s"] = round(time.perf_counter() - t0, 1)
+    if {"episodes", "trials"} <= set(run["parts"]):  # else an earlier run's figure stays
+        state.pop("combined", None)
+        if warm and tr_res:
+            end = tr_res[-1]
+            state["combined"] = {
+                "warm_rss_mib": warm["rss_mib"],
+                "end_rss_mib": end["rss_mib"],
+                "rss_growth_pct": round(
+                    100 * (end["rss_mib"] - warm["rss_mib"]) / warm["rss_mib"], 2
+                ),
+            }
+    run["wall_s"] = round(time.perf_counter() - t0, 1)
+    state["wall_s"] = round(sum(r["wall_s"] for r in state["runs"]), 1)
+    state["commit"] = ", ".join(dict.fromkeys(r["commit"] for r in state["runs"] if r["parts"]))
     state["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S")
     save()
     md = markdown(state, args)
