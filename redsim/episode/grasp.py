@@ -45,9 +45,16 @@ MAX_GRASP_TRIES = 5
 def grasp_turntable_angles(index: int, limit_rad: float) -> list[float]:
     """Turntable angles [rad] to try for the grasp: first the one that brings the
     viewpoint's azimuth onto the robot's arc (the robot grasps from the side it looked
-    from), then a quarter turn either way and a half turn."""
-    az = geo.viewpoint_from_index(index).azimuth_deg
-    return [turntable_angle_for(az + d, 0.0, limit_rad) for d in (0.0, 90.0, -90.0, 180.0)]
+    from), then a quarter turn either way and a half turn; then the same four from the
+    table's home orientation (those :func:`oracle_can_grasp` tries), so a grasp the
+    achievable-target check reached is reachable here too."""
+    out: list[float] = []
+    for az0 in (geo.viewpoint_from_index(index).azimuth_deg, 0.0):
+        for d in (0.0, 90.0, -90.0, 180.0):
+            a = turntable_angle_for(az0 + d, 0.0, limit_rad)
+            if all(abs(a - b) > 1e-9 for b in out):
+                out.append(a)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -239,7 +246,7 @@ def oracle_can_grasp(scene: Any, target: int, *, max_tries: int = MAX_GRASP_TRIE
         return False
     ik = IKSolver()
     settings = ExecutionSettings()
-    angles = grasp_turntable_angles(0, float(physics.turntable_ctrl_range[1]))
+    angles = grasp_turntable_angles(0, float(physics.turntable_ctrl_range[1]))[:4]
     for grasp in result.grasps[:max_tries]:
         for angle in angles:
             try:
