@@ -128,3 +128,25 @@ def test_trial_records_of_results_and_errors_share_one_type() -> None:
     assert "execution" not in rec and "visited" not in rec
     ok = TrialRecord(spec.key, spec.to_dict(), 1, 0.5, 0.5, False, True, None, {}).to_dict()
     assert "error" not in ok and ok["failure"] is None and "execution" in ok
+
+
+def test_grasp_turntable_angles_start_at_the_view_and_include_the_home_four() -> None:
+    """The grasp view's angle first, its quarter and half turns, then the four the
+    achievable-target check tries (the home orientation's), each once and in range."""
+    import math
+
+    from redsim import geometry as geo
+    from redsim.control.camera_motion import turntable_angle_for
+    from redsim.episode.grasp import grasp_turntable_angles
+
+    limit = math.pi + 0.1
+    home = grasp_turntable_angles(0, limit)
+    assert len(home) == 4
+    for index in (0, 13, 95, 179):
+        angles = grasp_turntable_angles(index, limit)
+        az = geo.viewpoint_from_index(index).azimuth_deg
+        assert angles[0] == turntable_angle_for(az, 0.0, limit)
+        assert all(abs(a) <= limit for a in angles)
+        assert len(angles) == len(set(np.round(angles, 9)))
+        assert all(any(abs(a - h) < 1e-9 for a in angles) for h in home)
+        assert 4 <= len(angles) <= 8
