@@ -145,7 +145,11 @@ def main() -> None:
     for k, rec in by_key.items():
         s_ = rec["spec"]
         row_commits.setdefault(f"{s_['policy']} + {s_['planner']}", set()).add(made_at[k])
-    where = "; ".join(f"{row}: `{', '.join(sorted(c))}`" for row, c in sorted(row_commits.items()))
+    where = (
+        f"`{commits[0]}` (every row)"
+        if len(commits) == 1
+        else "; ".join(f"{row}: `{', '.join(sorted(c))}`" for row, c in sorted(row_commits.items()))
+    )
     c = identities[-1]
     lines = [
         f"## {args.title}",
