@@ -40,7 +40,6 @@ def _init_worker() -> None:
 
 def run_trial(name: str, seed: int, shake: bool) -> dict[str, Any]:
     """One trial: sample the scene, plan, execute; a JSON-serialisable record."""
-    import numpy as np
 
     from redsim import scene
     from redsim.control.executor import ExecutionSettings
@@ -53,15 +52,7 @@ def run_trial(name: str, seed: int, shake: bool) -> dict[str, Any]:
     t0 = time.perf_counter()
     sc = scene.sample_scene(seed, names=[name])
     physics = ScenePhysics.from_scene(sc)
-    request = PlanRequest(
-        points_cam=np.zeros((0, 3)),
-        world_T_cam=np.eye(4),
-        roi=np.zeros(0, dtype=bool),
-        scene_model=physics.scene_model,
-        data=physics.data,
-        target_instance=1,
-        seed=seed,
-    )
+    request = PlanRequest.without_view(physics.scene_model, physics.data, 1, seed)
     result = _STATE["planner"].plan(request)
     record: dict[str, Any] = {
         "object": name,

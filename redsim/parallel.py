@@ -68,7 +68,7 @@ class LocalBackend(Backend):
     ) -> Iterator[Any]:
         ctx = multiprocessing.get_context("spawn")  # GL contexts must not be forked
         # No max_tasks_per_child: on CPython 3.11 a pool whose workers retire that way
-        # never starts their replacements and hangs (tests/test_reliability.py).
+        # never starts their replacements and hangs (tests/test_benchmark.py).
         with cf.ProcessPoolExecutor(
             max_workers=min(self.workers, len(items)), mp_context=ctx
         ) as pool:

@@ -44,15 +44,7 @@ def cube_scene() -> scene.Scene:
 
 
 def oracle_grasps(physics: ScenePhysics, target: int = 1, seed: int = 0) -> list[Grasp]:
-    request = PlanRequest(
-        points_cam=np.zeros((0, 3)),
-        world_T_cam=np.eye(4),
-        roi=np.zeros(0, dtype=bool),
-        scene_model=physics.scene_model,
-        data=physics.data,
-        target_instance=target,
-        seed=seed,
-    )
+    request = PlanRequest.without_view(physics.scene_model, physics.data, target, seed)
     return OraclePlanner().plan(request).grasps
 
 
@@ -317,17 +309,24 @@ def test_unreachable_grasp_is_ik_unreachable_and_nothing_moves(
     assert out.sim_seconds == 0.0 and physics.time_s == 0.0
 
 
-def test_fingers_landing_on_another_object_is_a_collision(ik: IKSolver) -> None:
-    """Fingers driven onto a non-target object during the approach give `collision_before_grasp`."""
-    sc = scene.sample_scene(2, names=["cube", "box"])
-    physics = ScenePhysics.from_scene(sc)
+def _cube_and_box_onto_box() -> tuple[ScenePhysics, Grasp]:
+    """A cube and a box, and a grasp that drives the fingers 5 mm above the box's top
+    (into it once they reach their length)."""
+    physics = ScenePhysics.from_scene(scene.sample_scene(2, names=["cube", "box"]))
     box = physics.object_pose(2)
     top = max(
         physics.data.geom_xpos[g][2]
         for g in np.flatnonzero(physics.scene_model.instance_of_geom == 2)
     )
     rot = DOWN @ geo.rotation_z(0.3)
-    grasp = Grasp(geo.make_transform(rot, [box[0, 3], box[1, 3], top + 0.005]), width_m=0.02)
+    return physics, Grasp(
+        geo.make_transform(rot, [box[0, 3], box[1, 3], top + 0.005]), width_m=0.02
+    )
+
+
+def test_fingers_landing_on_another_object_is_a_collision(ik: IKSolver) -> None:
+    """Fingers driven onto a non-target object during the approach give `collision_before_grasp`."""
+    physics, grasp = _cube_and_box_onto_box()
     out = execute(physics, grasp, target=1, ik=ik)
     assert out.reason == "collision_before_grasp", out
     assert "finger" in out.detail or "pad" in out.detail
@@ -369,14 +368,7 @@ def test_plan_collision_sees_the_arm_meet_an_object_in_the_true_scene(
     physics = ScenePhysics.from_scene(cube_scene)
     grasp = next(g for g in oracle_grasps(physics) if _reachable(physics, g, 0.0, ik))
     assert plan_collision(physics, plan(physics, grasp, turntable_angle_rad=0.0, ik=ik), 1) is None
-    physics = ScenePhysics.from_scene(scene.sample_scene(2, names=["cube", "box"]))
-    box = physics.object_pose(2)
-    top = max(
-        physics.data.geom_xpos[g][2]
-        for g in np.flatnonzero(physics.scene_model.instance_of_geom == 2)
-    )
-    rot = DOWN @ geo.rotation_z(0.3)
-    onto_box = Grasp(geo.make_transform(rot, [box[0, 3], box[1, 3], top + 0.005]), width_m=0.02)
+    physics, onto_box = _cube_and_box_onto_box()
     qpos0 = physics.data.qpos.copy()
     hit = plan_collision(physics, plan(physics, onto_box, ik=ik), target=1)
     assert hit is not None and "obj2_box" in hit and ("finger" in hit or "pad" in hit)

@@ -15,15 +15,7 @@ from redsim.grasping.oracle import OraclePlanner, OracleSettings, object_cloud
 def request_for(
     sm: scene.SceneModel, data: object, target: int | None, seed: int = 0
 ) -> PlanRequest:
-    return PlanRequest(
-        points_cam=np.zeros((0, 3)),
-        world_T_cam=np.eye(4),
-        roi=np.zeros(0, dtype=bool),
-        scene_model=sm,
-        data=data,
-        target_instance=target,
-        seed=seed,
-    )
+    return PlanRequest.without_view(sm, data, target, seed)
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from redsim import geometry as geo
 from redsim.assets import robot as robot_assets
-from redsim.control.executor import GraspPlan
+from redsim.control.executor import GraspPlan, _turn_about_turntable
 from redsim.control.physics import ScenePhysics
 
 FloatArray = NDArray[np.float64]
@@ -130,9 +130,8 @@ def _inside_geom(
     size = model.geom_size[g]
     kind = model.geom_type[g]
     if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-        z = np.clip(local[:, 2], -size[1], size[1])
-        d = np.linalg.norm(local - np.stack([0 * z, 0 * z, z], axis=1), axis=1)
-        return np.asarray(d <= size[0] + pad_m)
+        dz = local[:, 2] - np.clip(local[:, 2], -size[1], size[1])  # past the segment
+        return np.asarray(np.hypot(np.hypot(local[:, 0], local[:, 1]), dz) <= size[0] + pad_m)
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
         r = np.hypot(local[:, 0], local[:, 1])
         return np.asarray((r <= size[0] + pad_m) & (np.abs(local[:, 2]) <= size[1] + pad_m))
@@ -163,9 +162,8 @@ def plan_cloud_collision(
     if plan.turntable_angle_rad is not None:
         delta = (
             physics.turntable_target(float(plan.turntable_angle_rad)) - physics.turntable_angle()
-        )
-        centre = top[:3, 3]
-        pts = (pts - centre) @ geo.rotation_z(delta)[:3, :3].T + centre
+        )  # the turn the grasp pose got in plan(), applied to the seen points
+        pts = geo.transform_points(_turn_about_turntable(physics, np.eye(4), delta), pts)
     model = physics.model
     geoms = arm_link_geoms(physics)
     data = mujoco.MjData(model)

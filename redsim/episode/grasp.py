@@ -233,14 +233,7 @@ def oracle_can_grasp(scene: Any, target: int, *, max_tries: int = MAX_GRASP_TRIE
     true scene. Nothing is executed; the answer does not depend on any view."""
     physics = ScenePhysics.from_scene(scene)
     result = make_planner("oracle").plan(
-        PlanRequest(
-            points_cam=np.zeros((0, 3)),
-            world_T_cam=np.eye(4),
-            roi=np.zeros(0, dtype=bool),
-            scene_model=physics.scene_model,
-            data=physics.data,
-            target_instance=target,
-        )
+        PlanRequest.without_view(physics.scene_model, physics.data, target)
     )
     if not result.grasps:
         return False

@@ -86,6 +86,21 @@ class PlanRequest:
     seed: int = 0
     """Seed of any randomness in the planner (candidate sampling, ...)."""
 
+    @classmethod
+    def without_view(
+        cls, scene_model: Any, data: Any, target_instance: int | None, seed: int = 0
+    ) -> PlanRequest:
+        """A request with no cloud, for a privileged planner that reads the simulation."""
+        return cls(
+            points_cam=np.zeros((0, 3)),
+            world_T_cam=np.eye(4),
+            roi=np.zeros(0, dtype=bool),
+            scene_model=scene_model,
+            data=data,
+            target_instance=target_instance,
+            seed=seed,
+        )
+
 
 @dataclasses.dataclass
 class PlanResult:
