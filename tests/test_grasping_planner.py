@@ -11,7 +11,7 @@ import pytest
 from synthetic import SyntheticView, cylinder_view
 
 from redsim import geometry as geo
-from redsim.errors import AssetError, UnknownNameError
+from redsim.errors import AssetError, InvalidValueError, UnknownNameError
 from redsim.grasping import PLANNERS, PlanRequest, PlanResult, make_planner
 from redsim.grasping.baseline import BaselinePlanner
 from redsim.grasping.classifier import DEFAULT_WEIGHTS, load_classifier
@@ -194,3 +194,37 @@ def test_planners_are_registered_and_bad_weights_fail_clearly(tmp_path: Path) ->
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(AssetError, match="not a readable torch file"):
         GPDPlanner(weights=bad)
+
+
+def test_loaded_weights_hold_no_subnormal_number_and_score_as_before() -> None:
+    """Subnormal weights are zeroed at load (they only slow some CPUs down) and no score
+    moves; the bf16 option scores close to float32; a bad precision is refused."""
+    import torch
+
+    from redsim.grasping.classifier import GraspClassifier, LeNet
+    from redsim.grasping.gpd import GPDConfig
+
+    clf = load_classifier()
+    tiny = torch.finfo(torch.float32).tiny
+    for name, param in clf.net.named_parameters():
+        assert not bool(((param.abs() < tiny) & (param != 0)).any()), name
+    d = clf.descriptor
+    images = np.random.default_rng(1).random((32, d.channels, d.image_size, d.image_size))
+    images = images.astype(np.float32)
+    # the same weights with every zero made subnormal score the same, once cleaned
+    net = LeNet(clf.net.channels, clf.net.size)
+    net.load_state_dict(clf.net.state_dict())
+    with torch.no_grad():
+        for param in net.parameters():
+            param[param == 0] = tiny / 4
+    before = [float(p.abs().lt(tiny).logical_and(p != 0).sum()) for p in net.parameters()]
+    assert sum(before) > 0
+    dirty = GraspClassifier(net, d)
+    assert not any(bool(((p.abs() < tiny) & (p != 0)).any()) for p in dirty.net.parameters())
+    assert np.array_equal(dirty.score(images), clf.score(images))
+    bf16 = clf.score(images, "bfloat16")
+    assert np.abs(bf16 - clf.score(images)).max() < 0.05
+    with pytest.raises(InvalidValueError, match="float32, bfloat16"):
+        clf.score(images, "float16")
+    with pytest.raises(InvalidValueError, match="float32, bfloat16"):
+        GPDConfig(precision="half")

@@ -31,6 +31,7 @@ from redsim.io import load_torch_payload
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "gpd_lenet.pt"
 CHECKPOINT_FORMAT = 1
+PRECISIONS = ("float32", "bfloat16")
 
 
 class LeNet(nn.Module):
@@ -71,9 +72,18 @@ class GraspClassifier:
 
     def __post_init__(self) -> None:
         self.net.eval()
+        clean_subnormal_weights(self.net)
 
-    def score(self, images: NDArray[np.float32]) -> NDArray[np.float64]:
-        """Probability of a good grasp for each (C, S, S) image; deterministic."""
+    def score(self, images: NDArray[np.float32], precision: str = "float32") -> NDArray[np.float64]:
+        """Probability of a good grasp for each (C, S, S) image; deterministic.
+
+        ``precision``: ``float32``, or ``bfloat16`` (autocast: scores move by up to about
+        1e-2, and it is only faster on CPUs with native bf16 arithmetic).
+        """
+        if precision not in PRECISIONS:
+            raise InvalidValueError(
+                f"classifier precision {precision!r}: allowed {', '.join(PRECISIONS)}"
+            )
         x = np.ascontiguousarray(images, dtype=np.float32)
         expected = (
             self.descriptor.channels,
@@ -83,7 +93,8 @@ class GraspClassifier:
         if x.ndim != 4 or x.shape[1:] != expected:
             raise InvalidValueError(f"images must be (M, {expected}), got {x.shape}")
         out = np.empty(len(x), dtype=np.float64)
-        with torch.inference_mode():
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bfloat16")
+        with torch.inference_mode(), autocast:
             for i in range(0, len(x), self.batch_size):
                 logits = self.net(torch.from_numpy(x[i : i + self.batch_size]))
                 out[i : i + len(logits)] = torch.softmax(logits.double(), dim=1)[:, 1].numpy()
@@ -107,6 +118,25 @@ class GraspClassifier:
         tmp.write_bytes(buf.getvalue())
         tmp.replace(path)
         return path
+
+
+def clean_subnormal_weights(net: nn.Module) -> int:
+    """Set the parameters below float32's smallest normal number to zero; returns how many.
+
+    Training leaves thousands of weights in the subnormal range (the shipped LeNet had
+    22,062, most of them in the first fully connected layer). They change no score
+    (each contributes less than 1e-38), but on CPUs without fast subnormal arithmetic
+    (measured on an Intel Xeon) they put every multiply with them on the slow path:
+    the LeNet ran 2.8 times slower.
+    """
+    tiny = torch.finfo(torch.float32).tiny
+    cleaned = 0
+    with torch.no_grad():
+        for param in net.parameters():
+            sub = (param.abs() < tiny) & (param != 0)
+            cleaned += int(sub.sum())
+            param[sub] = 0.0
+    return cleaned
 
 
 def load_classifier(path: str | Path | None = None) -> GraspClassifier:

@@ -33,7 +33,7 @@ from redsim.grasping.candidates import (
     hands_collide,
     orient,
 )
-from redsim.grasping.classifier import GraspClassifier, load_classifier
+from redsim.grasping.classifier import PRECISIONS, GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, points_in_box
 from redsim.grasping.descriptors import grasp_images
@@ -56,8 +56,15 @@ class GPDConfig:
     """The executor's way in (descent and approach) must be free in the view's cloud
     (:mod:`~redsim.grasping.corridor`); ``CorridorConfig(approach_m=0, rise_m=0)``: GPD's
     hand-only test."""
+    precision: str = "float32"
+    """The LeNet's arithmetic: ``float32`` or ``bfloat16`` (see
+    :meth:`~redsim.grasping.classifier.GraspClassifier.score`)."""
 
     def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise InvalidValueError(
+                f"GPDConfig.precision {self.precision!r}: allowed {', '.join(PRECISIONS)}"
+            )
         if self.max_grasps < 1:
             raise InvalidValueError("GPDConfig.max_grasps must be >= 1")
         if self.max_other_points is not None and self.max_other_points < 0:
@@ -254,7 +261,7 @@ class GPDPlanner:
                     info,
                 )
         images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
-        scores = self.classifier.score(images)
+        scores = self.classifier.score(images, self.config.precision)
         ranked = rank_candidates(
             cloud,
             cands,
