@@ -7,6 +7,7 @@ bad input (a :class:`~redsim.errors.RedsimError`).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -254,7 +255,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         data=str(args.data) if args.data else None,
     )
     t0 = time.perf_counter()
-    summary = run_benchmark(config, args.out, workers=args.workers, progress=not args.quiet)
+    summary = run_benchmark(
+        config,
+        args.out,
+        workers=args.workers,
+        progress=not args.quiet,
+        cache=args.cache if args.cache is not None else not args.no_cache,
+    )
     print(report.markdown_table(summary))
     print(
         f"done in {time.perf_counter() - t0:.0f} s; records {args.out}/trials.jsonl, summary "
@@ -406,8 +413,61 @@ def _add_bench(sub: Any) -> None:
     p.add_argument(
         "--out", type=Path, default=Path("results/default"), help="output folder (resumes)"
     )
+    p.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="scene cache folder (default: the shared cache, $REDSIM_CACHE or the user cache "
+        "dir; `redsim cache info`)",
+    )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="sample every scene anew and keep nothing (the records are the same)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
+
+
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from redsim import cache
+
+    if args.cache_command == "info":
+        report = cache.info()
+        if args.json:
+            print(json.dumps(report, indent=2))
+            return 0
+        if not report["enabled"]:
+            print("the cache is off (REDSIM_CACHE=off)")
+            return 0
+        print(f"{report['root']} (this code reads version {report['current']})")
+        if not report["versions"]:
+            print("  empty")
+        for v in report["versions"]:
+            mark = "current" if v["current"] else "stale: `redsim cache clear --stale`"
+            print(
+                f"  scenes/{v['version']}: {v['scenes']} scenes, {v['feasibility']} feasibility "
+                f"answers, {v['bytes'] / 1e6:.1f} MB ({mark})"
+            )
+        return 0
+    removed = cache.clear(stale_only=args.stale)
+    print(f"removed {removed} files from {cache.cache_root()}")
+    return 0
+
+
+def _add_cache(sub: Any) -> None:
+    """`redsim cache info|clear`."""
+    cache_cmd = sub.add_parser(
+        "cache", help="the shared cache of live scenes and visibility tables"
+    ).add_subparsers(dest="cache_command", required=True, metavar="SUBCOMMAND")
+    p = cache_cmd.add_parser("info", help="where the cache is, its versions, entries and size")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_cmd_cache)
+    p = cache_cmd.add_parser("clear", help="remove the cached scenes")
+    p.add_argument(
+        "--stale", action="store_true", help="only the versions this code no longer reads"
+    )
+    p.set_defaults(func=_cmd_cache)
 
 
 def _add_train(sub: Any) -> None:
@@ -486,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_scene_and_render,
         _add_dataset,
         _add_bench,
+        _add_cache,
         _add_train,
         _add_demo,
     ):

@@ -5,6 +5,14 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+if "REDSIM_CACHE" not in os.environ:  # tests never write the user's cache (redsim.cache)
+    import atexit
+    import shutil
+    import tempfile
+
+    _CACHE = tempfile.mkdtemp(prefix="redsim-test-cache-")
+    os.environ["REDSIM_CACHE"] = _CACHE
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
 
 import mujoco
 import numpy as np

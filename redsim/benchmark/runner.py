@@ -27,6 +27,7 @@ from typing import Any
 from redsim import io, provenance
 from redsim.benchmark import report
 from redsim.benchmark.trial import TrialRecord, TrialSpec, run_trial
+from redsim.cache import scene_cache_dir
 from redsim.detection import DETECTORS
 from redsim.episode.tasks import TaskSpec, load_task
 from redsim.errors import InvalidValueError, RedsimError
@@ -62,12 +63,12 @@ class BenchConfig:
         return d
 
 
-def _run_one(item: tuple[dict[str, Any], str, str]) -> dict[str, Any]:
+def _run_one(item: tuple[dict[str, Any], str, str | None]) -> dict[str, Any]:
     spec_dict, task_source, cache = item
     spec = TrialSpec(**spec_dict)
     task = load_task(task_source)
     try:
-        record = run_trial(spec, task, scene_cache=Path(cache))
+        record = run_trial(spec, task, scene_cache=None if cache is None else Path(cache))
     except RedsimError as exc:
         record = TrialRecord.failed(spec, f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # a bug must not lose the other trials; it is recorded
@@ -171,8 +172,15 @@ def run_benchmark(
     backend: Backend | None = None,
     progress: bool = True,
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    cache: str | os.PathLike[str] | bool | None = True,
 ) -> dict[str, Any]:
-    """Run (or resume) a benchmark; returns the summary."""
+    """Run (or resume) a benchmark; returns the summary.
+
+    ``cache``: where live scenes, their visibility tables and feasibility answers are
+    kept: True for the shared cache (:mod:`redsim.cache`; off with ``REDSIM_CACHE=off``),
+    a folder for that one, False or None for none (every trial samples its scene anew).
+    Cached or not, the records are the same.
+    """
     task: TaskSpec = load_task(config.task)
     validate_names(config.policies, config.detectors, config.planners)
     if not 1 <= config.trials <= MAX_TRIALS:
@@ -183,7 +191,13 @@ def run_benchmark(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _exclusive(out):
-        return _run(config, task, out, workers, backend, progress, on_record)
+        if cache is True:
+            cache_dir = scene_cache_dir()
+        elif cache is False or cache is None:
+            cache_dir = None
+        else:
+            cache_dir = Path(cache)
+        return _run(config, task, out, workers, backend, progress, on_record, cache_dir)
 
 
 @contextlib.contextmanager
@@ -213,15 +227,16 @@ def _run(
     backend: Backend | None,
     progress: bool,
     on_record: Callable[[dict[str, Any]], None] | None,
+    cache: Path | None,
 ) -> dict[str, Any]:
     _claim_output(out, config, task)
     records_path = out / RECORDS
     done = {r["key"]: r for r in read_records(records_path) if r.get("failure") != "trial_error"}
     specs = trial_specs(config, task)
     pending = [s for s in specs if s.key not in done]
-    cache = out / "scenes"
-    cache.mkdir(exist_ok=True)
-    items = [(s.to_dict(), task.source, str(cache)) for s in pending]
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+    items = [(s.to_dict(), task.source, None if cache is None else str(cache)) for s in pending]
     bar = None
     if progress:
         from tqdm import tqdm

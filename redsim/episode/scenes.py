@@ -4,8 +4,9 @@ Trial ``i`` of a task uses scene slot ``i % scenes.count``; a slot's objects and
 their settled layout depend only on the task's scene seed and the slot, so every
 policy, detector and planner meets the same clutter, in any process. The episode
 chooser needs psi of every object at all 180 viewpoints: for live scenes it comes
-from a 120 x 160 render pass over the grid (modal and amodal masks only), done once
-per slot and cached beside the scene.
+from a 120 x 160 render pass over the grid (modal and amodal masks only). Both are
+computed once and kept in the shared cache (:mod:`redsim.cache`), named by the
+scene's seed and object list, with the oracle's feasibility answer for each target.
 """
 
 from __future__ import annotations
@@ -53,28 +54,46 @@ def scene_objects(task: TaskSpec, index: int) -> list[str]:
     ]
 
 
+def scene_key(task: TaskSpec, index: int) -> str:
+    """The cache name of trial ``index``'s scene: a hash of its seed and object list
+    (all that its sampling depends on besides the code and the assets)."""
+    ident = {"seed": scene_seed(task, index), "objects": scene_objects(task, index)}
+    return io.sha256(io.dumps_json(ident).encode())[:20]
+
+
 def trial_scene(
     task: TaskSpec, index: int, cache_dir: Path | None
 ) -> tuple[Scene, NDArray[np.float64]]:
     """The sampled scene of trial ``index`` and its (180, N) visibility table.
 
-    With ``cache_dir`` the pair is read from (or written to) one JSON file per slot;
-    a damaged entry is rebuilt.
+    With ``cache_dir`` (see :func:`redsim.cache.scene_cache_dir`) the pair is read from,
+    or written to, one JSON file named by :func:`scene_key`; a damaged entry, or one
+    that does not hold this seed and these objects, is rebuilt.
     """
-    slot = index % task.scenes.count
-    path = cache_dir / f"{task.name}_scene_{slot:04d}.json" if cache_dir is not None else None
+    seed, names = scene_seed(task, index), scene_objects(task, index)
+    path = cache_dir / f"scene_{scene_key(task, index)}.json" if cache_dir is not None else None
     if path is not None and path.is_file():
         try:
             data = json.loads(path.read_text())
-            return Scene.from_dict(data["scene"]), np.asarray(data["visibility"], dtype=np.float64)
-        except (ValueError, KeyError, RedsimError):
+            scene = Scene.from_dict(data["scene"])
+            table = np.asarray(data["visibility"], dtype=np.float64)
+            if (
+                data["seed"] == seed
+                and data["objects"] == names
+                and data["resolution"] == list(TABLE_RESOLUTION)
+                and table.shape == (geo.NUM_VIEWPOINTS, len(scene.objects))
+            ):
+                return scene, table
+        except (ValueError, KeyError, TypeError, RedsimError):
             pass  # rebuild a damaged cache entry
-    scene = sample_scene_with_retries(scene_seed(task, index), names=scene_objects(task, index))
+    scene = sample_scene_with_retries(seed, names=names)
     table = visibility_table(scene)
     if path is not None:
         io.atomic_write_json(
             path,
             {
+                "seed": seed,
+                "objects": names,
                 "scene": scene.to_dict(),
                 "visibility": table.tolist(),
                 "resolution": list(TABLE_RESOLUTION),
@@ -104,19 +123,20 @@ def target_feasible(
     task: TaskSpec, index: int, scene: Scene, target: int, cache_dir: Path | None
 ) -> bool:
     """:func:`redsim.episode.grasp.oracle_can_grasp` for trial ``index``'s scene and
-    ``target``, cached beside the scene (one small file per slot and instance)."""
+    ``target``, cached beside the scene (one small file per scene and instance)."""
     from redsim.episode.grasp import oracle_can_grasp
 
-    slot = index % task.scenes.count
     path = (
-        cache_dir / f"{task.name}_scene_{slot:04d}_grasp_{int(target)}.json"
+        cache_dir / f"scene_{scene_key(task, index)}_grasp_{int(target)}.json"
         if cache_dir is not None
         else None
     )
     if path is not None and path.is_file():
         try:
-            return bool(json.loads(path.read_text())["oracle_grasp"])
-        except (ValueError, KeyError):
+            data = json.loads(path.read_text())
+            if data["instance"] == int(target) and isinstance(data["oracle_grasp"], bool):
+                return data["oracle_grasp"]
+        except (ValueError, KeyError, TypeError):
             pass  # rebuild a damaged entry
     feasible = oracle_can_grasp(scene, target)
     if path is not None:

@@ -32,6 +32,7 @@ from dm_control.utils import containers
 from dm_env import specs
 
 from redsim import geometry as geo
+from redsim.cache import scene_cache_dir
 from redsim.detection import DetectionInput, make_detector
 from redsim.envs import rewards
 from redsim.episode.grasp import GraspAttempt, plan_and_execute
@@ -194,7 +195,7 @@ class ActiveGrasp(base.Task):
                     )
                 self._scenes[slot] = (info.scene, self._reader.visibility_table(sid))
             else:
-                self._scenes[slot] = trial_scene(self.spec, slot, None)
+                self._scenes[slot] = trial_scene(self.spec, slot, scene_cache_dir())
         return self._scenes[slot]
 
     def initialize_episode(self, physics: Physics) -> None:  # type: ignore[override]
