@@ -66,9 +66,14 @@ def scene_cache_dir(root: Path | None = None) -> Path | None:
     return None if root is None else root / "scenes" / version()
 
 
-@functools.lru_cache(maxsize=1)
 def version() -> str:
-    """16 hex digits naming the code and assets the entries depend on."""
+    """16 hex digits naming the code and assets the entries depend on (computed once per
+    process and assets folder)."""
+    return _version(str(paths.assets_dir()))
+
+
+@functools.lru_cache(maxsize=4)
+def _version(assets_dir: str) -> str:
     import mujoco
 
     h = hashlib.sha256()
@@ -76,7 +81,7 @@ def version() -> str:
     for path in sorted(source_files()):
         h.update(f"code {path.relative_to(paths.PACKAGE_DIR).as_posix()}\n".encode())
         h.update(path.read_bytes())
-    assets = paths.assets_dir()
+    assets = Path(assets_dir)
     for path in sorted(p for p in assets.rglob("*") if p.is_file()):
         h.update(f"asset {path.relative_to(assets).as_posix()}\n".encode())
         h.update(path.read_bytes())

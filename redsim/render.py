@@ -1,7 +1,9 @@
 """Headless rendering: RGB, z-depth, modal and amodal instance masks, visibility.
 
-One :class:`Renderer` owns an offscreen OpenGL context (EGL by default, OSMesa as
-fallback; see :mod:`redsim._gl`) for one compiled model. It renders from a named
+One :class:`Renderer` draws one compiled model offscreen, through an OpenGL context
+(EGL by default, OSMesa as fallback; see :mod:`redsim._gl`) that every renderer of the
+process shares: on llvmpipe a new context compiles its shaders again on first use, which
+made each renderer cost about 0.17 s instead of 0.01-0.04 s. It renders from a named
 model camera or from any ``world_T_cam`` pose (the dataset camera
 ``view_camera`` is moved there), always with the D435 intrinsics scaled to the
 image size. Shadows, reflections and anti-aliasing are off: they cost a lot on
@@ -20,6 +22,8 @@ The robot can be hidden (dataset views) by listing its geoms in ``hidden_geoms``
 
 from __future__ import annotations
 
+import atexit
+import os
 from typing import TypeVar
 
 import mujoco
@@ -35,6 +39,35 @@ from redsim.view import View
 
 _R = TypeVar("_R", bound="Renderer")
 _FAR_AWAY = 1.0e6  # [m] hidden geoms are moved here, beyond the far clip plane
+
+
+_SHARED: dict[int, object] = {}
+"""The process's shared GL context, by process id (a forked child makes its own)."""
+
+
+def shared_context():  # type: ignore[no-untyped-def]
+    """The GL context shared by this process's renderers, made current (created on first
+    use, freed at exit). Offscreen rendering goes to each renderer's own framebuffer, so
+    the context's size does not matter."""
+    pid = os.getpid()
+    ctx = _SHARED.get(pid)
+    if ctx is None:
+        ctx = _make_context(640, 480)
+        _SHARED.clear()  # a context inherited through fork is not usable here
+        _SHARED[pid] = ctx
+        atexit.register(_free_shared, pid)
+    else:
+        ctx.make_current()  # type: ignore[attr-defined]
+    return ctx
+
+
+def _free_shared(pid: int) -> None:
+    ctx = _SHARED.pop(pid, None)
+    if ctx is not None and pid == os.getpid():
+        try:
+            ctx.free()  # type: ignore[attr-defined]
+        except Exception:
+            pass
 
 
 def _make_context(width: int, height: int):  # type: ignore[no-untyped-def]
@@ -95,6 +128,8 @@ class Renderer:
       camera: the model camera moved by :meth:`render_view` (``view_camera``).
       instance_of_geom: (ngeom,) instance id of every geom, 0 for non-objects.
       hidden_geoms: geom ids never drawn (e.g. the robot in dataset views).
+      own_context: give this renderer a GL context of its own instead of the process's
+        shared one (:func:`shared_context`), e.g. to render from another thread.
     """
 
     def __init__(
@@ -106,6 +141,7 @@ class Renderer:
         camera: str = "view_camera",
         instance_of_geom: NDArray[np.integer] | None = None,
         hidden_geoms: NDArray[np.integer] | None = None,
+        own_context: bool = False,
     ) -> None:
         if height <= 0 or width <= 0 or height * 4 != width * 3:
             raise InvalidValueError(
@@ -146,8 +182,10 @@ class Renderer:
             hidden[np.asarray(hidden_geoms, dtype=np.int64)] = True
         self._hidden = hidden
 
-        self._gl = _make_context(width, height)
-        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        self._owns_gl = own_context
+        self._gl = _make_context(width, height) if own_context else shared_context()
+        # no text is ever drawn: the smallest font costs a quarter of the default's setup
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom))
@@ -174,7 +212,8 @@ class Renderer:
             self._con.free()
             self._con = None
         if getattr(self, "_gl", None) is not None:
-            self._gl.free()
+            if self._owns_gl:
+                self._gl.free()
             self._gl = None
 
     def __enter__(self: _R) -> _R:
@@ -231,8 +270,14 @@ class Renderer:
                 if g.objtype == geom_type and hide[g.objid]:
                     g.pos[:] = _FAR_AWAY
 
-    def _render(self, segment: bool, depth: bool, rgb: bool) -> None:
+    def _activate(self) -> None:
+        """Make the GL context current and bind this renderer's offscreen framebuffer
+        (another renderer on the shared context may have bound its own)."""
         self._gl.make_current()
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+
+    def _render(self, segment: bool, depth: bool, rgb: bool) -> None:
+        self._activate()
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
@@ -400,7 +445,7 @@ class Renderer:
             cam.frustum_center = 0.5 * (new_left + new_right)
             cam.frustum_width = 0.5 * (new_right - new_left)
             cam.frustum_top, cam.frustum_bottom = top - v0 * sy, top - v1 * sy
-        self._gl.make_current()
+        self._activate()
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
@@ -500,6 +545,7 @@ class SceneRenderer(Renderer):
         width: int = 640,
         *,
         hide_robot: bool = True,
+        own_context: bool = False,
     ) -> None:
         super().__init__(
             scene_model.model,
@@ -507,6 +553,7 @@ class SceneRenderer(Renderer):
             width,
             instance_of_geom=scene_model.instance_of_geom,
             hidden_geoms=scene_model.robot_geoms if hide_robot else None,
+            own_context=own_context,
         )
         self.scene_model = scene_model
 

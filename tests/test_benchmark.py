@@ -34,8 +34,11 @@ def _stable(record: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def two_trials(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    out = tmp_path_factory.mktemp("bench") / "run"
-    summary = run_benchmark(_config(2, ("initial", "top-down")), out, workers=1, progress=False)
+    root = tmp_path_factory.mktemp("bench")
+    out = root / "run"
+    summary = run_benchmark(
+        _config(2, ("initial", "top-down")), out, workers=1, progress=False, cache=root / "cache"
+    )
     return out, summary
 
 
@@ -62,12 +65,14 @@ def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
         assert rec["views"] >= 1 and 0.0 <= rec["psi_grasp"] <= 1.0
         assert rec["physical_success"] in (True, False)
         assert set(rec["timing"]) >= {"scene", "views", "policy", "plan", "execute", "total"}
+        assert rec["timing"]["total_cpu"] > 0 and rec["timing"]["plan_cpu"] >= 0
         if not rec["physical_success"]:
             assert rec["failure"] is not None
-    for rec in records:  # feasibility: judged once per scene and target, cached with the scene
+    for rec in records:  # feasibility: judged once per scene and target, kept in the cache
         t = rec["target"]
         assert t["achievable"] == (t["best_psi"] > 0.9 and t["oracle_grasp"])
-    assert list((out / "scenes").glob("single_object_scene_*_grasp_*.json"))
+    assert list((out.parent / "cache").glob("scene_*_grasp_*.json"))
+    assert not (out / "scenes").exists()
     top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
     assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
     data = json.loads((out / "summary.json").read_text())

@@ -48,12 +48,8 @@ def test_the_version_changes_with_the_assets(
     catalog = copy / "objects" / "catalog.json"
     catalog.write_text(catalog.read_text() + "\n")
     monkeypatch.setenv("REDSIM_ASSETS", str(copy))
-    cache.version.cache_clear()
-    try:
-        assert cache.version() != before
-    finally:
-        monkeypatch.delenv("REDSIM_ASSETS")
-        cache.version.cache_clear()
+    assert cache.version() != before
+    monkeypatch.delenv("REDSIM_ASSETS")
     assert cache.version() == before
 
 

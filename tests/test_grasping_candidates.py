@@ -15,7 +15,7 @@ from redsim import geometry as geo
 from redsim.grasping import candidates as cd
 from redsim.grasping import descriptors as ds
 from redsim.grasping.cloud import Cloud, preprocess
-from redsim.grasping.hand import hand_model
+from redsim.grasping.hand import HandModel, hand_model
 from redsim.grasping.labels import SceneSurface, antipodal_labels
 
 
@@ -156,9 +156,18 @@ def test_descriptors_equal_the_point_by_point_definition() -> None:
     )
     cfg = ds.DescriptorConfig(occlusion=True)
     pick = np.linspace(0, len(cands) - 1, 6).astype(int)
-    # each sample lies at x = 0 of its own hands, on a pixel edge: move the hands off it
-    poses = cands.world_T_tcp[pick].copy()
-    poses[:, :3, 3] += 3.7e-4 * poses[:, :3, 0]
+    # each sample lies at x = y = 0 of its own hands, on pixel edges: move the hands off
+    # them, by a shift that leaves every point well inside its pixel (a point within
+    # rounding of an edge may fall either side, and which side depends on the CPU)
+    for shift in (3.7e-4, 4.3e-4, 5.9e-4, 7.1e-4, 8.3e-4):
+        poses = cands.world_T_tcp[pick].copy()
+        poses[:, :3, 3] += shift * (
+            poses[:, :3, 0] + 0.61 * poses[:, :3, 1] + 0.37 * poses[:, :3, 2]
+        )
+        if _edge_distance(cloud, poses, hand, cfg.image_size) > 1e-6:
+            break
+    else:
+        raise AssertionError("no shift keeps the points off the pixel edges")
     images = ds.grasp_images(cloud, poses, hand, cfg)
     assert images.shape == (6, 15, cfg.image_size, cfg.image_size)
     for img, pose in zip(images, poses, strict=True):
@@ -167,6 +176,19 @@ def test_descriptors_equal_the_point_by_point_definition() -> None:
         assert np.allclose(img, ref, atol=2e-5)
     twelve = ds.grasp_images(cloud, poses, hand, ds.DescriptorConfig(occlusion=False))
     assert np.array_equal(twelve, np.delete(images, [4, 9, 14], axis=1))
+
+
+def _edge_distance(cloud: Cloud, poses: np.ndarray, hand: HandModel, size: int) -> float:
+    """The smallest distance [pixels] of a described point to a pixel edge."""
+    hx, half_w = hand.hand_height_m / 2.0, hand.outer_diameter_m / 2.0
+    lo = np.array([-hx, -half_w, hand.finger_root_z_m])
+    hi = np.array([hx, half_w, hand.fingertip_z_m])
+    out = np.inf
+    for pose in poses:
+        pix = ((cloud.points - pose[:3, 3]) @ pose[:3, :3] - lo) / (hi - lo) * size
+        pix = pix[np.all((pix > -0.5) & (pix < size + 0.5), axis=1)]  # the volume's points
+        out = min(out, float(np.abs(pix - np.round(pix)).min(initial=np.inf)))
+    return out
 
 
 def _box_surface() -> SceneSurface:

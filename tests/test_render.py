@@ -241,3 +241,32 @@ def test_cropped_amodal_equals_full_frame_amodal() -> None:
                 )
                 fast, ref = r.render_amodal(data), r.render_amodal_full_frame(data)
                 assert np.array_equal(fast, ref), (size, vp, int((fast != ref).sum()))
+
+
+def test_renderers_on_the_shared_context_draw_what_their_own_context_draws() -> None:
+    """Renderers share one GL context per process; interleaved with a renderer of another
+    model, each gives exactly the images of a renderer with a context of its own."""
+    from redsim.scene import sample_scene
+
+    scenes = [
+        build_model(sample_scene(s, num_objects=n), with_robot=False) for s, n in ((3, 4), (5, 6))
+    ]
+    datas = [sm.make_data() for sm in scenes]
+    vp = geo.Viewpoint(40.0, 70.0)
+    own = []
+    for sm, d in zip(scenes, datas, strict=True):
+        with render.SceneRenderer(sm, 120, 160, own_context=True) as r:
+            own.append(r.render_viewpoint(d, vp, rgb=True))
+    a = render.SceneRenderer(scenes[0], 120, 160)
+    b = render.SceneRenderer(scenes[1], 120, 160)
+    assert a._gl is b._gl is render.shared_context()
+    for _ in range(2):
+        for r, d, ref in zip((a, b), datas, own, strict=True):
+            v = r.render_viewpoint(d, vp, rgb=True)
+            for field in ("rgb", "depth_m", "modal"):
+                assert np.array_equal(getattr(v, field), getattr(ref, field)), field
+            assert np.array_equal(v.need("visibility"), ref.need("visibility"))
+    a.close()
+    v = b.render_viewpoint(datas[1], vp, rgb=True)  # closing one leaves the context to the other
+    assert np.array_equal(v.rgb, own[1].rgb)
+    b.close()

@@ -235,3 +235,14 @@ def test_short_training_beats_random(
 # it needs the full dataset and ~100k+ steps (docs/viewpoint.md).
 TINY_STEPS = 16_000
 TINY_LR = 1e-3
+
+
+def test_model_selection_breaks_success_ties_by_the_mean_return() -> None:
+    """Equal validation success (often 0 for every early evaluation on a small split)
+    keeps the checkpoint with the higher mean return, not the first (the untrained net)."""
+    from redsim.training.run import _rank
+
+    untrained = {"val_success": 0.0, "val_mean_return": -18.3}
+    trained = {"val_success": 0.0, "val_mean_return": -1.3}
+    assert _rank(trained) > _rank(untrained)
+    assert _rank({"val_success": 0.1, "val_mean_return": -30.0}) > _rank(trained)

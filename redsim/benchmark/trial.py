@@ -96,7 +96,8 @@ class TrialRecord:
     failure: str | None
     """Why it failed (an executor reason, ``no_grasp``, ``trial_error``); None on success."""
     timing: dict[str, float]
-    """Wall seconds per stage."""
+    """Wall seconds per stage; ``<stage>_cpu``: this process's CPU seconds of the stages
+    that cost the most (``scene``, ``feasibility``, ``plan``, ``execute``, ``total``)."""
     scene: dict[str, Any] | None = None
     target: dict[str, Any] | None = None
     start_view: int | None = None
@@ -246,20 +247,22 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
     from redsim.control.physics import ScenePhysics
 
     timing: dict[str, float] = {}
-    t_all = time.perf_counter()
+    t_all, c_all = time.perf_counter(), time.process_time()
     seed = trial_seed(task, spec.index)
     detector = make_detector(spec.detector)
     source, table = _open_views(spec, task, not detector.uses_ground_truth, scene_cache)
     with source:
         scene = source.scene
         timing["scene"] = time.perf_counter() - t_all
+        timing["scene_cpu"] = time.process_time() - c_all
         instance_ids = [o.instance_id for o in scene.objects]
         start, col = choose_episode(task.episode, table, instance_ids, np.random.default_rng(seed))
         target, target_name = instance_ids[col], scene.objects[col].name
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         psi_best = float(np.max(table[:, col]))
         oracle_grasp = target_feasible(task, spec.index, scene, target, scene_cache)
         timing["feasibility"] = time.perf_counter() - t0
+        timing["feasibility_cpu"] = time.process_time() - c0
         policy = make_policy(spec.policy, seed=seed)
         obs_cfg = getattr(policy, "observation_config", None) or ObservationConfig(
             num_points=spec.num_points
@@ -291,6 +294,7 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
         )
     timing.update(attempt.timing)
     timing["total"] = time.perf_counter() - t_all
+    timing["total_cpu"] = time.process_time() - c_all
     return TrialRecord(
         key=spec.key,
         spec=spec.to_dict(),

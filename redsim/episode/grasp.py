@@ -162,6 +162,8 @@ class GraspAttempt:
     success: bool
     failure: str | None
     timing: dict[str, float]
+    """Wall seconds of ``plan`` and ``execute``, and this process's CPU seconds of each
+    (``plan_cpu``, ``execute_cpu``)."""
 
 
 def plan_and_execute(
@@ -183,7 +185,7 @@ def plan_and_execute(
     timing: dict[str, float] = {}
     pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
     roi = mask[rc[:, 0], rc[:, 1]]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     planner = make_planner(planner_name)
     result = planner.plan(
         PlanRequest(
@@ -197,13 +199,14 @@ def plan_and_execute(
         )
     )
     timing["plan"] = time.perf_counter() - t0
+    timing["plan_cpu"] = time.process_time() - c0
     planner_out = {
         "grasps": len(result.grasps),
         "reason": result.reason,
         "top_score": float(result.grasps[0].score) if result.grasps else None,
         "roi_points": int(roi.sum()),
     }
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     privileged = bool(getattr(planner, "uses_privileged_information", False))
     ranked = execute_ranked(
         physics,
@@ -216,6 +219,7 @@ def plan_and_execute(
         path_cloud=None if privileged else geo.transform_points(view.world_T_cam, pts),
     )
     timing["execute"] = time.perf_counter() - t0
+    timing["execute_cpu"] = time.process_time() - c0
     if ranked.rank is not None:
         out = ranked.outcome
         execution = {k: v for k, v in out.to_dict().items() if k != "info"}

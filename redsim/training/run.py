@@ -6,7 +6,9 @@ A run folder holds:
 * ``checkpoint.pt``: the latest state (written atomically at every evaluation and
   every ``checkpoint_every_s`` seconds); a run started again on the same folder
   resumes from it and continues exactly as if it had not stopped;
-* ``best.pt``: the weights with the best validation success so far (model selection);
+* ``best.pt``: the weights with the best validation success so far (model selection;
+  between equal success rates, the higher mean return: on a small validation set many
+  evaluations tie, often all at 0 early on, and the first of them is the untrained net);
 * ``final.pt``: the weights at the end;
 * ``train.csv`` (training statistics), ``eval.csv`` (periodic validation), both
   rewritten atomically, and ``summary.json`` at the end.
@@ -195,6 +197,11 @@ def _resume_key(config: TrainConfig) -> dict[str, Any]:
     for k in ("steps", "checkpoint_every_s", "threads", "data"):
         d.pop(k)
     return d
+
+
+def _rank(row: dict[str, Any]) -> tuple[float, float]:
+    """Model selection's order of validation rows: success rate, then mean return."""
+    return (float(row["val_success"]), float(row["val_mean_return"]))
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -421,7 +428,7 @@ class _Loop:
         }
         self.logs["eval"].append(row)
         best = self.logs["best"]
-        if best is None or row["val_success"] > best["val_success"]:
+        if best is None or _rank(row) > _rank(best):
             self.logs["best"] = dict(row)
             ckpt.save(
                 self.out / "best.pt", self.payload(None, {"val": r, "step": self.trainer.step})
