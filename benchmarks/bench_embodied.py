@@ -5,9 +5,18 @@ Usage: python benchmarks/bench_embodied.py [--data DIR] [--scenes 4] [--workers 
 Generates (or reuses) a 480 x 640 dataset, then measures, in one process:
 environment steps per second of the dm_env ``ViewpointEnv`` and of the
 ``BatchedViewpointEnv`` at several batch sizes, with 1024-point observations (and
-the paper's 3000); and a baseline doing what the released code does on every
-step: read the view's files from disk, unproject every 3rd pixel in a Python
-loop, drop zero depth, sample the points. Goal: >= 20,000 steps/s in one process.
+the paper's 3000), against two versions of what the released code does on every step:
+
+* **baseline**: a vectorised NumPy port of the released per-step path, on the
+  dataset exported to the released RED layout: read the view's ``vis_demo.json``,
+  ``cv2.imread`` its class mask, ``np.load`` its depth, unproject every 3rd pixel,
+  drop zero depth, sample the points without replacement and flag the target's;
+* **naive**: the same in a Python double loop over the pixels (kept for the record:
+  it is what a first port looks like, not a fair baseline).
+
+Ratios are against the baseline at the same number of points. Goals: >= 20,000
+steps/s in one process at 1024 points; single env >= 30x, batched at 3000 points
+>= 100x the baseline (issue 15).
 """
 
 from __future__ import annotations
@@ -37,7 +46,6 @@ def main() -> None:
 
     from redsim import geometry as geo
     from redsim import paths
-    from redsim.dataset import format as fmt
     from redsim.dataset import generate as gen
     from redsim.dataset.readers import RedsimReader
     from redsim.envs import BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig
@@ -81,32 +89,55 @@ def main() -> None:
         lambda: env.step(rng.integers(0, 5, 256)), 256
     )
 
-    # ---- baseline: the released code's per-step work
+    # ---- baselines: the released code's per-step work, on the released layout
+    import json
+
+    from redsim.dataset.export import export
+    from redsim.dataset.readers import red_view_paths
+
     reader = RedsimReader(root)
     k = reader.intrinsics
-    sid = reader.scene_ids[0]
+    red_root = root.parent / f"{root.name}_red_original"
+    if not (red_root / "redsim_export.json").is_file():
+        export(root, red_root, layout="red-original", progress=False)
+    group = sorted(p for p in red_root.iterdir() if p.is_dir())[0]
+    info0 = reader.scene_info(reader.scene_ids[0])
+    target_class = int(info0.class_ids[0])
+    rows, cols = np.mgrid[0 : k.height : 3, 0 : k.width : 3]
 
-    def released_step() -> None:
-        v = int(rng.integers(0, geo.NUM_VIEWPOINTS))
-        depth = cv2.imread(str(fmt.view_file(root, sid, v, "depth")), cv2.IMREAD_UNCHANGED)
-        mask = cv2.imread(str(fmt.view_file(root, sid, v, "modal")), cv2.IMREAD_UNCHANGED)
+    def released_vectorised(num_points: int) -> None:
+        paths_v = red_view_paths(group, int(rng.integers(0, geo.NUM_VIEWPOINTS)))
+        json.loads(paths_v["visibility"].read_text())
+        mask = cv2.imread(str(paths_v["modal"]), cv2.IMREAD_UNCHANGED)
+        depth = np.load(paths_v["depth"])
+        z = depth[rows, cols].astype(np.float32) / 1000.0
+        ok = z > 0
+        z, r, c = z[ok], rows[ok], cols[ok]
+        cloud = np.stack(
+            [(c - k.cx) * z / k.fx, (r - k.cy) * z / k.fy, z,
+             np.where(mask[r, c] == target_class, 1.0, -1.0)], axis=1,
+        ).astype(np.float32)  # fmt: skip
+        cloud[rng.choice(len(cloud), num_points, replace=False)]
+
+    def released_naive() -> None:
+        paths_v = red_view_paths(group, int(rng.integers(0, geo.NUM_VIEWPOINTS)))
+        json.loads(paths_v["visibility"].read_text())
+        mask = cv2.imread(str(paths_v["modal"]), cv2.IMREAD_UNCHANGED)
+        depth = np.load(paths_v["depth"])
         pts = []
         for r in range(0, k.height, 3):
             for c in range(0, k.width, 3):
                 z = depth[r, c] / 1000.0
                 if z > 0:
                     pts.append(
-                        (
-                            (c - k.cx) * z / k.fx,
-                            (r - k.cy) * z / k.fy,
-                            z,
-                            1.0 if mask[r, c] == 1 else -1.0,
-                        )
-                    )
+                        ((c - k.cx) * z / k.fx, (r - k.cy) * z / k.fy, z,
+                         1.0 if mask[r, c] == target_class else -1.0)
+                    )  # fmt: skip
         cloud = np.asarray(pts, dtype=np.float32)
         cloud[rng.choice(len(cloud), 1024, replace=False)]
 
-    baseline = rate(released_step, 1)
+    baseline = {n: rate(lambda n=n: released_vectorised(n), 1) for n in (1024, 3000)}
+    naive = rate(released_naive, 1)
     best = max(v for key, v in results.items() if "3000" not in key)
     info = machine()
     commit = git_commit()
@@ -118,17 +149,29 @@ def main() -> None:
         f"{gen_s:.0f} s with {args.workers} workers), {size / 1e6 / args.scenes:.0f} MB per scene on disk; "
         f"simulator cache built in {cache_s:.1f} s.",
         "",
-        "| what | environment steps/s | vs released-code baseline |",
+        "| what | environment steps/s | vs the vectorised released path (same points) |",
         "|---|---:|---:|",
     ]
     for key, value in results.items():
-        lines.append(f"| {key} | {value:,.0f} | {value / baseline:,.0f}x |")
-    lines.append(f"| baseline: read files + Python unprojection per step | {baseline:,.1f} | 1x |")
+        base = baseline[3000 if "3000" in key else 1024]
+        lines.append(f"| {key} | {value:,.0f} | {value / base:,.1f}x |")
+    lines += [
+        f"| baseline: the released per-step path, vectorised NumPy, 1024 points | {baseline[1024]:,.0f} | 1x |",
+        f"| baseline: the same, 3000 points | {baseline[3000]:,.0f} | 1x |",
+        f"| naive: the released path in a Python pixel loop, 1024 points | {naive:,.1f} | {naive / baseline[1024]:.3f}x |",
+    ]
     goal = "reached" if best >= 20000 else "not reached"
+    single = results["dm_env ViewpointEnv (B = 1)"] / baseline[1024]
+    batched3000 = results["BatchedViewpointEnv B = 256, 3000 points"] / baseline[3000]
     lines += [
         "",
         f"Goal (>= 20,000 steps/s in one process, 1024 points): **{goal}**, best {best:,.0f} steps/s.",
-        "Steps are random actions with auto-reset; each returns a fresh 1024 x 4 observation per environment.",
+        f"Goals of issue 15 against the vectorised baseline: single env >= 30x: "
+        f"**{'reached' if single >= 30 else 'not reached'}** ({single:.1f}x); batched at 3000 points "
+        f">= 100x: **{'reached' if batched3000 >= 100 else 'not reached'}** ({batched3000:.1f}x).",
+        "Steps are random actions with auto-reset; each returns a fresh observation per environment. "
+        "The baselines read the dataset exported to the released RED layout (`redsim dataset export "
+        "--layout red-original`): JSON visibility, PNG class mask, `.npy` depth.",
     ]
     if report.scenes_written:
         per_view = gen_s / (report.scenes_written * geo.NUM_VIEWPOINTS)
@@ -148,7 +191,8 @@ def main() -> None:
                 "commit": commit,
                 "config": {k: str(v) for k, v in vars(args).items()},
                 "steps_per_second": results,
-                "baseline_steps_per_second": baseline,
+                "baseline_steps_per_second": {str(n): v for n, v in baseline.items()},
+                "naive_steps_per_second": naive,
                 "generation_seconds": gen_s,
                 "bytes_per_scene": size / args.scenes,
             },
