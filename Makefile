@@ -27,8 +27,8 @@ demo: $(STAMP)
 	$(VENV)/bin/redsim bench
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check redsim tests benchmarks
-	$(VENV)/bin/ruff format --check redsim tests benchmarks
+	$(VENV)/bin/ruff check redsim tests benchmarks examples
+	$(VENV)/bin/ruff format --check redsim tests benchmarks examples
 	$(VENV)/bin/mypy
 
 bench: $(STAMP)

@@ -125,6 +125,8 @@ def validate_actions(actions: Any, shape: tuple[int, ...]) -> NDArray[np.int64]:
 
 def validate_action(action: Any) -> int:
     """One action as an int (a scalar or an array of one element), or one clear error."""
+    if type(action) is int and 0 <= action < NUM_ACTIONS:  # the common case, fast
+        return action
     try:
         arr = np.asarray(action)
     except (TypeError, ValueError):

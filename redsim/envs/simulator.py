@@ -312,6 +312,7 @@ class EmbodiedSimulator:
         # plain ndarray views of the memory maps (no memmap subclass overhead per gather)
         self._samples_flat = np.asarray(self._samples).reshape(-1)
         self._cloud_rows = np.asarray(self._cloud).reshape(-1, 4)
+        self._n_valid_flat = np.ascontiguousarray(self.n_valid.reshape(-1))
         self.num_instances = (self.instance_ids > 0).sum(axis=1)
         self._arange_n = np.arange(self.obs_config.num_points, dtype=np.int64)
 
@@ -386,11 +387,13 @@ class EmbodiedSimulator:
         rng: np.random.Generator,
         *,
         images: bool = False,
+        poses: bool = True,
     ) -> dict[str, NDArray[Any]]:
         """Observations of B (scene row, view, target instance) triples at once.
 
-        Returns ``points`` (B, N, 4) float32 and ``world_T_cam`` (B, 4, 4); with
-        ``images`` also ``depth`` (B, h, w) float32 [m] and ``target_mask`` (B, h, w).
+        Returns ``points`` (B, N, 4) float32 and ``world_T_cam`` (B, 4, 4) (unless
+        ``poses`` is False); with ``images`` also ``depth`` (B, h, w) float32 [m] and
+        ``target_mask`` (B, h, w).
         """
         cfg, noise = self.obs_config, self.noise
         h, w = self.grid_hw
@@ -403,15 +406,17 @@ class EmbodiedSimulator:
         # without replacement; the window starts anywhere it fits (the cache repeats the
         # permutation cyclically past a view's last valid pixel when it has fewer than K).
         k_keep = int(cfg.cache_points or 0)
-        nv = np.minimum(self.n_valid.reshape(-1)[base], k_keep)
+        n_valid = self._n_valid_flat[base]
+        nv = np.minimum(n_valid, k_keep)
         room = np.maximum(nv - n, 0) + 1
         start = (rng.random(b) * room).astype(np.int64) + base * k_keep
         rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
-        points = self._cloud_rows[rows]  # (B, N, 4): x, y, z, instance id
+        # np.take: the same rows as fancy indexing, 5-6x faster for (B, N) row gathers
+        points = np.take(self._cloud_rows, rows, axis=0)  # (B, N, 4): x, y, z, instance id
         target_ids = np.asarray(targets, dtype=np.int64)
         masks = None
         if noise.mask_morph_px:
-            pix = self._samples_flat[rows].astype(np.int64)
+            pix = np.take(self._samples_flat, rows).astype(np.int64)
             masks = self._target_masks(base, target_ids)
             on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
@@ -429,7 +434,7 @@ class EmbodiedSimulator:
             points[..., :3] *= (
                 np.maximum(noisy, np.float32(1e-3)) / np.maximum(z, np.float32(1e-6))
             )[..., None]
-        empty = self.n_valid.reshape(-1)[base] == 0
+        empty = n_valid == 0
         if empty.any():
             points[empty] = 0.0
             points[empty, :, 3] = -1.0
@@ -438,7 +443,9 @@ class EmbodiedSimulator:
             xyz -= xyz.mean(axis=1, keepdims=True)
             scale = np.linalg.norm(xyz, axis=-1).max(axis=1)
             xyz /= np.maximum(scale, 1e-6)[:, None, None]
-        out: dict[str, NDArray[Any]] = {"points": points, "world_T_cam": self._poses(base, rng)}
+        out: dict[str, NDArray[Any]] = {"points": points}
+        if poses or noise.pose_jitter_m or noise.pose_jitter_deg:  # jitter draws: keep the stream
+            out["world_T_cam"] = self._poses(base, rng)
         if images:
             depth = self._depth.reshape(-1, h, w)[base].astype(np.float32) / np.float32(
                 geo.DEPTH_SCALE

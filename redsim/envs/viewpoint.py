@@ -142,9 +142,9 @@ class BatchedViewpointEnv:
 
     def _observe(self) -> dict[str, NDArray[Any]]:
         out = self.sim.observe_batch(
-            self.scene, self.view, self.target, self.rng, images=self.config.images
+            self.scene, self.view, self.target, self.rng, images=self.config.images, poses=False
         )
-        out.pop("world_T_cam")
+        out.pop("world_T_cam", None)
         return out
 
     def reset(self) -> dict[str, NDArray[Any]]:
@@ -161,8 +161,15 @@ class BatchedViewpointEnv:
     ) -> tuple[
         dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[Any]]
     ]:
+        return self._advance(self.decode_actions(actions))
+
+    def _advance(
+        self, a: NDArray[np.int64]
+    ) -> tuple[
+        dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[Any]]
+    ]:
+        """:meth:`step` with checked actions in the redsim encoding."""
         cfg = self.config
-        a = self.decode_actions(actions)
         before = self.psi
         new_view, valid = rewards.move(self.view, a)
         valid &= self._present[self.scene, new_view]  # a missing view is not a move
@@ -234,10 +241,12 @@ class ViewpointEnv(dm_env.Environment):
         if self._needs_reset:
             return self.reset()
         a = np.array([rewards.validate_action(action)])
+        if self._config.action_encoding == "released":
+            a = rewards.RELEASED_TO_REDSIM[a]
         env = self._env
         # keep the finished episode's last observation: the batched env restarts at once
         scene, target = env.scene.copy(), env.target.copy()
-        obs, r, done, info = env.step(a)
+        obs, r, done, info = env._advance(a)
         reward = float(r[0])
         if done[0]:
             self._needs_reset = True
@@ -249,9 +258,9 @@ class ViewpointEnv(dm_env.Environment):
                 float(info["psi"][0]),
             )
             last = env.sim.observe_batch(
-                scene, info["view"], target, env.rng, images=self._config.images
+                scene, info["view"], target, env.rng, images=self._config.images, poses=False
             )
-            last.pop("world_T_cam")
+            last.pop("world_T_cam", None)
             if info["truncated"][0]:
                 return dm_env.truncation(reward, self._one(last))
             return dm_env.termination(reward, self._one(last))
