@@ -131,8 +131,15 @@ def _cmd_dataset_generate(args: argparse.Namespace) -> int:
 
     height, width = geometry.parse_resolution(args.resolution)
     config = gen.GenerateConfig(scenes=args.scenes, seed=args.seed, height=height, width=width)
+    from redsim.parallel import make_backend
+
     report = gen.generate(
-        args.out, config, workers=args.workers, progress=not args.quiet, repair=args.repair
+        args.out,
+        config,
+        workers=args.workers,
+        progress=not args.quiet,
+        repair=args.repair,
+        backend=make_backend(args.backend, args.workers, args.address),
     )
     print(
         f"{report.root}: {report.scenes_total} scenes ({report.scenes_written} written now, "
@@ -254,11 +261,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         width=width,
         data=str(args.data) if args.data else None,
     )
+    from redsim.parallel import make_backend
+
     t0 = time.perf_counter()
     summary = run_benchmark(
         config,
         args.out,
         workers=args.workers,
+        backend=make_backend(args.backend, args.workers, args.address),
         progress=not args.quiet,
         cache=args.cache if args.cache is not None else not args.no_cache,
     )
@@ -365,6 +375,7 @@ def _add_dataset(sub: Any) -> None:
         action="store_true",
         help="check finished scenes against their checksums and redo the views that differ",
     )
+    _add_backend_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_dataset_generate)
     p = dataset.add_parser("verify", help="check completeness, checksums and mask consistency")
@@ -425,8 +436,23 @@ def _add_bench(sub: Any) -> None:
         action="store_true",
         help="sample every scene anew and keep nothing (the records are the same)",
     )
+    _add_backend_args(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
+
+
+def _add_backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help='where the work runs: a local process pool (default) or Ray (pip install "redsim[ray]")',
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (ray://HOST:10001, auto); default: a local Ray with --workers CPUs",
+    )
 
 
 def _cmd_cache(args: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""Running a function over many items on local worker processes, robust to dying workers.
+"""Running a function over many items on worker processes, robust to dying workers.
 
 Benchmark trials, dataset scenes and GPD training jobs are independent items; a
 :class:`Backend` maps a function over them and yields the results as they finish (in
@@ -8,6 +8,13 @@ never be forked). A worker that dies (killed, out of memory, a crash in native c
 breaks its pool: the unfinished items run once more in a new pool, and a second death
 is one :class:`~redsim.errors.RedsimError`, never a hang; the results already yielded
 are kept by the caller.
+
+:class:`RayBackend` runs the same items as Ray tasks, one CPU each, on a running
+cluster (``address``) or on a Ray instance started on this machine. Every worker
+renders headless (``MUJOCO_GL=egl`` unless set) and imports redsim as this process
+does; a task whose worker died is retried once by Ray. Results come back as they
+finish, as with the local pool, so records are appended in finishing order and the
+summary sorts them. ``make_backend("local"|"ray", workers, address)`` picks one.
 """
 
 from __future__ import annotations
@@ -77,3 +84,93 @@ class LocalBackend(Backend):
                 result = fut.result()  # BrokenProcessPool when a worker died
                 done.add(futures[fut])
                 yield result
+
+
+BACKENDS = ("local", "ray")
+RAY_INSTALL = 'pip install "redsim[ray]"'
+
+
+class RayBackend(Backend):
+    """Items as Ray tasks (one CPU each) on a cluster or a local Ray instance.
+
+    Args:
+      address: a running cluster (``ray://host:10001``, ``auto``, ...); None starts a
+        local instance with ``workers`` CPUs (or joins the one this process started).
+      workers: CPUs of a local instance; on a cluster, how many tasks run at once at
+        most (None: as many as the cluster gives).
+      env_vars: extra environment of every worker (``MUJOCO_GL=egl`` is set unless given).
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        workers: int | None = None,
+        env_vars: dict[str, str] | None = None,
+    ) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise RedsimError(f"the ray backend needs Ray: {RAY_INSTALL}") from None
+        if workers is not None and workers < 1:
+            raise InvalidValueError(f"workers must be >= 1, got {workers}")
+        import os
+
+        self._ray = ray
+        self.address = address
+        self.workers = workers
+        self.env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **(env_vars or {})}
+        for key in ("REDSIM_CACHE", "REDSIM_ASSETS", "REDSIM_TASKS", "REDSIM_DATA"):
+            if key in os.environ and key not in self.env_vars:
+                self.env_vars[key] = os.environ[key]
+
+    def _init(self) -> None:
+        ray = self._ray
+        if ray.is_initialized():
+            return
+        kwargs: dict[str, Any] = {
+            "runtime_env": {"env_vars": self.env_vars},
+            "log_to_driver": False,
+            "include_dashboard": False,
+        }
+        if self.address is None:
+            kwargs["num_cpus"] = self.workers or 1
+        try:
+            ray.init(address=self.address, **kwargs)
+        except Exception as exc:  # ConnectionError, ValueError, ...
+            raise RedsimError(
+                f"cannot start or join Ray (address {self.address!r}): {type(exc).__name__}: {exc}"
+            ) from exc
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
+        if not items:
+            return
+        self._init()
+        ray = self._ray
+        task = ray.remote(num_cpus=1, max_retries=1)(fn)
+        limit = self.workers or len(items)
+        todo = list(items)
+        pending: list[Any] = []
+        while todo or pending:
+            while todo and len(pending) < limit:
+                pending.append(task.remote(todo.pop(0)))
+            ready, pending = ray.wait(pending, num_returns=1)
+            try:
+                yield ray.get(ready[0])
+            except ray.exceptions.RayError as exc:
+                raise RedsimError(
+                    f"a Ray task failed twice ({type(exc).__name__}): {str(exc).splitlines()[0]}; "
+                    "the finished items are kept"
+                ) from None
+
+
+def make_backend(name: str, workers: int = 1, address: str | None = None) -> Backend:
+    """The ``local`` process pool (default) or the ``ray`` backend by name."""
+    if name == "local":
+        if address is not None:
+            raise InvalidValueError("--address is for the ray backend")
+        return LocalBackend(workers)
+    if name == "ray":
+        return RayBackend(address, workers)
+    from redsim.errors import UnknownNameError
+
+    raise UnknownNameError("backend", name, BACKENDS)

@@ -111,6 +111,58 @@ def test_same_records_whatever_the_workers(two_trials: tuple[Path, dict], tmp_pa
     assert a == b
 
 
+@pytest.mark.slow
+def test_the_ray_backend_gives_the_local_records(
+    two_trials: tuple[Path, dict], tmp_path: Path
+) -> None:
+    """A local Ray instance with two workers runs the same trials to the same records, and
+    a resumed Ray run redoes nothing (slow: Ray starts its processes)."""
+    pytest.importorskip("ray")
+    import ray
+
+    from redsim.parallel import RayBackend
+
+    out, _ = two_trials
+    par = tmp_path / "ray"
+    try:
+        run_benchmark(
+            _config(2, ("initial", "top-down")), par, backend=RayBackend(workers=2), progress=False
+        )
+        a = {r["key"]: _stable(r) for r in read_records(out / "trials.jsonl")}
+        b = {r["key"]: _stable(r) for r in read_records(par / "trials.jsonl")}
+        assert a == b
+        before = (par / "trials.jsonl").read_text()
+        run_benchmark(
+            _config(2, ("initial", "top-down")), par, backend=RayBackend(workers=2), progress=False
+        )
+        assert (par / "trials.jsonl").read_text() == before
+    finally:
+        ray.shutdown()
+
+
+def test_a_missing_or_unknown_backend_is_one_clear_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import builtins
+
+    from redsim.errors import RedsimError, UnknownNameError
+    from redsim.parallel import LocalBackend, make_backend
+
+    assert isinstance(make_backend("local", 2), LocalBackend)
+    with pytest.raises(UnknownNameError, match="local, ray"):
+        make_backend("dask", 2)
+    real_import = builtins.__import__
+
+    def no_ray(name: str, *args: object, **kwargs: object) -> object:
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(RedsimError, match=r'pip install "redsim\[ray\]"'):
+        make_backend("ray", 2)
+
+
 def test_resume_after_interruption(two_trials: tuple[Path, dict], tmp_path: Path) -> None:
     """A run killed with SIGKILL after its first record resumes without redoing or losing trials,
     and a torn last line is dropped."""

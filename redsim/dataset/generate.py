@@ -309,10 +309,12 @@ def generate(
     progress: bool = True,
     on_scene: Callable[[str, int, float], None] | None = None,
     repair: bool = False,
+    backend: Any = None,
 ) -> GenerateReport:
     """Generate (or resume) a dataset in ``root``. With ``repair``, finished scenes are
     checked against their checksums first and the views that do not match are redone
-    (a resume alone trusts finished scenes)."""
+    (a resume alone trusts finished scenes). ``backend``: a :class:`redsim.parallel.Backend`
+    (e.g. Ray; its workers must see ``root``), default the local pool of ``workers``."""
     if workers < 1:
         raise InvalidValueError(f"workers must be >= 1, got {workers}")
     root = Path(root)
@@ -334,7 +336,7 @@ def generate(
         bar = tqdm(
             total=config.scenes, initial=config.scenes - len(pending), unit="scene", desc="scenes"
         )
-    for sid, n_views, seconds in _run(tasks, workers):
+    for sid, n_views, seconds in _run(tasks, workers, backend):
         written_views += n_views
         if bar is not None:
             bar.update(1)
@@ -349,8 +351,8 @@ def generate(
 
 
 def _run(
-    tasks: list[tuple[str, int, dict[str, Any]]], workers: int
+    tasks: list[tuple[str, int, dict[str, Any]]], workers: int, backend: Any = None
 ) -> Iterator[tuple[str, int, float]]:
     from redsim.parallel import LocalBackend
 
-    yield from LocalBackend(workers).map(_generate_scene, tasks)
+    yield from (backend or LocalBackend(workers)).map(_generate_scene, tasks)
