@@ -271,6 +271,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         backend=make_backend(args.backend, args.workers, args.address),
         progress=not args.quiet,
         cache=args.cache if args.cache is not None else not args.no_cache,
+        video=args.video,
     )
     print(report.markdown_table(summary))
     print(
@@ -436,9 +437,43 @@ def _add_bench(sub: Any) -> None:
         action="store_true",
         help="sample every scene anew and keep nothing (the records are the same)",
     )
+    p.add_argument(
+        "--video",
+        default="none",
+        choices=("none", "failures", "all"),
+        help="an MP4 per trial (failed ones or all) in OUT/videos, linked from summary.md",
+    )
     _add_backend_args(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("replay", help="run one trial of a finished bench again, with its video")
+    p.add_argument("results", type=Path, help="the --out folder of `redsim bench`")
+    p.add_argument("--trial", required=True, help="a record key, a unique part of one, or an index")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default RESULTS/replays/TRIAL)"
+    )
+    p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from redsim.benchmark.replay import replay
+
+    r = replay(args.results, args.trial, args.out)
+    rec = r.record
+    outcome = "success" if rec["physical_success"] else rec["failure"]
+    print(
+        f"{r.key}: {outcome}; views {rec['visited']}; video {r.video} "
+        f"({len(r.frames)} frames in {r.frames[0].parent})"
+    )
+    if not r.reproduced:
+        was = "success" if r.recorded["physical_success"] else r.recorded["failure"]
+        print(
+            f"redsim: warning: the replay differs from the record (recorded: {was}); records "
+            "repeat exactly only on the same kind of CPU and commit",
+            file=sys.stderr,
+        )
+    return 0
 
 
 def _add_backend_args(p: argparse.ArgumentParser) -> None:

@@ -163,6 +163,50 @@ def test_a_missing_or_unknown_backend_is_one_clear_error(
         make_backend("ray", 2)
 
 
+def test_videos_of_trials_and_a_replay(
+    two_trials: tuple[Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--video all writes one playable MP4 per trial, linked from summary.md, and changes no
+    record; `redsim replay` runs a trial again to the same outcome with its video and frames."""
+    import cv2
+
+    from redsim.cli import main
+
+    out, _ = two_trials
+    vid = tmp_path / "vid"
+    run_benchmark(_config(2, ("initial", "top-down")), vid, progress=False, video="all")
+    a = {r["key"]: _stable(r) for r in read_records(out / "trials.jsonl")}
+    b = {r["key"]: _stable(r) for r in read_records(vid / "trials.jsonl")}
+    assert a == b
+    videos = sorted((vid / "videos").glob("*.mp4"))
+    assert len(videos) == 4
+    cap = cv2.VideoCapture(str(videos[0]))
+    ok, frame = cap.read()
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    assert ok and frame.shape == (240, 640, 3) and n > 20
+    assert frame.std() > 5  # a picture, not a blank
+    summary = (vid / "summary.md").read_text()
+    assert "## Trial videos" in summary and f"(videos/{videos[0].name})" in summary
+    dest = tmp_path / "replay"
+    assert (
+        main(["replay", str(out), "--trial", "top-down/oracle/oracle/00001", "--out", str(dest)])
+        == 0
+    )
+    printed = capsys.readouterr()
+    assert "warning" not in printed.err, printed.err
+    assert len(list(dest.glob("*.mp4"))) == 1 and len(list((dest / "frames").glob("*.png"))) > 20
+    replayed = json.loads((dest / "record.json").read_text())
+    recorded = next(
+        r
+        for r in read_records(out / "trials.jsonl")
+        if r["key"].endswith("top-down/oracle/oracle/00001")
+    )
+    assert _stable(replayed) == _stable(recorded)
+    assert main(["replay", str(out), "--trial", "nope", "--out", str(dest)]) == 2
+    assert "matches no trial" in capsys.readouterr().err
+
+
 def test_resume_after_interruption(two_trials: tuple[Path, dict], tmp_path: Path) -> None:
     """A run killed with SIGKILL after its first record resumes without redoing or losing trials,
     and a torn last line is dropped."""

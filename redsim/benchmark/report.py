@@ -13,6 +13,7 @@ exact test on the discordant pairs of physical success.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter, defaultdict
 from collections.abc import Iterable
@@ -300,6 +301,7 @@ def write_summary(out: Path, summary: dict[str, Any]) -> tuple[Path, Path, Path]
             "Viewpoint success: the policy grasped at psi > delta (the paper's simulation metric). "
             "Physical success: the target was lifted and held (the end-to-end metric).",
             "",
+            *_video_links(out, summary),
         ]
     )
     m = io.atomic_write_text(out / "summary.md", md)
@@ -308,6 +310,31 @@ def write_summary(out: Path, summary: dict[str, Any]) -> tuple[Path, Path, Path]
     if ok:
         io.atomic_write_bytes(png, buf.tobytes())
     return j, m, png
+
+
+def _video_links(out: Path, summary: dict[str, Any]) -> list[str]:
+    """Markdown list of the run's trial videos (``redsim bench --video``), with outcomes."""
+    folder = out / "videos"
+    if not folder.is_dir():
+        return []
+    files = sorted(p.name for p in folder.glob("*.mp4"))
+    if not files:
+        return []
+    outcome: dict[str, dict[str, Any]] = {}
+    records = out / "trials.jsonl"
+    if records.is_file():
+        for line in records.read_text().splitlines():
+            try:
+                r = json.loads(line)
+                outcome[str(r["key"]).replace("/", "__") + ".mp4"] = r
+            except (ValueError, KeyError, TypeError):
+                continue
+    lines = ["## Trial videos", ""]
+    for name in files:
+        r = outcome.get(name)
+        what = ("success" if r["physical_success"] else r["failure"]) if r else ""
+        lines.append(f"- [{name}](videos/{name}){f': {what}' if what else ''}")
+    return [*lines, ""]
 
 
 def success_chart(summary: dict[str, Any], width: int = 900, row_h: int = 56) -> np.ndarray:

@@ -27,10 +27,11 @@ from typing import Any
 from redsim import io, provenance
 from redsim.benchmark import report
 from redsim.benchmark.trial import TrialRecord, TrialSpec, run_trial
+from redsim.benchmark.video import VIDEO_MODES, TrialRecorder, video_name
 from redsim.cache import scene_cache_dir
 from redsim.detection import DETECTORS
 from redsim.episode.tasks import TaskSpec, load_task
-from redsim.errors import InvalidValueError, RedsimError
+from redsim.errors import InvalidValueError, RedsimError, UnknownNameError
 from redsim.grasping import PLANNERS
 from redsim.parallel import Backend, LocalBackend
 from redsim.policies import POLICIES
@@ -63,12 +64,21 @@ class BenchConfig:
         return d
 
 
-def _run_one(item: tuple[dict[str, Any], str, str | None]) -> dict[str, Any]:
-    spec_dict, task_source, cache = item
+VIDEOS = "videos"
+"""Subfolder of a run's output with the trial videos (``--video``)."""
+
+
+def _run_one(item: tuple[Any, ...]) -> dict[str, Any]:
+    spec_dict, task_source, cache, video, out = item
     spec = TrialSpec(**spec_dict)
     task = load_task(task_source)
+    recorder = TrialRecorder() if video != "none" else None
     try:
-        record = run_trial(spec, task, scene_cache=None if cache is None else Path(cache))
+        record = run_trial(
+            spec, task, scene_cache=None if cache is None else Path(cache), recorder=recorder
+        )
+        if recorder is not None and (video == "all" or not record.physical_success):
+            recorder.write_mp4(Path(out) / VIDEOS / video_name(spec.key))
     except RedsimError as exc:
         record = TrialRecord.failed(spec, f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # a bug must not lose the other trials; it is recorded
@@ -173,14 +183,19 @@ def run_benchmark(
     progress: bool = True,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     cache: str | os.PathLike[str] | bool | None = True,
+    video: str = "none",
 ) -> dict[str, Any]:
     """Run (or resume) a benchmark; returns the summary.
 
     ``cache``: where live scenes, their visibility tables and feasibility answers are
     kept: True for the shared cache (:mod:`redsim.cache`; off with ``REDSIM_CACHE=off``),
     a folder for that one, False or None for none (every trial samples its scene anew).
-    Cached or not, the records are the same.
+    Cached or not, the records are the same. ``video``: ``none``, ``failures`` or
+    ``all``: an MP4 per trial (failed ones, or every one) in ``OUT/videos/``
+    (:mod:`redsim.benchmark.video`), linked from ``summary.md``; records do not change.
     """
+    if video not in VIDEO_MODES:
+        raise UnknownNameError("video mode", video, VIDEO_MODES)
     task: TaskSpec = load_task(config.task)
     validate_names(config.policies, config.detectors, config.planners)
     if not 1 <= config.trials <= MAX_TRIALS:
@@ -197,7 +212,7 @@ def run_benchmark(
             cache_dir = None
         else:
             cache_dir = Path(cache)
-        return _run(config, task, out, workers, backend, progress, on_record, cache_dir)
+        return _run(config, task, out, workers, backend, progress, on_record, cache_dir, video)
 
 
 @contextlib.contextmanager
@@ -228,6 +243,7 @@ def _run(
     progress: bool,
     on_record: Callable[[dict[str, Any]], None] | None,
     cache: Path | None,
+    video: str = "none",
 ) -> dict[str, Any]:
     _claim_output(out, config, task)
     records_path = out / RECORDS
@@ -236,7 +252,10 @@ def _run(
     pending = [s for s in specs if s.key not in done]
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
-    items = [(s.to_dict(), task.source, None if cache is None else str(cache)) for s in pending]
+    items = [
+        (s.to_dict(), task.source, None if cache is None else str(cache), video, str(out))
+        for s in pending
+    ]
     bar = None
     if progress:
         from tqdm import tqdm

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
+from redsim.benchmark.video import TrialRecorder, grid_psi
 from redsim.benchmark.views import DatasetViewSource, LiveViewSource, ViewSource
 from redsim.detection import DetectionInput, Detector, make_detector
 from redsim.envs import rewards
@@ -198,6 +200,7 @@ def _look(
     obs_cfg: ObservationConfig,
     max_steps: int,
     rng: np.random.Generator,
+    on_view: Callable[[int, Any, NDArray[np.bool_], list[int]], None] | None = None,
 ) -> _Look:
     """Run the policy from ``start`` until it grasps or ``max_steps`` actions are spent."""
     ctx = _Context(source, detections.target)
@@ -206,6 +209,8 @@ def _look(
         view = look.view
         v = source.view(view)
         mask = detections.mask(view)
+        if on_view is not None:
+            on_view(step, v, mask, look.visited)
         obs = {
             "points": cloud_observation(v.need("depth_m"), mask, v.intrinsics, rng, obs_cfg),
             **grid_images(v.need("depth_m"), mask, obs_cfg.stride),
@@ -242,8 +247,15 @@ def _open_views(
     return DatasetViewSource(reader, sid, rgb=rgb), reader.visibility_table(sid)
 
 
-def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = None) -> TrialRecord:
-    """Run one trial end to end."""
+def run_trial(
+    spec: TrialSpec,
+    task: TaskSpec,
+    *,
+    scene_cache: Path | None = None,
+    recorder: TrialRecorder | None = None,
+) -> TrialRecord:
+    """Run one trial end to end (``recorder``: collect its video frames; the record is the
+    same with and without)."""
     from redsim.control.physics import ScenePhysics
 
     timing: dict[str, float] = {}
@@ -268,6 +280,18 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
             num_points=spec.num_points
         )
         detections = _Detections(detector, source, target_name, target)
+        on_view = None
+        if recorder is not None:
+            psi_map = grid_psi(table, col)
+
+            def on_view(step: int, v: Any, mask: NDArray[np.bool_], visited: list[int]) -> None:
+                vp = geo.viewpoint_from_index(visited[-1])
+                recorder.add_view(
+                    v, mask, list(visited), psi_map,
+                    f"{spec.policy} step {step}: ({vp.elevation_deg:.0f}, {vp.azimuth_deg:.0f}) "
+                    f"psi {psi_map[visited[-1]]:.2f}",
+                )  # fmt: skip
+
         look = _look(
             policy,
             source,
@@ -276,22 +300,33 @@ def run_trial(spec: TrialSpec, task: TaskSpec, *, scene_cache: Path | None = Non
             obs_cfg,
             task.episode.max_steps,
             np.random.default_rng([seed, 1]),
+            on_view,
         )
         psi_start, psi_grasp = source.psi(start, target), source.psi(look.view, target)
         timing.update(views=source.seconds, detect=detections.seconds, policy=look.policy_seconds)
         t0 = time.perf_counter()
         physics = ScenePhysics.from_scene(scene)
         timing["physics_build"] = time.perf_counter() - t0
-        attempt = plan_and_execute(
-            physics,
-            source.view(look.view),
-            detections.mask(look.view),
-            view_index=look.view,
-            target=target,
-            planner_name=spec.planner,
-            success=task.success,
-            seed=seed,
-        )
+        if recorder is not None:
+            recorder.attach(physics)
+        try:
+            attempt = plan_and_execute(
+                physics,
+                source.view(look.view),
+                detections.mask(look.view),
+                view_index=look.view,
+                target=target,
+                planner_name=spec.planner,
+                success=task.success,
+                seed=seed,
+            )
+        finally:
+            if recorder is not None:
+                recorder.detach()
+        if recorder is not None:
+            recorder.add_caption_frames(
+                f"{spec.key}: " + ("success" if attempt.success else f"{attempt.failure}")
+            )
     timing.update(attempt.timing)
     timing["total"] = time.perf_counter() - t_all
     timing["total_cpu"] = time.process_time() - c_all

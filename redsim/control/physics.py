@@ -127,6 +127,8 @@ class ScenePhysics:
         self.arm_qd_ref = np.zeros(6)
         self.turntable_ref = self.turntable_angle()
         self.gripper.hold(self.gripper_width())
+        self.step_observer: Callable[[ScenePhysics], None] | None = None
+        """Called after every physics step (e.g. a video recorder); it must only read."""
 
     @classmethod
     def from_scene(cls, scene: Scene | None, **kwargs: object) -> ScenePhysics:
@@ -203,6 +205,8 @@ class ScenePhysics:
             grip.apply(d)
             d.ctrl[tt_act] = self.turntable_ref
             mujoco.mj_step(m, d)
+            if self.step_observer is not None:
+                self.step_observer(self)
             if monitor is not None and (k + 1) % every == 0:
                 reason = monitor()
                 if reason is not None:
