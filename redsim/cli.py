@@ -47,6 +47,38 @@ def _cmd_assets_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_assets_add(args: argparse.Namespace) -> int:
+    from redsim.assets import custom
+
+    rec = custom.add_object(
+        args.name,
+        args.mesh,
+        scale=args.scale,
+        height_m=args.height,
+        mass_kg=args.mass,
+        density=args.density,
+        friction=args.friction,
+        objects_dir=args.objects_dir,
+        replace=args.replace,
+    )
+    dims = " x ".join(f"{d * 1000:.0f}" for d in rec["dimensions_m"])
+    print(
+        f"added {rec['name']} (class {rec['class_id']}): {dims} mm, {rec['mass_kg'] * 1000:.0f} g, "
+        f"{rec['num_collision_parts']} collision part(s) ({rec['collision']}); repair merged "
+        f"{rec['repair']['merged_vertices']} vertices and dropped {rec['repair']['dropped_faces']} "
+        f"faces. Try: redsim bench --task single_object --objects {rec['name']} --planner oracle"
+    )
+    return 0
+
+
+def _cmd_assets_remove(args: argparse.Namespace) -> int:
+    from redsim.assets import custom
+
+    custom.remove_object(args.name, args.objects_dir)
+    print(f"removed {args.name}")
+    return 0
+
+
 def _cmd_scene_sample(args: argparse.Namespace) -> int:
     from redsim import scene
 
@@ -260,6 +292,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         height=height,
         width=width,
         data=str(args.data) if args.data else None,
+        objects=_split(args.objects) if args.objects else None,
     )
     from redsim.parallel import make_backend
 
@@ -326,6 +359,25 @@ def _add_assets(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: assets/objects)")
     p.add_argument("--coacd-seed", type=int, default=0, help="CoACD's seed (default 0)")
     p.set_defaults(func=_cmd_assets_build)
+    p = assets.add_parser(
+        "add", help="add an object from a mesh file (repaired, scaled, collision parts, catalog)"
+    )
+    p.add_argument("name", help="the new class name (lower case, digits, _)")
+    p.add_argument("--mesh", type=Path, required=True, help="OBJ, STL, PLY, GLB, OFF ... file")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--scale", type=float, default=None, help="multiply the mesh units by this")
+    size.add_argument("--height", type=float, default=None, help="scale to this z extent [m]")
+    weight = p.add_mutually_exclusive_group()
+    weight.add_argument("--mass", type=float, default=None, help="[kg]")
+    weight.add_argument("--density", type=float, default=None, help="[kg/m^3] (default 400)")
+    p.add_argument("--friction", type=float, default=0.5, help="sliding friction (default 0.5)")
+    p.add_argument("--replace", action="store_true", help="replace a user object of this name")
+    p.add_argument("--objects-dir", type=Path, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=_cmd_assets_add)
+    p = assets.add_parser("remove", help="remove a user object (the RED ones stay)")
+    p.add_argument("name")
+    p.add_argument("--objects-dir", type=Path, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=_cmd_assets_remove)
 
 
 def _add_scene_and_render(sub: Any) -> None:
@@ -410,6 +462,12 @@ def _add_bench(sub: Any) -> None:
         "shipped weights, else oracle-greedy,initial,random)",
     )
     p.add_argument("--detector", default="oracle", help="comma-separated detectors")
+    p.add_argument(
+        "--objects",
+        default=None,
+        help="comma-separated object classes to use instead of the task's (any in the catalog, "
+        "user objects included)",
+    )
     p.add_argument(
         "--planner", default=None, help="comma-separated planners (default: gpd, else baseline)"
     )

@@ -1,4 +1,4 @@
-"""The 17 RED object classes: design specs (input) and the built catalog (output).
+"""The object classes: the 17 of RED and any added by users, specs and the built catalog.
 
 :data:`OBJECT_SPECS` is the design input of the asset build: real-world extents,
 mass and friction of a typical item of each class, with the source of the
@@ -7,13 +7,19 @@ each spec into meshes, convex collision parts and a standalone MJCF, and records
 what it built in ``assets/objects/catalog.json``; :func:`load_catalog` reads that
 file back as :class:`CatalogEntry` records for the rest of redsim.
 
-Class ids and names are those of the released RED code (0 is background).
+Class ids and names are those of the released RED code (0 is background); objects
+added with ``redsim assets add`` (:mod:`redsim.assets.custom`) take the ids after 17
+and live only in ``catalog.json``, which holds their spec too. The catalog on disk is
+the source of truth: :func:`object_names`, :func:`spec` and :func:`class_id` read it,
+so added objects work by name everywhere, in every process.
 Frames: body origin at the centre of the visual mesh's axis-aligned bounding box,
 +z up in the resting ("upright") pose. Units are SI.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -310,10 +316,50 @@ OBJECT_SPECS: tuple[ObjectSpec, ...] = (
 """The 17 classes, ordered by class id."""
 
 OBJECT_NAMES: tuple[str, ...] = tuple(s.name for s in OBJECT_SPECS)
-"""Class names ordered by class id."""
+"""The 17 RED class names ordered by class id (:func:`object_names` adds user objects)."""
+RED_CLASSES = len(OBJECT_SPECS)
 
 _BY_NAME = {s.name: s for s in OBJECT_SPECS}
 _BY_ID = {s.class_id: s for s in OBJECT_SPECS}
+
+
+def _custom_specs(objects_dir: Path | None = None) -> dict[str, ObjectSpec]:
+    """The specs of user objects recorded in ``catalog.json`` (none if it is missing)."""
+    path = catalog_path(objects_dir)
+    try:
+        stat = path.stat()
+    except OSError:
+        return {}
+    return _custom_cached(str(path), stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _custom_cached(path: str, size: int, mtime_ns: int) -> dict[str, ObjectSpec]:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        records = data["objects"].values()
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+    out = {}
+    for rec in records:
+        raw = rec.get("spec") if isinstance(rec, dict) else None
+        if isinstance(raw, dict):
+            try:
+                fields = dict(raw)
+                for key in ("dimensions_m", "rgba"):
+                    fields[key] = tuple(float(x) for x in fields[key])
+                s = ObjectSpec(**fields)
+            except (TypeError, ValueError, KeyError) as exc:
+                raise AssetError(
+                    f"object catalog {path}: malformed user object spec: {exc}"
+                ) from exc
+            out[s.name] = s
+    return dict(sorted(out.items(), key=lambda kv: kv[1].class_id))
+
+
+def object_names(objects_dir: Path | None = None) -> tuple[str, ...]:
+    """Every object class by class id: the 17 RED ones, then those added by users."""
+    return OBJECT_NAMES + tuple(_custom_specs(objects_dir))
 
 
 def spec(name: str) -> ObjectSpec:
@@ -321,15 +367,29 @@ def spec(name: str) -> ObjectSpec:
     try:
         return _BY_NAME[name]
     except (KeyError, TypeError):
-        raise UnknownNameError("object", name, OBJECT_NAMES) from None
+        pass
+    custom = _custom_specs()
+    if isinstance(name, str) and name in custom:
+        return custom[name]
+    raise UnknownNameError("object", name, object_names()) from None
+
+
+def class_id(name: str) -> int:
+    """The class id of object ``name`` (RED: 1..17, user objects after)."""
+    return spec(name).class_id
 
 
 def by_class_id(class_id: int) -> ObjectSpec:
-    """The design spec of RED class id ``class_id`` (1..17); raises :class:`UnknownNameError`."""
+    """The design spec of class id ``class_id``; raises :class:`UnknownNameError`."""
     try:
         return _BY_ID[class_id]
     except (KeyError, TypeError):
-        raise UnknownNameError("object class id", class_id, [str(i) for i in _BY_ID]) from None
+        pass
+    for s in _custom_specs().values():
+        if s.class_id == class_id:
+            return s
+    valid = [str(i) for i in (*_BY_ID, *(s.class_id for s in _custom_specs().values()))]
+    raise UnknownNameError("object class id", class_id, valid) from None
 
 
 @dataclass(frozen=True)
@@ -390,7 +450,8 @@ class CatalogEntry:
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> CatalogEntry:
         """Build from one ``catalog.json`` object record (tuples restored)."""
-        fields = dict(data)
+        known = {f.name for f in dataclasses.fields(cls)}
+        fields = {k: v for k, v in data.items() if k in known}  # user objects add more
         for key in ("dimensions_m", "rgba", "aabb_min_m", "aabb_max_m", "center_of_mass_m"):
             fields[key] = tuple(float(x) for x in fields[key])
         fields["collision_mesh_paths"] = tuple(fields["collision_mesh_paths"])

@@ -54,6 +54,8 @@ class BenchConfig:
     width: int = 640
     data: str | None = None
     num_points: int = 1024
+    objects: tuple[str, ...] | None = None
+    """Object classes instead of the task's (``--objects``); None: the task's."""
 
     def identity(self) -> dict[str, Any]:
         """The part that must match to resume (the trial count may grow)."""
@@ -69,9 +71,11 @@ VIDEOS = "videos"
 
 
 def _run_one(item: tuple[Any, ...]) -> dict[str, Any]:
-    spec_dict, task_source, cache, video, out = item
+    spec_dict, task_source, cache, video, out, objects = item
     spec = TrialSpec(**spec_dict)
     task = load_task(task_source)
+    if objects:
+        task = task.with_objects(objects)
     recorder = TrialRecorder() if video != "none" else None
     try:
         record = run_trial(
@@ -197,6 +201,8 @@ def run_benchmark(
     if video not in VIDEO_MODES:
         raise UnknownNameError("video mode", video, VIDEO_MODES)
     task: TaskSpec = load_task(config.task)
+    if config.objects:
+        task = task.with_objects(config.objects)
     validate_names(config.policies, config.detectors, config.planners)
     if not 1 <= config.trials <= MAX_TRIALS:
         raise InvalidValueError(
@@ -253,7 +259,14 @@ def _run(
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
     items = [
-        (s.to_dict(), task.source, None if cache is None else str(cache), video, str(out))
+        (
+            s.to_dict(),
+            task.source,
+            None if cache is None else str(cache),
+            video,
+            str(out),
+            config.objects,
+        )
         for s in pending
     ]
     bar = None

@@ -212,16 +212,58 @@ class RedsimReader(DatasetReader):
 
         self.check_scene(scene_id)
         path = fmt.scene_dir(self.root, scene_id) / "scene.json"
+        ids = self._manifest_class_ids()
         try:
             sc = Scene.load(path)
+        except UnknownNameError:
+            # an object this machine's catalog lacks (a user object added elsewhere): the
+            # views still read, with the manifest's names and ids; the scene cannot be
+            # rebuilt in MuJoCo here
+            return self._info_without_catalog(scene_id, path, ids)
         except RedsimError as exc:
             raise DatasetError(f"scene {scene_id}: {exc}") from exc
         return SceneInfo(
             scene_id,
             tuple(o.instance_id for o in sc.objects),
             sc.names,
-            tuple(o.class_id for o in sc.objects),
+            tuple(ids.get(o.name, o.class_id) for o in sc.objects),
             sc,
+        )
+
+    def _manifest_class_ids(self) -> dict[str, int]:
+        """The dataset's own name -> class id map (``dataset.json`` ``objects``)."""
+        objects = self.manifest.get("objects")
+        if not isinstance(objects, dict):
+            return {}
+        out = {}
+        for name, rec in objects.items():
+            cid = rec.get("class_id") if isinstance(rec, dict) else None
+            if not isinstance(cid, int) or isinstance(cid, bool) or not 1 <= cid <= 255:
+                raise DatasetError(
+                    f"{self.root / 'dataset.json'}: object {name!r} has class id {cid!r}; "
+                    "valid: an integer in 1..255"
+                )
+            out[str(name)] = cid
+        return out
+
+    def _info_without_catalog(self, scene_id: str, path: Path, ids: dict[str, int]) -> SceneInfo:
+        data = _read_json(path, "scene file")
+        try:
+            objects = [(int(o["instance_id"]), str(o["name"])) for o in data["objects"]]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DatasetError(f"{path}: malformed objects ({exc})") from exc
+        missing = [n for _, n in objects if n not in ids]
+        if missing:
+            raise DatasetError(
+                f"scene {scene_id}: objects {missing} are neither in this catalog nor in the "
+                "dataset's manifest"
+            )
+        return SceneInfo(
+            scene_id,
+            tuple(i for i, _ in objects),
+            tuple(n for _, n in objects),
+            tuple(ids[n] for _, n in objects),
+            None,
         )
 
     def record(self, scene_id: str, index: int) -> dict[str, Any]:

@@ -47,7 +47,8 @@ class SceneSpec:
     split: str = "test"
     """Dataset split used when a dataset is given."""
     objects: tuple[str, ...] = ()
-    """Object classes to draw from (empty: all 17)."""
+    """Object classes to draw from (empty: every object of the catalog, the 17 RED ones and
+    any added with `redsim assets add`)."""
     num_objects: tuple[int, int] = (3, 8)
     """Inclusive range of objects per scene."""
     cycle_objects: bool = False
@@ -94,7 +95,24 @@ class TaskSpec:
 
     @property
     def object_names(self) -> tuple[str, ...]:
-        return self.scenes.objects or catalog.OBJECT_NAMES
+        return self.scenes.objects or catalog.object_names()
+
+    def with_objects(self, names: tuple[str, ...] | list[str]) -> TaskSpec:
+        """This task drawing from ``names`` instead (``redsim bench --objects``): each name
+        must be in the catalog; the objects per scene are capped at ``len(names)``."""
+        names = tuple(str(n) for n in names)
+        if not names:
+            raise TaskSpecError("--objects: give at least one object name")
+        if len(set(names)) != len(names):
+            raise TaskSpecError(f"--objects: names must be distinct, got {list(names)}")
+        for n in names:
+            catalog.spec(n)  # UnknownNameError listing the catalog's names
+        lo, hi = self.scenes.num_objects
+        k = len(names)
+        scenes = dataclasses.replace(
+            self.scenes, objects=names, num_objects=(min(lo, k), min(hi, k))
+        )
+        return dataclasses.replace(self, scenes=scenes)
 
 
 _SECTIONS: dict[str, type] = {"scenes": SceneSpec, "episode": EpisodeRules, "success": SuccessSpec}
@@ -126,8 +144,11 @@ def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
                 and all(isinstance(v, int) for v in value)
             ):
                 raise TaskSpecError(f"{where}.num_objects: must be [min, max], got {value!r}")
-            if not 1 <= value[0] <= value[1] <= len(catalog.OBJECT_NAMES):
-                raise TaskSpecError(f"{where}.num_objects: need 1 <= min <= max <= 17, got {value}")
+            n_all = len(catalog.object_names())
+            if not 1 <= value[0] <= value[1] <= n_all:
+                raise TaskSpecError(
+                    f"{where}.num_objects: need 1 <= min <= max <= {n_all}, got {value}"
+                )
             value = (value[0], value[1])
         elif isinstance(default, bool):
             if not isinstance(value, bool):

@@ -294,7 +294,7 @@ class OraclePlanner:
             if len(grasps) >= self.settings.enough_grasps:
                 break  # the wider grasp space is searched only where the first one is thin
         name = tgt.name
-        entry = catalog.load_catalog().get(name) if name in catalog.OBJECT_NAMES else None
+        entry = catalog.load_catalog().get(name) if name in catalog.object_names() else None
         for g in grasps:
             g.info.update(object=name)
             if entry is not None:

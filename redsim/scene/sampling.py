@@ -1,6 +1,7 @@
 """Seeded clutter sampling and physical settling.
 
-:func:`sample_scene` draws 3 to 8 distinct classes of the 17 (RED's range) and
+:func:`sample_scene` draws 3 to 8 distinct classes of the catalog's (RED's range; the 17 RED objects and
+any added with ``redsim assets add``) and
 drops them onto the turntable one at a time, as a person building a clutter would:
 each object gets a random pose above the settled ones, physics settles the pile
 until it is at rest, and the drop is redone when an object leaves the turntable or
@@ -276,7 +277,7 @@ def _choose_names(
     rng: np.random.Generator, num_objects: int | None, names: Sequence[str] | None
 ) -> list[str]:
     """The classes of a new scene: ``names`` checked, or ``num_objects`` drawn from the catalog."""
-    all_names = catalog.OBJECT_NAMES
+    all_names = catalog.object_names()
     if names is not None:
         names = [str(n) for n in names]
         for n in names:
