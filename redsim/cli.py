@@ -505,6 +505,19 @@ def _add_bench(sub: Any) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_bench)
 
+    p = sub.add_parser(
+        "declutter", help="declutter rounds (VGN/GIGA protocol): grasp success and declutter rates"
+    )
+    p.add_argument("--task", default="declutter_pile", help="declutter_packed or declutter_pile")
+    p.add_argument("--planner", default="gpd,baseline,oracle", help="comma-separated planners")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--rounds", type=int, default=10, help="rounds per seed and planner")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)))
+    p.add_argument("--out", type=Path, default=Path("results/declutter"), help="output (resumes)")
+    _add_backend_args(p)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_declutter)
+
     p = sub.add_parser("replay", help="run one trial of a finished bench again, with its video")
     p.add_argument("results", type=Path, help="the --out folder of `redsim bench`")
     p.add_argument("--trial", required=True, help="a record key, a unique part of one, or an index")
@@ -512,6 +525,25 @@ def _add_bench(sub: Any) -> None:
         "--out", type=Path, default=None, help="output folder (default RESULTS/replays/TRIAL)"
     )
     p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_declutter(args: argparse.Namespace) -> int:
+    from redsim.benchmark.declutter import markdown_table, run_declutter
+    from redsim.parallel import make_backend
+
+    summary = run_declutter(
+        args.task,
+        _split(args.planner),
+        args.seeds,
+        args.rounds,
+        args.out,
+        workers=args.workers,
+        backend=make_backend(args.backend, args.workers, args.address),
+        progress=not args.quiet,
+    )
+    print(markdown_table(summary))
+    print(f"rounds {args.out}/rounds.jsonl, summary {args.out}/summary.json and summary.md")
+    return 0
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:

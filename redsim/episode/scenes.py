@@ -22,7 +22,7 @@ from redsim import io
 from redsim.episode.tasks import TaskSpec
 from redsim.errors import RedsimError
 from redsim.scene import Scene
-from redsim.scene.sampling import sample_scene_with_retries
+from redsim.scene.sampling import LAYOUTS, sample_scene_with_retries
 
 TABLE_RESOLUTION = (120, 160)
 """Rows x columns of the renders behind a live scene's visibility table."""
@@ -57,7 +57,12 @@ def scene_objects(task: TaskSpec, index: int) -> list[str]:
 def scene_key(task: TaskSpec, index: int) -> str:
     """The cache name of trial ``index``'s scene: a hash of its seed and object list
     (all that its sampling depends on besides the code and the assets)."""
-    ident = {"seed": scene_seed(task, index), "objects": scene_objects(task, index)}
+    ident: dict[str, object] = {
+        "seed": scene_seed(task, index),
+        "objects": scene_objects(task, index),
+    }
+    if task.scenes.layout != "drop":  # (drop scenes keep the names they always had)
+        ident["layout"] = task.scenes.layout
     return io.sha256(io.dumps_json(ident).encode())[:20]
 
 
@@ -86,7 +91,7 @@ def trial_scene(
                 return scene, table
         except (ValueError, KeyError, TypeError, RedsimError):
             pass  # rebuild a damaged cache entry
-    scene = sample_scene_with_retries(seed, names=names)
+    scene = sample_scene_with_retries(seed, names=names, config=LAYOUTS[task.scenes.layout])
     table = visibility_table(scene)
     if path is not None:
         io.atomic_write_json(

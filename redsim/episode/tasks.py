@@ -53,6 +53,9 @@ class SceneSpec:
     """Inclusive range of objects per scene."""
     cycle_objects: bool = False
     """Scene i holds objects[i % len(objects)] alone (single-object tasks)."""
+    layout: str = "drop"
+    """How objects are placed: ``drop`` (RED-like clutter), ``packed`` or ``pile``
+    (:data:`redsim.scene.sampling.LAYOUTS`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,6 +153,11 @@ def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
                     f"{where}.num_objects: need 1 <= min <= max <= {n_all}, got {value}"
                 )
             value = (value[0], value[1])
+        elif key == "layout":
+            from redsim.scene.sampling import LAYOUTS
+
+            if value not in LAYOUTS:
+                raise TaskSpecError(f"{where}.layout: {value!r}; valid: {', '.join(LAYOUTS)}")
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise TaskSpecError(f"{where}.{key}: must be true or false, got {value!r}")

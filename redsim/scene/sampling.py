@@ -375,6 +375,15 @@ def sample_scene(
     return dataclasses.replace(sc, info={**info, "drift_m": round(drift, 6)})
 
 
+LAYOUTS: dict[str, SettleConfig] = {
+    "drop": SettleConfig(),
+    "packed": SettleConfig(upright_probability=1.0, placement_radius_m=0.09, placement_tries=60),
+    "pile": SettleConfig(upright_probability=0.0, placement_radius_m=0.035, placement_tries=1),
+}
+"""Scene layouts: ``drop`` (RED-like clutter: the defaults), ``packed`` (upright, side by
+side: footprints are kept apart while any of 60 positions allows) and ``pile`` (lying,
+dropped near the centre onto each other). The last two are the declutter layouts."""
+
 SCENE_ATTEMPTS = 8
 """Placement seeds :func:`sample_scene_with_retries` tries before it gives up."""
 
