@@ -143,11 +143,33 @@ def _remaining(physics: Any, scene: Scene, removed: int | None) -> tuple[Scene, 
 
 
 def _plan(planner: Any, physics: Any, view: Any, seed: int, scene: Scene) -> list[Any]:
-    """Grasps on every object: the view's whole object cloud, or, for a privileged
-    planner, each object's grasps pooled and sorted by score."""
+    """Grasps on every object: the view's whole object cloud (``gpd``, as GPD is run in
+    declutter); for a planner that fits one object's ROI (``baseline``), each visible
+    object's pixels of the view's instance mask in turn (the ground-truth segmentation
+    the benchmark's ``oracle`` detector gives); for a privileged planner, each object's
+    grasps from the true scene; pooled grasps are sorted by score."""
     from redsim.episode.grasp import PLAN_STRIDE
     from redsim.grasping import PlanRequest
 
+    pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
+    ids = view.need("modal")[rc[:, 0], rc[:, 1]]
+    if getattr(planner, "one_object_roi", False):
+        pooled = []
+        for inst in sorted(set(int(i) for i in np.unique(ids)) - {0}):
+            res = planner.plan(
+                PlanRequest(
+                    points_cam=pts,
+                    world_T_cam=view.world_T_cam,
+                    roi=ids == inst,
+                    scene_model=physics.scene_model,
+                    data=physics.data,
+                    target_instance=None,
+                    seed=seed,
+                )
+            )
+            pooled.extend((g, inst) for g in res.grasps)
+        pooled.sort(key=lambda gi: -gi[0].score)
+        return pooled
     if getattr(planner, "uses_privileged_information", False):
         grasps = []
         for obj in scene.objects:
@@ -158,8 +180,6 @@ def _plan(planner: Any, physics: Any, view: Any, seed: int, scene: Scene) -> lis
                 grasps.append((g, obj.instance_id))
         grasps.sort(key=lambda gi: -gi[0].score)
         return grasps
-    pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
-    ids = view.need("modal")[rc[:, 0], rc[:, 1]]
     res = planner.plan(
         PlanRequest(
             points_cam=pts,
@@ -215,6 +235,11 @@ def run_round(
             end = "no_grasp"
             break
         grasps = [g for g, _ in ranked]
+        # the executor judges the object the grasp is on: the one it was planned for
+        # when known, else the object nearest the grasp (redsim.control.executor)
+        for g, inst in ranked:
+            if inst is not None and isinstance(g.info, dict):
+                g.info.setdefault("instance", int(inst))
         pts, _ = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=4)
         out = execute_ranked(
             physics,

@@ -149,6 +149,9 @@ class BaselinePlanner:
     """Top-down grasp across the target's minor axis (see module doc)."""
 
     name = "baseline"
+    one_object_roi = True
+    """Its region of interest must be one object (it fits the hand to the ROI's extent);
+    declutter rounds give it each object's pixels in turn."""
 
     def __init__(self, config: BaselineConfig | None = None) -> None:
         self.config = config or BaselineConfig()
