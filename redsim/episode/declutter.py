@@ -154,7 +154,7 @@ def _plan(planner: Any, physics: Any, view: Any, seed: int, scene: Scene) -> lis
     pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
     ids = view.need("modal")[rc[:, 0], rc[:, 1]]
     if getattr(planner, "one_object_roi", False):
-        pooled = []
+        pooled: list[tuple[Any, int | None]] = []
         for inst in sorted(set(int(i) for i in np.unique(ids)) - {0}):
             res = planner.plan(
                 PlanRequest(
