@@ -22,8 +22,20 @@ def git_commit() -> str:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True
         )
+        # the result files the benchmarks write themselves do not make the code dirty
         dirty = subprocess.run(
-            ["git", "status", "--porcelain"], cwd=HERE, capture_output=True, text=True
+            [
+                "git",
+                "status",
+                "--porcelain",
+                "--",
+                ".",
+                ":!benchmarks/RESULTS.md",
+                ":!benchmarks/results",
+            ],
+            cwd=HERE.parent,
+            capture_output=True,
+            text=True,
         )
         return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except OSError:

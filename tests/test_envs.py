@@ -199,3 +199,47 @@ def test_single_env_is_a_dm_env(sim: EmbodiedSimulator) -> None:
             env.step(bad)
     assert env.step(int(Action.GRASP)).last()
     assert env.step(int(Action.LEFT)).first()
+
+
+@pytest.mark.parametrize("encoding", ["redsim", "released"])
+def test_the_single_env_fast_path_equals_the_batched_env(
+    sim: EmbodiedSimulator, encoding: str
+) -> None:
+    """The dm_env's scalar step gives exactly the batched env's (B = 1) observations,
+    rewards, ends and infos for the same seed and actions, across grasps, invalid moves
+    and truncations; and the move tables equal the elevation/azimuth arithmetic."""
+    cfg = ViewpointTaskConfig(split="all", action_encoding=encoding)
+    single = ViewpointEnv(sim, cfg, seed=11)
+    batched = BatchedViewpointEnv(sim, cfg, batch_size=1, seed=11)
+    single.reset()
+    batched.reset()
+    rng = np.random.default_rng(5)
+    ends = {"grasp": 0, "cap": 0, "invalid": 0}
+    grasp = 0 if encoding == "released" else 4
+    p = np.full(5, 0.24)
+    p[grasp] = 0.04
+    for _ in range(1500):
+        a = int(rng.choice(5, p=p))
+        ref_obs, ref_r, ref_done, ref_info = batched.step(np.array([a]))
+        env = single.batched
+        if encoding == "released":
+            a_dec = int(rewards.RELEASED_TO_REDSIM[a])
+        else:
+            a_dec = a
+        obs, r, done, info = env._advance_one(a_dec)
+        assert np.array_equal(obs["points"], ref_obs["points"])
+        assert np.array_equal(r, ref_r) and np.array_equal(done, ref_done)
+        for k in ref_info:
+            assert np.array_equal(info[k], ref_info[k]), k
+        ends["grasp"] += int(ref_info["grasped"][0])
+        ends["cap"] += int(ref_info["truncated"][0])
+        ends["invalid"] += int(not ref_info["valid_move"][0])
+    assert min(ends.values()) > 0, ends
+    views = np.repeat(np.arange(180), 5)
+    acts = np.tile(np.arange(5), 180)
+    e, az = np.divmod(views, 36)
+    e2 = e + np.array([0, 0, 1, -1, 0])[acts]
+    ok = (e2 >= 0) & (e2 < 5)
+    expect = np.where(ok, e2 * 36 + (az + np.array([-1, 1, 0, 0, 0])[acts]) % 36, views)
+    new, valid = rewards.move(views, acts)
+    assert np.array_equal(new, expect) and np.array_equal(valid, ok)

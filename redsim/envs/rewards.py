@@ -62,18 +62,31 @@ _D_AZIM = np.array([-1, 1, 0, 0, 0], dtype=np.int64)
 N_ELEV, N_AZIM = len(geo.ELEVATIONS_DEG), len(geo.AZIMUTHS_DEG)
 
 
-def move(
-    views: NDArray[np.integer], actions: NDArray[np.integer]
-) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-    """Apply actions to grid view indices; returns (new views, valid). Grasp stays put."""
-    views = np.asarray(views, dtype=np.int64)
-    actions = np.asarray(actions, dtype=np.int64)
+def _move_tables() -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    views = np.repeat(np.arange(N_ELEV * N_AZIM, dtype=np.int64), NUM_ACTIONS)
+    actions = np.tile(np.arange(NUM_ACTIONS, dtype=np.int64), N_ELEV * N_AZIM)
     e, a = np.divmod(views, N_AZIM)
     e2 = e + _D_ELEV[actions]
     valid = (e2 >= 0) & (e2 < N_ELEV)
     a2 = (a + _D_AZIM[actions]) % N_AZIM
     new = np.where(valid, e2 * N_AZIM + a2, views)
-    return new, valid
+    return new.reshape(-1, NUM_ACTIONS), valid.reshape(-1, NUM_ACTIONS)
+
+
+_NEXT_VIEW, _VALID_MOVE = _move_tables()
+"""(180, 5) tables: the view each action leads to, and whether the move is valid."""
+
+
+def move(
+    views: NDArray[np.integer], actions: NDArray[np.integer]
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Apply actions to grid view indices; returns (new views, valid). Grasp stays put.
+
+    Up and down change the elevation (invalid past 30 or 70 deg: the view stays), left
+    and right the azimuth, wrapping around; looked up in tables built once."""
+    views = np.asarray(views, dtype=np.int64)
+    actions = np.asarray(actions, dtype=np.int64)
+    return _NEXT_VIEW[views, actions], _VALID_MOVE[views, actions]
 
 
 def grasp_reward(

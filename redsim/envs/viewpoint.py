@@ -196,6 +196,56 @@ class BatchedViewpointEnv:
         self._begin(np.flatnonzero(done))
         return self._observe(), r, done, info
 
+    def _advance_one(
+        self, a: int
+    ) -> tuple[
+        dict[str, NDArray[Any]], NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[Any]]
+    ]:
+        """:meth:`_advance` for one environment in Python scalars (the dm_env's step):
+        the same arithmetic in the same float64 order, so the same results, at about
+        half the cost of the array path for B = 1."""
+        cfg = self.config
+        scene, view, col = int(self.scene[0]), int(self.view[0]), int(self.target_col[0])
+        before = float(self.psi[0])
+        new_view = int(rewards._NEXT_VIEW[view, a])
+        valid = bool(rewards._VALID_MOVE[view, a]) and bool(self._present[scene, new_view])
+        if not valid:
+            new_view = view
+        after = float(self._vis[scene, new_view, col])
+        grasp = a == rewards.GRASP
+        if valid:
+            grasping = (
+                (
+                    rewards.GRASP_SUCCESS_REWARD
+                    if before > cfg.delta
+                    else before + rewards.GRASP_FAILURE_OFFSET
+                )
+                if grasp
+                else 0.0
+            )
+            r = (after - before) + grasping
+        else:
+            r = float(cfg.invalid_move_penalty)
+        self.view = np.array([new_view], dtype=np.int64)
+        self.psi = np.array([after])
+        self.steps += 1
+        self.returns += r
+        truncated = bool(self.steps[0] >= cfg.max_steps) and not grasp
+        done = grasp or truncated
+        info = {
+            "psi": np.array([after]),
+            "success": np.array([grasp and after > cfg.delta]),
+            "grasped": np.array([grasp]),
+            "truncated": np.array([truncated]),
+            "valid_move": np.array([valid]),
+            "view": np.array([new_view], dtype=np.int64),
+            "episode_return": self.returns.copy(),
+            "episode_length": self.steps.copy(),
+        }
+        if done:
+            self._begin(self._all)
+        return self._observe(), np.array([r]), np.array([done]), info
+
 
 class ViewpointEnv(dm_env.Environment):
     """The viewpoint MDP as a :class:`dm_env.Environment` (one environment).
@@ -240,13 +290,13 @@ class ViewpointEnv(dm_env.Environment):
     def step(self, action: Any) -> dm_env.TimeStep:
         if self._needs_reset:
             return self.reset()
-        a = np.array([rewards.validate_action(action)])
+        a = rewards.validate_action(action)
         if self._config.action_encoding == "released":
-            a = rewards.RELEASED_TO_REDSIM[a]
+            a = int(rewards.RELEASED_TO_REDSIM[a])
         env = self._env
         # keep the finished episode's last observation: the batched env restarts at once
         scene, target = env.scene.copy(), env.target.copy()
-        obs, r, done, info = env._advance(a)
+        obs, r, done, info = env._advance_one(a)
         reward = float(r[0])
         if done[0]:
             self._needs_reset = True
