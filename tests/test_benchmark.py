@@ -270,7 +270,9 @@ def test_bad_specs_and_names(tmp_path: Path) -> None:
         parse_task({"name": "x", "episode": {"max_steps": "many"}}, "spec.toml")
     with pytest.raises(TaskSpecError, match=r"objects.*teapot"):
         parse_task({"name": "x", "scenes": {"objects": ["teapot"]}}, "spec.toml")
-    with pytest.raises(UnknownNameError, match="valid: red_clutter, single_object"):
+    with pytest.raises(
+        UnknownNameError, match="valid: declutter_packed, declutter_pile, red_clutter"
+    ):
         load_task("nope")
     for field, value, valid in (
         ("policies", ("greedy",), "oracle-greedy"),
