@@ -388,7 +388,7 @@ class RedOriginalReader(DatasetReader):
         self._dirs = scenes
         self._scene_ids = tuple(scenes)
         self._split_seed = split_seed
-        self._names_by_class = {s.class_id: s.name for s in catalog.OBJECT_SPECS}
+        self._names_by_class = {catalog.class_id(n): n for n in catalog.object_names()}
         self._intrinsics = geo.D435.scaled(*self._resolution())
 
     def _resolution(self, sample: int = 7) -> tuple[int, int]:
@@ -448,7 +448,7 @@ class RedOriginalReader(DatasetReader):
         data = _read_json(path, "RED visibility file")
         if not isinstance(data, dict):
             raise DatasetError(f"{path} must map object names to visibility")
-        valid = set(catalog.OBJECT_NAMES)
+        valid = set(catalog.object_names())  # the RED classes and user objects
         out = {}
         for name, value in data.items():
             if name not in valid:
