@@ -1,0 +1,162 @@
+"""Where the grasp execution's time goes in 8-object clutter, and what sleeping would change.
+
+Usage: python benchmarks/profile_execution.py [--trials 8] [--no-write]
+
+On the first ``--trials`` red_clutter trials whose scene holds 8 objects (policy
+``initial``, planner ``gpd``, warm scene cache), in one process:
+
+1. **as shipped**: the execution's real-time factor (simulated / wall seconds of the
+   execute stage), milliseconds per physics step, and per step the contacts, the
+   constraint rows, the solver's iterations and the islands;
+2. **profiled**: the same trials again with MuJoCo's timers on (``mjcb_time``), for the
+   share of a step spent in collision detection, in building the constraints and in
+   the solver (the timer callback itself costs time, so the rate is not reported);
+3. **sleeping islands** (``mjENBL_SLEEP``, MuJoCo's default tolerance): the real-time
+   factor and how many trials end with the same record as shipped (a change of
+   physics settings is only adopted if outcomes do not change).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=8)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import mujoco
+    import numpy as np
+    from _common import git_commit, machine, write_section
+
+    from redsim.benchmark.trial import TrialSpec, run_trial
+    from redsim.cache import scene_cache_dir
+    from redsim.control import physics as phys
+    from redsim.episode.scenes import scene_objects
+    from redsim.episode.tasks import load_task
+
+    task = load_task("red_clutter")
+    indices = [i for i in range(task.scenes.count) if len(scene_objects(task, i)) == 8]
+    indices = indices[: args.trials]
+    cache = scene_cache_dir()
+    specs = [TrialSpec("red_clutter", i, "initial", "oracle", "gpd") for i in indices]
+    for s in specs:  # fill the cache: the rows below time warm trials only
+        run_trial(s, task, scene_cache=cache)
+
+    stats: dict[str, list[float]] = {}
+    original_init = phys.ScenePhysics.__init__
+
+    def observe(p: Any) -> None:
+        d = p.data
+        stats.setdefault("ncon", []).append(d.ncon)
+        stats.setdefault("nefc", []).append(d.nefc)
+        stats.setdefault("niter", []).append(int(d.solver_niter[: max(1, d.nisland)].max()))
+        stats.setdefault("nisland", []).append(d.nisland)
+
+    def run(sleep: bool, watch: bool) -> tuple[list[dict[str, Any]], float, float, int]:
+        def init(self: Any, *a: Any, **k: Any) -> None:
+            original_init(self, *a, **k)
+            if sleep:
+                self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+            if watch:
+                self.step_observer = observe
+
+        phys.ScenePhysics.__init__ = init  # type: ignore[method-assign]
+        try:
+            recs, sim_s, wall_s, steps = [], 0.0, 0.0, 0
+            for s in specs:
+                rec = run_trial(s, task, scene_cache=cache)
+                ex = rec.execution or {}
+                sim_s += float(ex.get("sim_seconds", 0.0))
+                wall_s += float(rec.timing.get("execute", 0.0))
+                steps += round(float(ex.get("sim_seconds", 0.0)) / 0.002)
+                d = rec.to_dict()
+                d.pop("timing")
+                if isinstance(d.get("execution"), dict):
+                    d["execution"].pop("wall_seconds", None)
+                recs.append(d)
+            return recs, sim_s, wall_s, steps
+        finally:
+            phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
+
+    shipped, sim_a, wall_a, steps_a = run(sleep=False, watch=True)
+    # MuJoCo's timers (a Python callback: slower, used for shares only)
+    timers = ("mjTIMER_POS_COLLISION", "mjTIMER_POS_MAKE", "mjTIMER_CONSTRAINT", "mjTIMER_STEP")
+    totals = dict.fromkeys(timers, 0.0)
+    mujoco.set_mjcb_time(time.perf_counter)
+
+    def timed_observe(p: Any) -> None:
+        for t in timers:
+            totals[t] += float(p.data.timer[int(getattr(mujoco.mjtTimer, t))].duration)
+            p.data.timer[int(getattr(mujoco.mjtTimer, t))].duration = 0.0
+
+    def init_t(self: Any, *a: Any, **k: Any) -> None:
+        original_init(self, *a, **k)
+        self.step_observer = timed_observe
+
+    phys.ScenePhysics.__init__ = init_t  # type: ignore[method-assign]
+    try:
+        for s in specs:
+            run_trial(s, task, scene_cache=cache)
+    finally:
+        phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
+        mujoco.set_mjcb_time(None)
+    sleeping, sim_b, wall_b, _ = run(sleep=True, watch=False)
+    same = sum(a == b for a, b in zip(shipped, sleeping, strict=True))
+    same_outcome = sum(
+        (a["physical_success"], a["failure"]) == (b["physical_success"], b["failure"])
+        for a, b in zip(shipped, sleeping, strict=True)
+    )
+    step = totals["mjTIMER_STEP"] or 1.0
+    info, commit = machine(), git_commit()
+    mean = {k: float(np.mean(v)) for k, v in stats.items()}
+    lines = [
+        f"## Execution physics in 8-object clutter (`benchmarks/profile_execution.py --trials {len(specs)}`)",
+        "",
+        f"Machine: {info['cpu']}, one process; commit `{commit}`, {info['date']}. red_clutter trials "
+        f"{indices} (8 objects each), policy `initial`, planner `gpd`, warm cache; MuJoCo "
+        f"{info['mujoco']}, timestep 2 ms, implicitfast, elliptic cones.",
+        "",
+        "| run | real-time factor (sim / wall of the execute stage) | ms per step (execute wall / steps) | records as shipped |",
+        "|---|---:|---:|---:|",
+        f"| as shipped | {sim_a / wall_a:.1f}x | {1000 * wall_a / max(steps_a, 1):.3f} | - |",
+        f"| sleeping islands (mjENBL_SLEEP) | {sim_b / wall_b:.1f}x | {1000 * wall_b / max(steps_a, 1):.3f} | "
+        f"{same} of {len(specs)} identical, {same_outcome} of {len(specs)} with the same outcome |",
+        "",
+        f"Per step, as shipped (means): {mean.get('ncon', 0):.1f} contacts, {mean.get('nefc', 0):.0f} "
+        f"constraint rows, {mean.get('niter', 0):.1f} solver iterations (the largest island's), "
+        f"{mean.get('nisland', 0):.1f} islands. Share of mj_step (MuJoCo timers): collision "
+        f"{100 * totals['mjTIMER_POS_COLLISION'] / step:.0f} %, making constraints "
+        f"{100 * totals['mjTIMER_POS_MAKE'] / step:.0f} %, the constraint solver "
+        f"{100 * totals['mjTIMER_CONSTRAINT'] / step:.0f} %.",
+        "",
+        "Goal (issue 15): >= 15x real time in 8-object clutter with outcomes unchanged: "
+        + (
+            "**reached**"
+            if sim_a / wall_a >= 15
+            else f"**not reached** ({sim_a / wall_a:.1f}x as shipped)"
+        )
+        + ".",
+    ]
+    markdown = "\n".join(lines)
+    print(markdown)
+    if not args.no_write:
+        write_section(
+            "execution_profile",
+            markdown,
+            {"machine": info, "commit": commit, "trials": indices, "stats": mean,
+             "timers_s": totals, "rtf": {"shipped": sim_a / wall_a, "sleep": sim_b / wall_b},
+             "identical_with_sleep": same, "same_outcome_with_sleep": same_outcome},
+        )  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
