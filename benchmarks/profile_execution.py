@@ -6,11 +6,11 @@ On the first ``--trials`` red_clutter trials whose scene holds 8 objects (policy
 ``initial``, planner ``gpd``, warm scene cache), in one process:
 
 1. **as shipped**: the execution's real-time factor (simulated / wall seconds of the
-   execute stage), milliseconds per physics step, and per step the contacts, the
-   constraint rows, the solver's iterations and the islands;
-2. **profiled**: the same trials again with MuJoCo's timers on (``mjcb_time``), for the
-   share of a step spent in collision detection, in building the constraints and in
-   the solver (the timer callback itself costs time, so the rate is not reported);
+   execute stage, IK and path checks included) and milliseconds per physics step;
+2. **profiled**: the same trials again with MuJoCo's timers on (``mjcb_time``) and a step
+   observer, for the per-step counts and the share of a step spent in collision
+   detection, in building the constraints and in the solver (both cost time, so this
+   pass's rate is not reported);
 3. **sleeping islands** (``mjENBL_SLEEP``, MuJoCo's default tolerance): the real-time
    factor and how many trials end with the same record as shipped (a change of
    physics settings is only adopted if outcomes do not change).
@@ -87,13 +87,14 @@ def main() -> None:
         finally:
             phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
 
-    shipped, sim_a, wall_a, steps_a = run(sleep=False, watch=True)
+    shipped, sim_a, wall_a, steps_a = run(sleep=False, watch=False)
     # MuJoCo's timers (a Python callback: slower, used for shares only)
     timers = ("mjTIMER_POS_COLLISION", "mjTIMER_POS_MAKE", "mjTIMER_CONSTRAINT", "mjTIMER_STEP")
     totals = dict.fromkeys(timers, 0.0)
     mujoco.set_mjcb_time(time.perf_counter)
 
     def timed_observe(p: Any) -> None:
+        observe(p)
         for t in timers:
             totals[t] += float(p.data.timer[int(getattr(mujoco.mjtTimer, t))].duration)
             p.data.timer[int(getattr(mujoco.mjtTimer, t))].duration = 0.0
@@ -131,7 +132,7 @@ def main() -> None:
         f"| sleeping islands (mjENBL_SLEEP) | {sim_b / wall_b:.1f}x | {1000 * wall_b / max(steps_a, 1):.3f} | "
         f"{same} of {len(specs)} identical, {same_outcome} of {len(specs)} with the same outcome |",
         "",
-        f"Per step, as shipped (means): {mean.get('ncon', 0):.1f} contacts, {mean.get('nefc', 0):.0f} "
+        f"Per step (the profiled pass; means): {mean.get('ncon', 0):.1f} contacts, {mean.get('nefc', 0):.0f} "
         f"constraint rows, {mean.get('niter', 0):.1f} solver iterations (the largest island's), "
         f"{mean.get('nisland', 0):.1f} islands. Share of mj_step (MuJoCo timers): collision "
         f"{100 * totals['mjTIMER_POS_COLLISION'] / step:.0f} %, making constraints "
