@@ -33,7 +33,9 @@ ELEVATION_DEG = 50.0
 MAX_GRASPS = 5
 
 
-def _init_worker(planners: tuple[str, ...], weights: str | None) -> None:
+def _init_worker(
+    planners: tuple[str, ...], weights: str | None, samples: int | None = None
+) -> None:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -44,8 +46,20 @@ def _init_worker(planners: tuple[str, ...], weights: str | None) -> None:
     from redsim.grasping.base import make_planner
 
     _STATE["ik"] = IKSolver()
+    kwargs: dict[str, Any] = {}
+    if weights:
+        kwargs["weights"] = weights
+    if samples:
+        import dataclasses
+
+        from redsim.grasping.candidates import CandidateConfig
+        from redsim.grasping.gpd import GPDConfig
+
+        kwargs["config"] = GPDConfig(
+            candidates=dataclasses.replace(CandidateConfig(), num_samples=samples)
+        )
     _STATE["planners"] = {
-        p: make_planner(p, weights=weights) if (p == "gpd" and weights) else make_planner(p)
+        p: make_planner(p, **kwargs) if (p == "gpd" and kwargs) else make_planner(p)
         for p in planners
     }
 
@@ -124,6 +138,9 @@ def main() -> None:
     parser.add_argument("--planners", default="gpd,baseline")
     parser.add_argument("--objects", default="", help="comma list (default: all 17)")
     parser.add_argument("--weights", default=None, help="GPD checkpoint (default: the shipped one)")
+    parser.add_argument(
+        "--samples", type=int, default=None, help="gpd's sampled points (default 500)"
+    )
     parser.add_argument("--no-write", action="store_true", help="print only")
     args = parser.parse_args()
 
@@ -140,7 +157,7 @@ def main() -> None:
     t0 = time.perf_counter()
     records: list[dict[str, Any]] = []
     if args.workers <= 1:
-        _init_worker(planners, args.weights)
+        _init_worker(planners, args.weights, args.samples)
         records = [run_trial(*j) for j in jobs]
     else:
         ctx = mp.get_context("spawn")
@@ -148,7 +165,7 @@ def main() -> None:
             args.workers,
             mp_context=ctx,
             initializer=_init_worker,
-            initargs=(planners, args.weights),
+            initargs=(planners, args.weights, args.samples),
         ) as pool:
             futures = [pool.submit(run_trial, *j) for j in jobs]
             for f in cf.as_completed(futures):
@@ -171,7 +188,9 @@ def main() -> None:
     commit = git_commit()
     weights_note = args.weights or "the shipped `redsim/grasping/weights/gpd_lenet.pt`"
     lines = [
-        "## GPD physical check, one object alone (`benchmarks/physical_check_gpd.py`)",
+        "## GPD physical check, one object alone (`benchmarks/physical_check_gpd.py"
+        + (f" --samples {args.samples}" if args.samples else "")
+        + "`)",
         "",
         f"{args.seeds} seeded trials per object and planner: scene seed = trial index, one "
         f"480 x 640 view at elevation {ELEVATION_DEG:g} deg and a seeded grid azimuth, the target's "
@@ -214,7 +233,7 @@ def main() -> None:
     print(markdown)
     if not args.no_write:
         write_section(
-            "gpd_physical_check",
+            f"gpd_physical_check_samples{args.samples}" if args.samples else "gpd_physical_check",
             markdown,
             {"machine": info, "commit": commit, "config": vars(args), "trials": records},
         )
