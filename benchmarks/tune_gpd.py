@@ -30,6 +30,8 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "cone60_min10": {"candidates": {"max_approach_up_deg": -30.0, "min_points": 10}},
     "pad8": {"corridor": {"pad_m": 0.008}},
     "samples1000": {"candidates": {"num_samples": 1000}},
+    "samples200": {"candidates": {"num_samples": 200}},
+    "samples100": {"candidates": {"num_samples": 100}},
     "bite0": {"candidates": {"min_bite_m": 0.0}},
     "no_arm_check": {"episode": {"arm_cloud_check": False}},
     "bite5": {"candidates": {"min_bite_m": 0.005}},
