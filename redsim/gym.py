@@ -91,6 +91,18 @@ def _viewpoint_space(sim: EmbodiedSimulator, images: bool) -> spaces.Space[Any]:
     )
 
 
+def _viewpoint_obs(batch: dict[str, NDArray[Any]], images: bool, index: Any = slice(None)) -> Any:
+    """The Gymnasium observation of ``batch[index]``: the points, or with ``images`` a
+    dict that adds the grid depth and the target mask as float32."""
+    if not images:
+        return batch["points"][index]
+    return {
+        "points": batch["points"][index],
+        "depth": batch["depth"][index],
+        "mask": batch["target_mask"][index].astype(np.float32),
+    }
+
+
 def _simulator(
     data: str | Path | None,
     simulator: EmbodiedSimulator | None,
@@ -181,14 +193,8 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         self._default_seed = int(seed)
         self._done = True
 
-    def _obs(self, batch: dict[str, NDArray[Any]], i: int = 0) -> Any:
-        if not self._images:
-            return batch["points"][i]
-        return {
-            "points": batch["points"][i],
-            "depth": batch["depth"][i],
-            "mask": batch["target_mask"][i].astype(np.float32),
-        }
+    def _obs(self, batch: dict[str, NDArray[Any]]) -> Any:
+        return _viewpoint_obs(batch, self._images, 0)
 
     def _info(self) -> dict[str, Any]:
         e = self._env
@@ -277,13 +283,7 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         self._seeded = False
 
     def _obs(self, batch: dict[str, NDArray[Any]]) -> Any:
-        if not self._images:
-            return batch["points"]
-        return {
-            "points": batch["points"],
-            "depth": batch["depth"],
-            "mask": batch["target_mask"].astype(np.float32),
-        }
+        return _viewpoint_obs(batch, self._images)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -321,15 +321,7 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
             final_obs = np.empty(self.num_envs, dtype=object)
             final_info = np.empty(self.num_envs, dtype=object)
             for j, i in enumerate(idx):
-                final_obs[i] = (
-                    last["points"][j]
-                    if not self._images
-                    else {
-                        "points": last["points"][j],
-                        "depth": last["depth"][j],
-                        "mask": last["target_mask"][j].astype(np.float32),
-                    }
-                )
+                final_obs[i] = _viewpoint_obs(last, self._images, j)
                 final_info[i] = {
                     "psi": float(info["psi"][i]),
                     "success": bool(info["success"][i]),

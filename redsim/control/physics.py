@@ -193,6 +193,7 @@ class ScenePhysics:
         m, d = self.model, self.data
         q_sl, v_sl, u_sl = self._q, self._v, self._u
         pid, grip, tt_act = self.pid, self.gripper, self.turntable_actuator
+        observer = self.step_observer
         for k in range(n):
             if trajectory is not None:
                 self.arm_q_ref = trajectory.q[k]
@@ -205,8 +206,8 @@ class ScenePhysics:
             grip.apply(d)
             d.ctrl[tt_act] = self.turntable_ref
             mujoco.mj_step(m, d)
-            if self.step_observer is not None:
-                self.step_observer(self)
+            if observer is not None:
+                observer(self)
             if monitor is not None and (k + 1) % every == 0:
                 reason = monitor()
                 if reason is not None:

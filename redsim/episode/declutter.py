@@ -91,6 +91,15 @@ def round_scene(config: DeclutterConfig, seed: int, round_index: int = 0) -> Sce
     )
 
 
+def _placed(obj: PlacedObject, tt_T_obj: Any) -> PlacedObject:
+    """``obj`` at the turntable-frame pose ``tt_T_obj``."""
+    return dataclasses.replace(
+        obj,
+        pos=tuple(float(x) for x in tt_T_obj[:3, 3]),  # type: ignore[arg-type]
+        quat=tuple(float(x) for x in geo.matrix_to_quat(tt_T_obj[:3, :3])),  # type: ignore[arg-type]
+    )
+
+
 def _at_rest(scene: Scene, cfg: SettleConfig) -> Scene:
     """``scene`` after letting it come to rest without the robot (its poses updated)."""
     from redsim.scene import build_model
@@ -103,14 +112,7 @@ def _at_rest(scene: Scene, cfg: SettleConfig) -> Scene:
     tt_T_world = geo.invert_transform(sm.turntable_pose(data))
     objects = []
     for obj, pose in zip(scene.objects, sm.object_poses_world(data), strict=True):
-        p = tt_T_world @ pose
-        objects.append(
-            dataclasses.replace(
-                obj,
-                pos=tuple(float(x) for x in p[:3, 3]),  # type: ignore[arg-type]
-                quat=tuple(float(x) for x in geo.matrix_to_quat(p[:3, :3])),  # type: ignore[arg-type]
-            )
-        )
+        objects.append(_placed(obj, tt_T_world @ pose))
     return dataclasses.replace(scene, objects=tuple(objects))
 
 
@@ -130,13 +132,7 @@ def _remaining(physics: Any, scene: Scene, removed: int | None) -> tuple[Scene, 
         if math.hypot(p[0, 3], p[1, 3]) > PLATTER_RADIUS_M or p[2, 3] < -0.01:
             fell.append(obj.name)
             continue
-        keep.append(
-            dataclasses.replace(
-                obj,
-                pos=tuple(float(x) for x in p[:3, 3]),  # type: ignore[arg-type]
-                quat=tuple(float(x) for x in geo.matrix_to_quat(p[:3, :3])),  # type: ignore[arg-type]
-            )
-        )
+        keep.append(_placed(obj, p))
     # renumber instances 1..n (the scene format wants them dense)
     keep = [dataclasses.replace(o, instance_id=k) for k, o in enumerate(keep, start=1)]
     return dataclasses.replace(scene, objects=tuple(keep)), fell
