@@ -261,6 +261,8 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         expert=str(args.expert) if args.expert else "",
         trajectories=args.trajectories,
         threads=args.threads,
+        protocol=args.protocol,
+        achievable_only=not args.all_targets,
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
     best, last = result.summary["best_val"], result.summary["final_val"]
@@ -650,10 +652,28 @@ def _add_train(sub: Any) -> None:
     p = train_cmd.add_parser(
         "viewpoint", help="train a viewpoint policy (A2C or imitation; resumes in --out)"
     )
-    p.add_argument("--policy", required=True, help="pointnet-a2c, cnn-a2c, pointnet-il or cnn-il")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="pointnet-a2c, cnn-a2c, pointnet-il, cnn-il, pointnet-dagger or cnn-dagger",
+    )
     p.add_argument("--data", type=Path, required=True, help="RED-format dataset folder")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="A2C: env steps; IL: gradient steps")
+    p.add_argument(
+        "--steps", type=int, default=None, help="A2C: env steps; IL, DAgger: gradient steps"
+    )
+    p.add_argument(
+        "--protocol",
+        default="paper",
+        choices=("paper", "released"),
+        help="episode rules: paper (its reward, delta 0.9, least visible target) or "
+        "released (the released reward and cap penalty, delta 0.85, 1st or 2nd least visible)",
+    )
+    p.add_argument(
+        "--all-targets",
+        action="store_true",
+        help="no achievable filter: targets may be objects no view shows with psi > delta",
+    )
     p.add_argument(
         "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"
     )
@@ -665,8 +685,10 @@ def _add_train(sub: Any) -> None:
     )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
-    p.add_argument("--delta", type=float, default=None, help="success threshold on psi (0.9)")
-    p.add_argument("--envs", type=int, default=None, help="A2C: parallel environments")
+    p.add_argument(
+        "--delta", type=float, default=None, help="success threshold on psi (the protocol's)"
+    )
+    p.add_argument("--envs", type=int, default=None, help="A2C, DAgger: parallel environments")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate")
     p.add_argument("--eval-every", type=int, default=None, help="steps between validations")
     p.add_argument("--eval-episodes", type=int, default=None, help="validation episodes")

@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from redsim.envs import rewards
 from redsim.envs.simulator import EmbodiedSimulator, NoiseConfig
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
-from redsim.episode.rules import EpisodeRules
+from redsim.episode.rules import protocol_rules
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.observation import ObservationConfig
 
@@ -126,12 +126,14 @@ def _task_config(
     max_steps: int | None,
     images: bool,
     action_encoding: str,
+    protocol: str = "paper",
+    achievable_only: bool = True,
 ) -> ViewpointTaskConfig:
     if task is not None:
         return task
     import dataclasses
 
-    rules = EpisodeRules()
+    rules = protocol_rules(protocol, achievable_only=achievable_only)
     if delta is not None:
         rules = dataclasses.replace(rules, delta=float(delta))
     if max_steps is not None:
@@ -158,10 +160,14 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
       simulator: an :class:`EmbodiedSimulator` to share instead of ``data``.
       split: ``train``, ``val``, ``test`` or ``all``.
       num_points: points per observation (the paper: 3000).
-      delta, max_steps: episode rules (default 0.9 and 20).
+      protocol: ``paper`` (its reward, delta 0.9, the least visible target) or
+        ``released`` (the released code's reward with its cap penalty, delta 0.85, the
+        1st or 2nd least visible target); see :mod:`redsim.episode.rules`.
+      achievable_only: draw targets only among objects some view shows with psi > delta.
+      delta, max_steps: override the protocol's delta and the step cap (20).
       images: also observe the stride-grid depth and target mask.
       action_encoding: ``redsim`` (L R U D grasp) or ``released`` (grasp U D L R).
-      task: a full :class:`ViewpointTaskConfig` instead of the five above.
+      task: a full :class:`ViewpointTaskConfig` instead of the seven above.
       noise: observation noise of the simulator.
       seed: the episodes' seed until ``reset(seed=...)`` gives another.
     """
@@ -179,12 +185,16 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         max_steps: int | None = None,
         images: bool = False,
         action_encoding: str = "redsim",
+        protocol: str = "paper",
+        achievable_only: bool = True,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
     ) -> None:
         sim = _simulator(data, simulator, num_points, noise)
-        cfg = _task_config(task, split, delta, max_steps, images, action_encoding)
+        cfg = _task_config(
+            task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
+        )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=1, seed=seed)
         self._images = cfg.images
         self.observation_space = _viewpoint_space(sim, cfg.images)
@@ -266,12 +276,16 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         max_steps: int | None = None,
         images: bool = False,
         action_encoding: str = "redsim",
+        protocol: str = "paper",
+        achievable_only: bool = True,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
     ) -> None:
         sim = _simulator(data, simulator, num_points, noise)
-        cfg = _task_config(task, split, delta, max_steps, images, action_encoding)
+        cfg = _task_config(
+            task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
+        )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=num_envs, seed=seed)
         self._images = cfg.images
         self.num_envs = num_envs

@@ -22,6 +22,8 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError
 
+SAMPLINGS = ("window", "fresh")
+
 
 @dataclasses.dataclass(frozen=True)
 class ObservationConfig:
@@ -36,10 +38,19 @@ class ObservationConfig:
     cache_points: int | None = None
     """Valid pixels kept per view in the cache's random permutation (>= num_points); default
     the larger of 2048 and the power of two at or above num_points."""
+    sampling: str = "window"
+    """How the dataset simulator draws a view's points: ``window`` (N consecutive entries
+    of the cached random permutation of ``cache_points`` valid pixels: the fastest) or
+    ``fresh`` (N pixels drawn anew on every step from all of the view's valid stride-grid
+    pixels, as the released code does). Live observations are always fresh."""
 
     def __post_init__(self) -> None:
         if self.num_points < 1 or self.stride < 1:
             raise InvalidValueError("num_points and stride must be >= 1")
+        if self.sampling not in SAMPLINGS:
+            from redsim.errors import UnknownNameError
+
+            raise UnknownNameError("point sampling", self.sampling, SAMPLINGS)
         if self.cache_points is None:
             object.__setattr__(
                 self, "cache_points", max(2048, 1 << (self.num_points - 1).bit_length())

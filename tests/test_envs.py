@@ -11,7 +11,7 @@ import pytest
 from redsim import geometry as geo
 from redsim.envs import Action, BatchedViewpointEnv, ViewpointEnv, ViewpointTaskConfig, rewards
 from redsim.envs.simulator import EmbodiedSimulator
-from redsim.episode.rules import EpisodeRules
+from redsim.episode.rules import EpisodeRules, protocol_rules
 from redsim.errors import InvalidValueError, RedsimError
 
 
@@ -201,14 +201,19 @@ def test_single_env_is_a_dm_env(sim: EmbodiedSimulator) -> None:
     assert env.step(int(Action.LEFT)).first()
 
 
-@pytest.mark.parametrize("encoding", ["redsim", "released"])
+@pytest.mark.parametrize(
+    ("encoding", "protocol"), [("redsim", "paper"), ("released", "paper"), ("redsim", "released")]
+)
 def test_the_single_env_fast_path_equals_the_batched_env(
-    sim: EmbodiedSimulator, encoding: str
+    sim: EmbodiedSimulator, encoding: str, protocol: str
 ) -> None:
     """The dm_env's scalar step gives exactly the batched env's (B = 1) observations,
     rewards, ends and infos for the same seed and actions, across grasps, invalid moves
-    and truncations; and the move tables equal the elevation/azimuth arithmetic."""
-    cfg = ViewpointTaskConfig(split="all", action_encoding=encoding)
+    and truncations, under both reward protocols; and the move tables equal the
+    elevation/azimuth arithmetic."""
+    cfg = ViewpointTaskConfig(
+        split="all", action_encoding=encoding, episode=protocol_rules(protocol)
+    )
     single = ViewpointEnv(sim, cfg, seed=11)
     batched = BatchedViewpointEnv(sim, cfg, batch_size=1, seed=11)
     single.reset()

@@ -73,7 +73,7 @@ def test_fixed_rules_missing_views_and_bad_rules() -> None:
         choose_episodes(EpisodeRules(), vis, ids, rng, present=present)
     with pytest.raises(InvalidValueError, match="not in every scene"):
         choose_episodes(EpisodeRules(target_rule="fixed", target_instance=6), vis, ids, rng)
-    with pytest.raises(UnknownNameError, match="valid: fixed, least_visible, uniform"):
+    with pytest.raises(UnknownNameError, match="valid: fixed, least_visible, released, uniform"):
         EpisodeRules(target_rule="biggest")
     with pytest.raises(InvalidValueError, match="start_view"):
         EpisodeRules(start_rule="fixed")

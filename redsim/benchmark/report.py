@@ -8,7 +8,9 @@
 ``viewpoint_success_ci95``, ``mean_psi_grasp`` and ``by_psi`` (physical success of
 the trials grasped at psi > delta and at psi <= delta). ``paired`` compares every two
 rows on the trials they share (the same scenes, start views and targets): McNemar's
-exact test on the discordant pairs of physical success.
+exact test on the discordant pairs of physical success (rows that executed their
+grasps); ``paired_viewpoint`` does the same on viewpoint success for every row, the
+viewpoint-only rows of planner ``none`` included.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import cv2
 import numpy as np
 
 from redsim import io
+from redsim.benchmark.trial import NO_PLANNER
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -102,11 +105,15 @@ def execution_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def paired_tests(groups: dict[tuple[str, str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """McNemar's exact test between every two rows, on the trial indices both ran."""
+def paired_tests(
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]], field: str = "physical_success"
+) -> list[dict[str, Any]]:
+    """McNemar's exact test on ``field`` between every two rows, on the trial indices both
+    ran (physical success: only rows that executed their grasps)."""
+    if field == "physical_success":
+        groups = {k: v for k, v in groups.items() if k[2] != NO_PLANNER}
     by_index = {
-        key: {int(r["spec"]["index"]): bool(r["physical_success"]) for r in recs}
-        for key, recs in groups.items()
+        key: {int(r["spec"]["index"]): bool(r[field]) for r in recs} for key, recs in groups.items()
     }
     out = []
     keys = sorted(by_index)
@@ -182,11 +189,13 @@ def summarize(
                 **execution_stats(recs),
             }
         )
+    ran = {k: v for k, v in groups.items() if v}
     return {
         "config": config,
         "commit": commit,
         "rows": rows,
-        "paired": paired_tests({k: v for k, v in groups.items() if v}),
+        "paired": paired_tests(ran),
+        "paired_viewpoint": paired_tests(ran, "viewpoint_success"),
         "errors": errors,
     }
 
@@ -206,12 +215,15 @@ def markdown_table(summary: dict[str, Any]) -> str:
             continue
         lo, hi = r["physical_success_ci95"]
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "-"
+        physical = f"{100 * r['physical_success']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+        if r["planner"] == NO_PLANNER:
+            physical, fails = "- (not executed)", "-"
         if r.get("trial_errors"):
             fails += f"; trial_error {r['trial_errors']} (not counted)"
         lines.append(
             f"| {r['policy']} | {r['detector']} | {r['planner']} | {r['trials']} | "
-            f"{100 * r['viewpoint_success']:.0f} % | {100 * r['physical_success']:.0f} % "
-            f"[{100 * lo:.0f}, {100 * hi:.0f}] | {r['mean_views']:.1f} | {fails} | "
+            f"{100 * r['viewpoint_success']:.0f} % | {physical} "
+            f"| {r['mean_views']:.1f} | {fails} | "
             f"{r['stage_seconds'].get('total', float('nan')):.1f} |"
         )
     return "\n".join(lines)
@@ -231,7 +243,8 @@ def markdown_details(summary: dict[str, Any]) -> str:
         "| policy | detector | planner | all targets | achievable targets |",
         "|---|---|---|---:|---:|",
     ]
-    for r in (r for r in summary["rows"] if r["trials"]):
+    executed = [r for r in summary["rows"] if r["trials"] and r["planner"] != NO_PLANNER]
+    for r in executed:
         a = r.get("achievable") or {"rate": None, "successes": 0, "trials": 0}
         lines.append(
             f"| {r['policy']} | {r['detector']} | {r['planner']} | "
@@ -246,7 +259,7 @@ def markdown_details(summary: dict[str, Any]) -> str:
         "| collision aborts | neighbour displacement mean / p90 [mm] | successes with passengers |",
         "|---|---|---|---:|---:|---:|---:|---:|",
     ]
-    for r in (r for r in summary["rows"] if r["trials"]):
+    for r in executed:
         hi, lo = r["by_psi"]["above_delta"], r["by_psi"]["at_or_below_delta"]
         d = r.get("disturbance_mm") or {}
         moved = "-" if d.get("mean") is None else f"{d['mean']:.1f} / {d['p90']:.1f}"
@@ -266,15 +279,17 @@ def markdown_details(summary: dict[str, Any]) -> str:
             f"- `{e['key']}`: {e['error'].splitlines()[0] if e['error'] else ''}"
             for e in summary["errors"][:20]
         ]
-    if summary.get("paired"):
+    for key, what in (("paired", "physical"), ("paired_viewpoint", "viewpoint")):
+        if not summary.get(key):
+            continue
         lines += [
             "",
-            "Paired comparisons on the same trials (McNemar's exact test on physical success):",
+            f"Paired comparisons on the same trials (McNemar's exact test on {what} success):",
             "",
             "| a | b | trials | a successes | b successes | only a | only b | p |",
             "|---|---|---:|---:|---:|---:|---:|---:|",
         ]
-        for t in summary["paired"]:
+        for t in summary[key]:
             lines.append(
                 f"| {t['a']} | {t['b']} | {t['trials']} | {t['a_success']} | {t['b_success']} | "
                 f"{t['a_only']} | {t['b_only']} | {t['mcnemar_p']:.3g} |"
@@ -370,7 +385,8 @@ def success_chart(summary: dict[str, Any], width: int = 900, row_h: int = 56) ->
         y = top + i * row_h
         label = f"{r['policy']} / {r['detector']} / {r['planner']}"
         cv2.putText(img, label[:34], (10, y + 30), font, 0.45, (20, 20, 20), 1, cv2.LINE_AA)
-        for j, kind in enumerate(("viewpoint", "physical")):
+        kinds = ("viewpoint",) if r["planner"] == NO_PLANNER else ("viewpoint", "physical")
+        for j, kind in enumerate(kinds):
             p = r[f"{kind}_success"]
             yy = y + 8 + j * 22
             cv2.rectangle(img, (left, yy), (x(p), yy + 16), colours[kind], -1)

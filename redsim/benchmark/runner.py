@@ -138,10 +138,22 @@ def _append(fh: Any, record: dict[str, Any]) -> None:
 def validate_names(
     policies: Iterable[str], detectors: Iterable[str], planners: Iterable[str]
 ) -> None:
-    """Unknown names fail before any work, listing the valid ones."""
+    """Unknown names fail before any work, listing the valid ones (planner ``none``: a
+    viewpoint-only run, see :data:`redsim.benchmark.trial.NO_PLANNER`)."""
+    from redsim.benchmark.trial import NO_PLANNER
+    from redsim.errors import UnknownNameError
+
     for registry, names in ((POLICIES, policies), (DETECTORS, detectors), (PLANNERS, planners)):
         for name in names:
-            registry.factory(name)
+            if registry is PLANNERS and name == NO_PLANNER:
+                continue
+            try:
+                registry.factory(name)
+            except UnknownNameError:
+                if registry is not PLANNERS:
+                    raise
+                valid = (*PLANNERS.names(), NO_PLANNER)
+                raise UnknownNameError("planner", name, valid) from None
 
 
 def _claim_output(out: Path, config: BenchConfig, task: TaskSpec) -> None:

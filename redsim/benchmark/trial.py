@@ -24,6 +24,10 @@ Rules worth knowing:
 * The grasp (:func:`redsim.episode.grasp.plan_and_execute`): the turntable turns so
   that the chosen viewpoint's azimuth faces the robot, and the arm executes the
   planner's grasps in rank order until one is reachable.
+* Planner ``none`` (:data:`NO_PLANNER`): a viewpoint-only trial. The policy moves on
+  the live views until it grasps or reaches the cap, and nothing is executed: no
+  oracle feasibility check, no physics; the record's ``physical_success`` is False
+  with failure ``not_executed``, and the summary reports viewpoint success only.
 """
 
 from __future__ import annotations
@@ -49,6 +53,9 @@ from redsim.episode.tasks import TaskSpec
 from redsim.errors import RedsimError
 from redsim.observation import ObservationConfig, cloud_observation, grid_images
 from redsim.policies import ViewpointPolicy, make_policy
+
+NO_PLANNER = "none"
+"""The planner name of viewpoint-only trials (no grasp is planned or executed)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -272,7 +279,10 @@ def run_trial(
         target, target_name = instance_ids[col], scene.objects[col].name
         t0, c0 = time.perf_counter(), time.process_time()
         psi_best = float(np.max(table[:, col]))
-        oracle_grasp = target_feasible(task, spec.index, scene, target, scene_cache)
+        executes = spec.planner != NO_PLANNER
+        oracle_grasp = (
+            target_feasible(task, spec.index, scene, target, scene_cache) if executes else None
+        )
         timing["feasibility"] = time.perf_counter() - t0
         timing["feasibility_cpu"] = time.process_time() - c0
         policy = make_policy(spec.policy, seed=seed)
@@ -304,30 +314,36 @@ def run_trial(
         )
         psi_start, psi_grasp = source.psi(start, target), source.psi(look.view, target)
         timing.update(views=source.seconds, detect=detections.seconds, policy=look.policy_seconds)
-        t0 = time.perf_counter()
-        physics = ScenePhysics.from_scene(scene)
-        timing["physics_build"] = time.perf_counter() - t0
-        if recorder is not None:
-            recorder.attach(physics)
-        try:
-            attempt = plan_and_execute(
-                physics,
-                source.view(look.view),
-                detections.mask(look.view),
-                view_index=look.view,
-                target=target,
-                planner_name=spec.planner,
-                success=task.success,
-                seed=seed,
-            )
-        finally:
+        attempt = None
+        if executes:
+            t0 = time.perf_counter()
+            physics = ScenePhysics.from_scene(scene)
+            timing["physics_build"] = time.perf_counter() - t0
             if recorder is not None:
-                recorder.detach()
+                recorder.attach(physics)
+            try:
+                attempt = plan_and_execute(
+                    physics,
+                    source.view(look.view),
+                    detections.mask(look.view),
+                    view_index=look.view,
+                    target=target,
+                    planner_name=spec.planner,
+                    success=task.success,
+                    seed=seed,
+                )
+            finally:
+                if recorder is not None:
+                    recorder.detach()
         if recorder is not None:
-            recorder.add_caption_frames(
-                f"{spec.key}: " + ("success" if attempt.success else f"{attempt.failure}")
+            outcome = (
+                "not executed"
+                if attempt is None
+                else ("success" if attempt.success else f"{attempt.failure}")
             )
-    timing.update(attempt.timing)
+            recorder.add_caption_frames(f"{spec.key}: {outcome}")
+    if attempt is not None:
+        timing.update(attempt.timing)
     timing["total"] = time.perf_counter() - t_all
     timing["total_cpu"] = time.process_time() - c_all
     return TrialRecord(
@@ -344,7 +360,10 @@ def run_trial(
             "name": target_name,
             "best_psi": psi_best,
             "oracle_grasp": oracle_grasp,
-            "achievable": bool(psi_best > task.episode.delta and oracle_grasp),
+            # without execution, achievable = some view shows it with psi > delta
+            "achievable": bool(
+                psi_best > task.episode.delta and (oracle_grasp or oracle_grasp is None)
+            ),
         },
         start_view=start,
         visited=look.visited,
@@ -359,9 +378,11 @@ def run_trial(
         psi_start=psi_start,
         psi_grasp=psi_grasp,
         viewpoint_success=bool(look.grasped and psi_grasp > task.episode.delta),
-        planner=attempt.planner,
-        execution=attempt.execution,
-        physical_success=attempt.success,
-        failure=None if attempt.success else attempt.failure,
+        planner=None if attempt is None else attempt.planner,
+        execution=None if attempt is None else attempt.execution,
+        physical_success=bool(attempt is not None and attempt.success),
+        failure=(
+            "not_executed" if attempt is None else (None if attempt.success else attempt.failure)
+        ),
         timing=timing,
     )

@@ -16,11 +16,20 @@ available through :data:`RELEASED_TO_REDSIM` / :data:`REDSIM_TO_RELEASED`:
     D        3       2
     grasp    4       0
 
-Reward = tendency + grasping, with psi the target's visibility:
-tendency = psi(s_{t+1}) - psi(s_t); grasping = 0.25 if a = grasp and psi > delta,
-psi - 1.5 if a = grasp and psi <= delta, 0 otherwise. delta = 0.9 (paper; the
-released code uses 0.85). An invalid move earns the released code's -1 instead
-(the viewpoint, hence psi, does not change).
+Two reward schemes (``EpisodeRules.reward``), both tendency + grasping, with psi the
+target's visibility and tendency = psi(s_{t+1}) - psi(s_t):
+
+* ``paper``: grasping = 0.25 if a = grasp and psi > delta, psi - 1.5 if a = grasp and
+  psi <= delta, 0 otherwise; delta = 0.9. An episode that reaches the step cap
+  without grasping gets nothing more (its return telescopes to psi_end - psi_start).
+* ``released`` (the released code): grasping = 0.25 psi if a = grasp and psi > delta;
+  -0.5 - (1 - psi) - 0.05 (T - t) if a = grasp and psi <= delta, with T the step cap
+  (20) and t the number of actions taken before the grasp (grasping early at a poor
+  view costs more); the step that reaches the cap without a grasp earns -1 in place
+  of its reward; delta = 0.85.
+
+In both, an invalid move earns the released code's -1 instead (the viewpoint, hence
+psi, does not change).
 """
 
 from __future__ import annotations
@@ -34,8 +43,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim import geometry as geo
-from redsim.episode.rules import DEFAULT_DELTA
-from redsim.errors import InvalidValueError
+from redsim.episode.rules import DEFAULT_DELTA, DEFAULT_MAX_STEPS, REWARDS
+from redsim.errors import InvalidValueError, UnknownNameError
 
 
 class Action(enum.IntEnum):
@@ -55,6 +64,9 @@ RELEASED_TO_REDSIM = np.argsort(REDSIM_TO_RELEASED).astype(np.int64)
 GRASP_SUCCESS_REWARD = 0.25
 GRASP_FAILURE_OFFSET = -1.5
 INVALID_MOVE_PENALTY = -1.0
+RELEASED_FAILURE_BASE = -0.5
+RELEASED_FAILURE_PER_STEP = -0.05
+RELEASED_CAP_PENALTY = -1.0
 
 # Grid steps of each action: (d elevation index, d azimuth index).
 _D_ELEV = np.array([0, 0, 1, -1, 0], dtype=np.int64)
@@ -90,11 +102,24 @@ def move(
 
 
 def grasp_reward(
-    psi: NDArray[np.floating] | float, delta: float = DEFAULT_DELTA
+    psi: NDArray[np.floating] | float,
+    delta: float = DEFAULT_DELTA,
+    scheme: str = "paper",
+    steps_before: NDArray[np.integer] | int = 0,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> NDArray[np.float64]:
-    """0.25 if psi > delta, else psi - 1.5."""
+    """The grasping term of a grasp at visibility ``psi`` (module docstring).
+
+    ``paper``: 0.25 if psi > delta, else psi - 1.5. ``released``: 0.25 psi if psi > delta,
+    else -0.5 - (1 - psi) - 0.05 (max_steps - steps_before)."""
     psi = np.asarray(psi, dtype=np.float64)
-    return np.where(psi > delta, GRASP_SUCCESS_REWARD, psi + GRASP_FAILURE_OFFSET)
+    if scheme == "paper":
+        return np.where(psi > delta, GRASP_SUCCESS_REWARD, psi + GRASP_FAILURE_OFFSET)
+    if scheme != "released":
+        raise UnknownNameError("reward", scheme, REWARDS)
+    t = np.asarray(steps_before, dtype=np.float64)
+    fail = RELEASED_FAILURE_BASE - (1.0 - psi) + RELEASED_FAILURE_PER_STEP * (max_steps - t)
+    return np.where(psi > delta, GRASP_SUCCESS_REWARD * psi, fail)
 
 
 def reward(
@@ -104,14 +129,26 @@ def reward(
     valid: NDArray[np.bool_] | bool,
     delta: float = DEFAULT_DELTA,
     invalid_penalty: float = INVALID_MOVE_PENALTY,
+    *,
+    scheme: str = "paper",
+    steps_before: NDArray[np.integer] | int = 0,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> NDArray[np.float64]:
-    """Tendency + grasping reward; the penalty for an invalid move."""
+    """Tendency + grasping reward; the penalty for an invalid move; with the ``released``
+    scheme, -1 for the step that reaches the cap without a grasp.
+
+    ``steps_before``: actions taken before this one (0 at the start view)."""
     before = np.asarray(psi_before, dtype=np.float64)
     after = np.asarray(psi_after, dtype=np.float64)
     actions = np.asarray(actions)
+    grasp = actions == GRASP
     tendency = after - before
-    grasping = np.where(actions == GRASP, grasp_reward(before, delta), 0.0)
-    return np.where(np.asarray(valid), tendency + grasping, invalid_penalty)
+    g = grasp_reward(before, delta, scheme, steps_before, max_steps)
+    r = np.where(np.asarray(valid), tendency + np.where(grasp, g, 0.0), invalid_penalty)
+    if scheme == "released":
+        capped = (np.asarray(steps_before) + 1 >= max_steps) & ~grasp
+        r = np.where(capped, RELEASED_CAP_PENALTY, r)
+    return r
 
 
 def validate_actions(actions: Any, shape: tuple[int, ...]) -> NDArray[np.int64]:

@@ -11,9 +11,13 @@ Nothing is decoded per step. On first use the simulator builds a cache of
 memory-mapped arrays for the whole dataset (decoding every view's depth and
 mask once): the depth and instance images on the stride grid, and for every view
 a seeded random permutation of its valid grid pixels, already unprojected (x, y,
-z and instance id). An observation is a window of that permutation (any N
-consecutive entries are a uniform sample without replacement) gathered with
-numpy, for one view or a batch of views at once.
+z and instance id). With ``sampling="window"`` (the default) an observation is a
+window of that permutation (any N consecutive entries are a uniform sample
+without replacement) gathered with numpy, for one view or a batch of views at
+once. With ``sampling="fresh"`` the N pixels are drawn anew on every step from
+all of the view's valid grid pixels (uniformly, with replacement: about 1.5 % of
+1,024 draws repeat a pixel of a 34,000-pixel view), then unprojected; the list of
+each view's valid pixels is built from the cached depth once, on first use.
 
 Optional seeded noise: depth noise growing with z^2 (stereo sensors), erosion or
 dilation of the target mask, and jitter of the returned camera pose.
@@ -315,6 +319,44 @@ class EmbodiedSimulator:
         self._n_valid_flat = np.ascontiguousarray(self.n_valid.reshape(-1))
         self.num_instances = (self.instance_ids > 0).sum(axis=1)
         self._arange_n = np.arange(self.obs_config.num_points, dtype=np.int64)
+        if self.obs_config.sampling == "fresh":
+            self._load_valid_pixels(folder)
+
+    def _load_valid_pixels(self, folder: Path) -> None:
+        """Every view's valid grid pixels (flat indices, concatenated) and their offsets,
+        built from the cached depth on first use (atomically; a second process that
+        finishes first wins)."""
+        h, w = self.grid_hw
+        dtype = np.uint16 if h * w <= 1 << 16 else np.uint32
+        index_path, offsets_path = folder / "valid_pixels.npy", folder / "valid_offsets.npy"
+        if not (index_path.is_file() and offsets_path.is_file()):
+            flat = np.asarray(self._depth).reshape(-1, h * w)
+            counts = np.zeros(len(flat) + 1, dtype=np.int64)
+            chunks = []
+            for i in range(0, len(flat), 256):
+                valid = flat[i : i + 256] > 0
+                counts[i + 1 : i + 1 + len(valid)] = valid.sum(axis=1)
+                chunks.append(np.nonzero(valid)[1].astype(dtype))
+            offsets = np.cumsum(counts)
+            tag = f"{os.getpid()}"
+            tmp_index, tmp_offsets = (
+                folder / f".valid_pixels-{tag}.npy",
+                folder / f".valid_offsets-{tag}.npy",
+            )
+            np.save(tmp_index, np.concatenate(chunks) if chunks else np.zeros(0, dtype))
+            np.save(tmp_offsets, offsets)
+            os.replace(tmp_index, index_path)
+            os.replace(tmp_offsets, offsets_path)
+        try:
+            self._valid_pixels = np.load(index_path, mmap_mode="r")
+            self._valid_offsets = np.load(offsets_path)
+        except (OSError, ValueError) as exc:
+            raise DatasetError(
+                f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
+            ) from exc
+        self._valid_count = np.diff(self._valid_offsets)
+        self._depth_flat = np.asarray(self._depth).reshape(-1)
+        self._modal_flat = np.asarray(self._modal).reshape(-1)
 
     # ------------------------------------------------------------------ lookups
 
@@ -405,18 +447,23 @@ class EmbodiedSimulator:
         # Any N consecutive entries of a view's random permutation are a uniform sample
         # without replacement; the window starts anywhere it fits (the cache repeats the
         # permutation cyclically past a view's last valid pixel when it has fewer than K).
-        k_keep = int(cfg.cache_points or 0)
         n_valid = self._n_valid_flat[base]
-        nv = np.minimum(n_valid, k_keep)
-        room = np.maximum(nv - n, 0) + 1
-        start = (rng.random(b) * room).astype(np.int64) + base * k_keep
-        rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
-        # np.take: the same rows as fancy indexing, 5-6x faster for (B, N) row gathers
-        points = np.take(self._cloud_rows, rows, axis=0)  # (B, N, 4): x, y, z, instance id
+        if cfg.sampling == "fresh":
+            points, pix = self._fresh_points(base, rng)
+        else:
+            k_keep = int(cfg.cache_points or 0)
+            nv = np.minimum(n_valid, k_keep)
+            room = np.maximum(nv - n, 0) + 1
+            start = (rng.random(b) * room).astype(np.int64) + base * k_keep
+            rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
+            # np.take: the same rows as fancy indexing, 5-6x faster for (B, N) row gathers
+            points = np.take(self._cloud_rows, rows, axis=0)  # (B, N, 4): x, y, z, instance id
+            pix = None
         target_ids = np.asarray(targets, dtype=np.int64)
         masks = None
         if noise.mask_morph_px:
-            pix = np.take(self._samples_flat, rows).astype(np.int64)
+            if pix is None:
+                pix = np.take(self._samples_flat, rows).astype(np.int64)
             masks = self._target_masks(base, target_ids)
             on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
@@ -455,6 +502,27 @@ class EmbodiedSimulator:
                 masks if masks is not None else self._target_masks(base, target_ids)
             )
         return out
+
+    def _fresh_points(
+        self, base: NDArray[np.int64], rng: np.random.Generator
+    ) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
+        """(B, N, 4) points drawn anew from all valid grid pixels of each view, and their
+        (B, N) grid pixel indices."""
+        h, w = self.grid_hw
+        n = self.obs_config.num_points
+        count = self._valid_count[base]
+        pos = (rng.random((len(base), n)) * count[:, None]).astype(np.int64)
+        pos += self._valid_offsets[base][:, None]
+        pix = np.take(self._valid_pixels, np.minimum(pos, max(len(self._valid_pixels) - 1, 0)))
+        pix = pix.astype(np.int64)
+        flat = base[:, None] * (h * w) + pix
+        z = np.take(self._depth_flat, flat).astype(np.float32) / np.float32(geo.DEPTH_SCALE)
+        points = np.empty((len(base), n, 4), dtype=np.float32)
+        rays = np.take(self._rays, pix, axis=0)  # (B, N, 2)
+        points[..., :2] = rays * z[..., None]
+        points[..., 2] = z
+        points[..., 3] = np.take(self._modal_flat, flat)
+        return points, pix
 
     def _target_masks(
         self, base: NDArray[np.int64], targets: NDArray[np.int64]

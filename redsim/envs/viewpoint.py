@@ -151,6 +151,35 @@ class BatchedViewpointEnv:
         self._begin(self._all)
         return self._observe()
 
+    _STATE = ("scene", "view", "target", "target_col", "steps", "returns", "psi", "start_view")
+
+    def get_state(self) -> dict[str, Any]:
+        """The episodes in progress and the random stream, as tensors (a checkpoint's
+        ``weights_only`` load reads them); :meth:`set_state` continues exactly."""
+        import torch
+
+        return {
+            "rng": self.rng.bit_generator.state,
+            **{k: torch.from_numpy(getattr(self, k).copy()) for k in self._STATE},
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        for k in self._STATE:
+            getattr(self, k)[...] = state[k].numpy()
+
+    def neighbour_psi(self, idx: NDArray[np.integer] | None = None) -> NDArray[np.float64]:
+        """(n, 5) true psi after each action from the current views of environments
+        ``idx`` (all by default): NaN for an invalid move, the current psi for the grasp.
+        Privileged: for reference policies and teachers, never for a learned policy."""
+        rows = self._all if idx is None else np.asarray(idx, dtype=np.int64)
+        scene = self.scene[rows][:, None]
+        actions = np.arange(rewards.NUM_ACTIONS)[None, :]
+        new, valid = rewards.move(self.view[rows][:, None], actions)
+        valid = valid & self._present[scene, new]
+        psi = self._vis[scene, new, self.target_col[rows][:, None]].astype(np.float64)
+        return np.where(valid, psi, np.nan)
+
     def decode_actions(self, actions: NDArray[np.integer]) -> NDArray[np.int64]:
         """Checked actions in the redsim encoding (see :func:`rewards.validate_actions`)."""
         a = rewards.validate_actions(actions, (self.batch_size,))
@@ -175,7 +204,17 @@ class BatchedViewpointEnv:
         valid &= self._present[self.scene, new_view]  # a missing view is not a move
         new_view = np.where(valid, new_view, self.view)
         after = self._vis[self.scene, new_view, self.target_col].astype(np.float64)
-        r = rewards.reward(before, after, a, valid, cfg.delta, cfg.invalid_move_penalty)
+        r = rewards.reward(
+            before,
+            after,
+            a,
+            valid,
+            cfg.delta,
+            cfg.invalid_move_penalty,
+            scheme=cfg.episode.reward,
+            steps_before=self.steps,
+            max_steps=cfg.max_steps,
+        )
         grasp = a == rewards.GRASP
         self.view = new_view
         self.psi = after
@@ -213,19 +252,28 @@ class BatchedViewpointEnv:
             new_view = view
         after = float(self._vis[scene, new_view, col])
         grasp = a == rewards.GRASP
-        if valid:
-            grasping = (
-                (
-                    rewards.GRASP_SUCCESS_REWARD
-                    if before > cfg.delta
-                    else before + rewards.GRASP_FAILURE_OFFSET
-                )
-                if grasp
-                else 0.0
-            )
-            r = (after - before) + grasping
-        else:
+        released = cfg.episode.reward == "released"
+        t = int(self.steps[0])
+        if not valid:
             r = float(cfg.invalid_move_penalty)
+        elif not grasp:
+            r = after - before
+        elif released:
+            r = (after - before) + (
+                rewards.GRASP_SUCCESS_REWARD * before
+                if before > cfg.delta
+                else rewards.RELEASED_FAILURE_BASE
+                - (1.0 - before)
+                + rewards.RELEASED_FAILURE_PER_STEP * (cfg.max_steps - t)
+            )
+        else:
+            r = (after - before) + (
+                rewards.GRASP_SUCCESS_REWARD
+                if before > cfg.delta
+                else before + rewards.GRASP_FAILURE_OFFSET
+            )
+        if released and not grasp and t + 1 >= cfg.max_steps:
+            r = rewards.RELEASED_CAP_PENALTY
         self.view = np.array([new_view], dtype=np.int64)
         self.psi = np.array([after])
         self.steps += 1

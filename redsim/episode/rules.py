@@ -11,12 +11,24 @@ tables; a single trial is a batch of one, so every consumer draws the same way.
 Rules (the paper and the released code, see docs/paper.md):
 
 * start: ``uniform`` over the 180 viewpoints (the released code), or ``fixed``;
-* target: ``least_visible`` at the start view among the candidates that are visible
-  there (among all candidates if none is), ``uniform`` over the candidates, or
-  ``fixed`` (one instance id);
+* target: ``least_visible`` (alias ``least``) at the start view among the candidates
+  that are visible there (among all candidates if none is); ``released``: the 1st or
+  the 2nd least visible of those, at random (the released code's ``randint(0, 1)``
+  over the sorted visibilities); ``uniform`` (alias ``random``) over the candidates;
+  or ``fixed`` (one instance id);
 * candidates: every object, or with ``achievable_only`` the objects that some
   viewpoint shows with psi > delta (a scene with none keeps all its objects);
-* delta 0.9 (paper; the released code uses 0.85) and a cap of 20 steps.
+* delta 0.9 (paper; the released code uses 0.85) and a cap of 20 steps;
+* reward: ``paper`` or ``released`` (see :mod:`redsim.envs.rewards`).
+
+Two named protocols bundle these choices (:func:`protocol_rules`):
+
+* ``paper``: the paper's reward, delta 0.9, the least visible target;
+* ``released``: the released code's reward (with its -1 at the step cap), delta
+  0.85, the 1st or 2nd least visible target.
+
+Either comes with or without the achievable filter (neither source has it; it is
+on by default here, because no viewpoint policy can succeed on the other targets).
 """
 
 from __future__ import annotations
@@ -30,8 +42,10 @@ from numpy.typing import NDArray
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError, UnknownNameError
 
-TARGET_RULES = ("least_visible", "uniform", "fixed")
+TARGET_RULES = ("least_visible", "released", "uniform", "fixed")
+TARGET_RULE_ALIASES = {"least": "least_visible", "random": "uniform"}
 START_RULES = ("uniform", "fixed")
+REWARDS = ("paper", "released")
 DEFAULT_DELTA = 0.9
 """Visibility above which a grasp counts as a viewpoint success (the paper's delta)."""
 DEFAULT_MAX_STEPS = 20
@@ -43,7 +57,8 @@ class EpisodeRules:
     """Start view, target, delta and step cap of an episode (see the module docstring)."""
 
     target_rule: str = "least_visible"
-    """``least_visible`` (at the start view), ``uniform`` or ``fixed`` (``target_instance``)."""
+    """``least_visible`` (at the start view; alias ``least``), ``released`` (1st or 2nd
+    least visible), ``uniform`` (alias ``random``) or ``fixed`` (``target_instance``)."""
     target_instance: int | None = None
     """The target's instance id with ``target_rule = "fixed"``."""
     achievable_only: bool = True
@@ -58,8 +73,14 @@ class EpisodeRules:
     """Visibility above which a grasp succeeds (paper 0.9, released code 0.85)."""
     max_steps: int = DEFAULT_MAX_STEPS
     """Step cap: the episode ends after this many actions."""
+    reward: str = "paper"
+    """``paper`` or ``released`` (:mod:`redsim.envs.rewards`)."""
 
     def __post_init__(self) -> None:
+        if self.target_rule in TARGET_RULE_ALIASES:
+            object.__setattr__(self, "target_rule", TARGET_RULE_ALIASES[self.target_rule])
+        if self.reward not in REWARDS:
+            raise UnknownNameError("reward", self.reward, REWARDS)
         if self.target_rule not in TARGET_RULES:
             raise UnknownNameError("target rule", self.target_rule, TARGET_RULES)
         if self.start_rule not in START_RULES:
@@ -102,7 +123,8 @@ def choose_episodes(
       visibility: (n, 180, I) psi of each object of each episode's scene at every
         viewpoint (columns past a scene's objects are padding).
       instance_ids: (n, I) instance id of each column, 0 for padding.
-      rng: draws the starts (n integers), then one tie-break number per column.
+      rng: draws the starts (n integers), then one tie-break number per column (and
+        with the ``released`` target rule one coin per episode).
       present: (n, 180) viewpoints that exist in the data (missing views of an
         incomplete dataset scene are never a start); all when None.
       candidates: (n, I) precomputed :meth:`EpisodeRules.candidates`.
@@ -131,11 +153,32 @@ def choose_episodes(
     tie = rng.random(psi0.shape)
     if rules.target_rule == "uniform":
         key = np.where(pool, tie, np.inf)
-    else:  # least visible among the visible candidates; if none is visible, among all
-        visible = pool & (psi0 > 0)
-        pool = np.where(visible.any(axis=1, keepdims=True), visible, pool)
-        key = np.where(pool, psi0 + 1e-9 * tie, np.inf)
-    return starts, np.argmin(key, axis=1).astype(np.int64)
+        return starts, np.argmin(key, axis=1).astype(np.int64)
+    # least visible among the visible candidates; if none is visible, among all
+    visible = pool & (psi0 > 0)
+    pool = np.where(visible.any(axis=1, keepdims=True), visible, pool)
+    key = np.where(pool, psi0 + 1e-9 * tie, np.inf)
+    if rules.target_rule == "least_visible":
+        return starts, np.argmin(key, axis=1).astype(np.int64)
+    # released: the 1st or the 2nd least visible, at random (the 1st when it is alone)
+    order = np.argsort(key, axis=1, kind="stable")
+    second = rng.integers(0, 2, size=n).astype(bool) & (pool.sum(axis=1) > 1)
+    return starts, order[rows, second.astype(np.int64)].astype(np.int64)
+
+
+PROTOCOLS: dict[str, dict[str, object]] = {
+    "paper": {"reward": "paper", "delta": 0.9, "target_rule": "least_visible"},
+    "released": {"reward": "released", "delta": 0.85, "target_rule": "released"},
+}
+"""The named protocols (module docstring); each is a set of :class:`EpisodeRules` fields."""
+
+
+def protocol_rules(name: str, *, achievable_only: bool = True, **overrides: object) -> EpisodeRules:
+    """The :class:`EpisodeRules` of a named protocol (``paper`` or ``released``)."""
+    if name not in PROTOCOLS:
+        raise UnknownNameError("protocol", name, tuple(PROTOCOLS))
+    fields = {**PROTOCOLS[name], "achievable_only": achievable_only, **overrides}
+    return EpisodeRules(**fields)  # type: ignore[arg-type]
 
 
 def _draw_starts(

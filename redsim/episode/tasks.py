@@ -199,7 +199,7 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
     su: SuccessSpec = sections["success"]
     if ep.target_rule == "fixed":  # instance ids differ from scene to scene
         raise TaskSpecError(
-            f"{source}: episode.target_rule {ep.target_rule!r}; valid: least_visible, uniform"
+            f"{source}: episode.target_rule {ep.target_rule!r}; valid: least_visible, released, uniform"
         )
     if sc.objects and not sc.cycle_objects and sc.num_objects[1] > len(sc.objects):
         raise TaskSpecError(

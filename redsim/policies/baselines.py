@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
 from redsim.envs.rewards import DEFAULT_DELTA, NUM_ACTIONS, Action
 from redsim.geometry import ELEVATIONS_DEG
 from redsim.policies.base import POLICIES, Observation, ViewpointPolicy
@@ -51,14 +54,36 @@ class OracleGreedyPolicy(ViewpointPolicy):
         ctx = self._require_context()
         if ctx.psi > self.delta:
             return int(Action.GRASP)
-        moves = {
-            a: p for a, p in ctx.neighbour_psi().items() if a != Action.GRASP and not math.isnan(p)
-        }
-        best = max(moves.values(), default=-1.0)
-        if best <= ctx.psi:
-            return int(Action.GRASP)  # a local maximum: no move helps
-        ties = sorted(a for a, p in moves.items() if p == best)
-        return int(ties[int(self.rng.integers(0, len(ties)))])
+        nb = ctx.neighbour_psi()
+        row = np.array([[nb.get(a, math.nan) for a in range(NUM_ACTIONS)]], dtype=np.float64)
+        return int(greedy_actions(np.array([ctx.psi]), row, self.delta, self.rng)[0])
+
+
+def greedy_actions(
+    psi: NDArray[np.floating],
+    neighbour_psi: NDArray[np.floating],
+    delta: float,
+    rng: np.random.Generator,
+) -> NDArray[np.int64]:
+    """Oracle-greedy's actions for a batch (the privileged teacher of DAgger, too).
+
+    ``psi`` (n,) the target's true visibility now, ``neighbour_psi`` (n, 5) after each
+    action (NaN: an invalid move). Grasp when psi > delta or when no move improves
+    psi (a local maximum); else move to the best neighbour, ties broken at random
+    (one ``rng.integers`` per moving row, as :class:`OracleGreedyPolicy` draws)."""
+    psi = np.asarray(psi, dtype=np.float64)
+    moves = np.asarray(neighbour_psi, dtype=np.float64)[:, : int(Action.GRASP)]
+    moves = np.where(np.isnan(moves), -np.inf, moves)
+    best = moves.max(axis=1)
+    out = np.full(len(psi), int(Action.GRASP), dtype=np.int64)
+    moving = np.flatnonzero((psi <= delta) & (best > psi))
+    if len(moving):
+        ties = moves[moving] == best[moving, None]
+        counts = ties.sum(axis=1)
+        pick = rng.integers(0, counts)  # the k-th tied action in index order
+        rank = np.cumsum(ties, axis=1) - 1
+        out[moving] = np.argmax(ties & (rank == pick[:, None]), axis=1)
+    return out
 
 
 @POLICIES.register

@@ -1,6 +1,7 @@
 """Learned viewpoint policies: PointNet / CNN actor-critics trained by A2C or imitation.
 
-Registered names: ``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il``, ``cnn-il``. Each loads
+Registered names: ``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il``, ``cnn-il``,
+``pointnet-dagger``, ``cnn-dagger``. Each loads
 a checkpoint written by ``redsim train viewpoint`` (``checkpoint=PATH``);
 ``pointnet-a2c`` without one loads the weights shipped in the package
 (``redsim/policies/weights/pointnet_a2c.pt``, model card beside it), so
@@ -133,6 +134,16 @@ LEARNED_POLICIES: dict[str, type[LearnedPolicy]] = {
             "PointNet policy trained by behaviour cloning of an RL expert.",
         ),
         ("cnn-il", "cnn", "CNN policy trained by behaviour cloning of an RL expert."),
+        (
+            "pointnet-dagger",
+            "pointnet",
+            "PointNet policy trained by DAgger with the privileged oracle-greedy teacher.",
+        ),
+        (
+            "cnn-dagger",
+            "cnn",
+            "CNN policy trained by DAgger with the privileged oracle-greedy teacher.",
+        ),
     )
 }
 """The learned methods by name; each loads checkpoints of its own method and network."""

@@ -286,7 +286,18 @@ class ActiveGrasp(base.Task):
         vp = geo.viewpoint_from_index(ep.view)
         move = move_camera_to(physics.scene_physics, vp.elevation_deg, vp.azimuth_deg)
         after = self._observe(physics, ep).psi
-        reward = float(rewards.reward(ep.psi, after, act, True, delta))
+        reward = float(
+            rewards.reward(
+                ep.psi,
+                after,
+                act,
+                True,
+                delta,
+                scheme=self.spec.episode.reward,
+                steps_before=ep.steps - 1,
+                max_steps=self.spec.episode.max_steps,
+            )
+        )
         self._episode = dataclasses.replace(
             ep, psi=after, reward=reward, camera_reached=bool(move.reached)
         )
@@ -303,7 +314,19 @@ class ActiveGrasp(base.Task):
             success=self.spec.success,
             seed=ep.seed,
         )
-        r = float(rewards.reward(ep.psi, ep.psi, rewards.GRASP, True, self.spec.episode.delta))
+        rules = self.spec.episode
+        r = float(
+            rewards.reward(
+                ep.psi,
+                ep.psi,
+                rewards.GRASP,
+                True,
+                rules.delta,
+                scheme=rules.reward,
+                steps_before=ep.steps - 1,
+                max_steps=rules.max_steps,
+            )
+        )
         bonus = self.settings.success_bonus if attempt.success else 0.0
         return dataclasses.replace(
             ep, attempt=attempt, physical_success=attempt.success, done=True, reward=r + bonus
@@ -344,7 +367,12 @@ class ActiveGrasp(base.Task):
 
     def reward_range(self) -> tuple[float, float]:
         """Bounds of one step's reward."""
-        low = min(rewards.INVALID_MOVE_PENALTY, -1.0, rewards.GRASP_FAILURE_OFFSET)
+        released_fail = (
+            rewards.RELEASED_FAILURE_BASE
+            - 1.0
+            + rewards.RELEASED_FAILURE_PER_STEP * self.spec.episode.max_steps
+        )
+        low = min(rewards.INVALID_MOVE_PENALTY, -1.0, rewards.GRASP_FAILURE_OFFSET, released_fail)
         return (low, 1.0 + rewards.GRASP_SUCCESS_REWARD + self.settings.success_bonus)
 
     # ------------------------------------------------------------------ state

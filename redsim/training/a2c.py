@@ -31,8 +31,6 @@ from redsim.envs.viewpoint import BatchedViewpointEnv
 from redsim.errors import InvalidValueError
 from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
 
-_ENV_ARRAYS = ("scene", "view", "target", "target_col", "steps", "returns", "psi", "start_view")
-
 
 @dataclasses.dataclass(frozen=True)
 class A2CConfig:
@@ -232,8 +230,7 @@ class A2CLearner:
             "aux_head": None if self.aux_head is None else self.aux_head.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
-            "env_rng": env.rng.bit_generator.state,
-            "env": {k: torch.from_numpy(getattr(env, k).copy()) for k in _ENV_ARRAYS},
+            "env": env.get_state(),
             "obs": {
                 k: torch.from_numpy(np.ascontiguousarray(v).copy()) for k, v in self.obs.items()
             },
@@ -251,9 +248,9 @@ class A2CLearner:
             self.aux_head.load_state_dict(state["aux_head"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
-        env.rng.bit_generator.state = state["env_rng"]
-        for k in _ENV_ARRAYS:
-            getattr(env, k)[...] = state["env"][k].numpy()
+        env.set_state(
+            {"rng": state["env_rng"], **state["env"]} if "env_rng" in state else state["env"]
+        )
         self.obs = {k: v.numpy().copy() for k, v in state["obs"].items()}
         h = state["hidden"]
         self.hidden = None if h is None else (h[0].clone(), h[1].clone())

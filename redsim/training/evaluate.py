@@ -180,15 +180,8 @@ class BatchSlotContext:
         return float(self._env.psi[self._i])
 
     def neighbour_psi(self) -> dict[int, float]:
-        e, i = self._env, self._i
-        actions = np.arange(rewards.NUM_ACTIONS)
-        new, valid = rewards.move(np.full(rewards.NUM_ACTIONS, e.view[i]), actions)
-        valid &= e.sim.present[e.scene[i], new]
-        psi = e.sim.visibility[e.scene[i], new, e.target_col[i]]
-        return {
-            int(a): (float(p) if ok else float("nan"))
-            for a, p, ok in zip(actions, psi, valid, strict=True)
-        }
+        row = self._env.neighbour_psi(np.array([self._i]))[0]
+        return {a: float(p) for a, p in enumerate(row)}
 
 
 def _one(obs: dict[str, NDArray[Any]], j: int) -> dict[str, NDArray[Any]]:

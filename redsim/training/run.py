@@ -15,7 +15,9 @@ A run folder holds:
 
 Methods: ``pointnet-a2c`` and ``cnn-a2c`` (A2C, ``steps`` = environment steps),
 ``pointnet-il`` and ``cnn-il`` (behaviour cloning on successful trajectories of an
-``expert`` checkpoint, ``steps`` = gradient steps; see :mod:`redsim.training.imitation`).
+``expert`` checkpoint, ``steps`` = gradient steps; see :mod:`redsim.training.imitation`),
+``pointnet-dagger`` and ``cnn-dagger`` (DAgger with the privileged oracle-greedy
+teacher, ``steps`` = gradient steps; see :mod:`redsim.training.dagger`).
 """
 
 from __future__ import annotations
@@ -36,16 +38,24 @@ import torch
 from redsim import io, provenance
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
-from redsim.episode.rules import EpisodeRules
+from redsim.episode.rules import EpisodeRules, protocol_rules
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 from redsim.policies.networks import ActorCritic, build_network, network_config
 from redsim.training import checkpoint as ckpt
 from redsim.training.a2c import CPU_RECIPE, HPARAMS, A2CConfig, A2CLearner
+from redsim.training.dagger import DAggerConfig, DAggerLearner
 from redsim.training.evaluate import EvalConfig, evaluate_network
 from redsim.training.imitation import BCLearner, ILConfig
 
-METHODS = ("pointnet-a2c", "cnn-a2c", "pointnet-il", "cnn-il")
+METHODS = (
+    "pointnet-a2c",
+    "cnn-a2c",
+    "pointnet-il",
+    "cnn-il",
+    "pointnet-dagger",
+    "cnn-dagger",
+)
 
 
 def method_kind(method: str) -> tuple[str, str]:
@@ -61,12 +71,12 @@ class TrainConfig:
     """Everything that defines a training run (stored in ``config.json``)."""
 
     method: str = "pointnet-a2c"
-    """``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il`` or ``cnn-il``."""
+    """One of :data:`METHODS`."""
     data: str = ""
     """Dataset folder (RED format)."""
     seed: int = 0
     steps: int = 400_000
-    """A2C: environment steps; IL: gradient steps."""
+    """A2C: environment steps; IL and DAgger: gradient steps."""
     size: str = "default"
     """Network size: ``default`` (CPU) or ``paper``."""
     lstm: int = 0
@@ -78,6 +88,7 @@ class TrainConfig:
     a2c: A2CConfig = dataclasses.field(default_factory=lambda: CPU_RECIPE)
     """A2C settings: the CPU recipe by default, ``HPARAMS["paper"]`` the released code's."""
     il: ILConfig = dataclasses.field(default_factory=ILConfig)
+    dagger: DAggerConfig = dataclasses.field(default_factory=DAggerConfig)
     eval_every: int = 25_000
     """Validation every this many steps (env steps for A2C, gradient steps for IL)."""
     eval_episodes: int = 200
@@ -111,11 +122,12 @@ class TrainConfig:
         data = dict(data)
         a2c = A2CConfig(**data.pop("a2c", {}))
         il = ILConfig(**data.pop("il", {}))
+        dagger = DAggerConfig(**data.pop("dagger", {}))
         episode = dict(data.pop("episode", {}))
         for key in ("delta", "achievable_only"):  # runs saved before EpisodeRules
             if key in data:
                 episode[key] = data.pop(key)
-        return cls(a2c=a2c, il=il, episode=EpisodeRules(**episode), **data)
+        return cls(a2c=a2c, il=il, dagger=dagger, episode=EpisodeRules(**episode), **data)
 
     def observation(self) -> ObservationConfig:
         return ObservationConfig(num_points=self.num_points)
@@ -132,8 +144,13 @@ class TrainConfig:
         )
 
 
-# Defaults per algorithm where they differ from TrainConfig's (A2C: env steps; IL: grads).
-_IL_DEFAULTS = {"steps": 250, "eval_every": 250}
+# Defaults per algorithm where they differ from TrainConfig's (A2C: env steps; IL, DAgger:
+# gradient steps).
+_ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
+    "a2c": {},
+    "il": {"steps": 250, "eval_every": 250},
+    "dagger": {"steps": 4000, "eval_every": 250},
+}
 
 
 def make_config(
@@ -154,11 +171,25 @@ def make_config(
     expert: str = "",
     trajectories: int | None = None,
     threads: int = 0,
+    protocol: str = "paper",
+    achievable_only: bool = True,
 ) -> TrainConfig:
-    """A :class:`TrainConfig` from the CLI's options (``None``: the method's default)."""
+    """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
+
+    ``protocol`` (``paper`` or ``released``) and ``achievable_only`` set the episode
+    rules (:func:`redsim.episode.rules.protocol_rules`); ``delta`` overrides the
+    protocol's."""
     _, algo = method_kind(method)
-    base = TrainConfig(method=method, data=data, seed=seed, size=size, lstm=lstm, threads=threads)
-    over: dict[str, Any] = dict(_IL_DEFAULTS) if algo == "il" else {}
+    base = TrainConfig(
+        method=method,
+        data=data,
+        seed=seed,
+        size=size,
+        lstm=lstm,
+        threads=threads,
+        episode=protocol_rules(protocol, achievable_only=achievable_only),
+    )
+    over: dict[str, Any] = dict(_ALGO_DEFAULTS[algo])
     for key, value in (
         ("steps", steps),
         ("num_points", num_points),
@@ -171,24 +202,27 @@ def make_config(
         over["episode"] = dataclasses.replace(base.episode, delta=delta)
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
-    a2c, il = HPARAMS[hparams], base.il
-    if algo == "a2c":
-        if expert or trajectories is not None:
-            raise InvalidValueError(
-                "--expert and --trajectories are for the imitation methods (*-il)"
-            )
+    a2c, il, dagger = HPARAMS[hparams], base.il, base.dagger
+    if algo != "il" and (expert or trajectories is not None):
+        raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
+    if algo == "dagger":
+        dagger_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr}
+        dagger = dataclasses.replace(
+            dagger, **{k: v for k, v in dagger_over.items() if v is not None}
+        )
+    elif algo == "a2c":
         a2c_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr}
         a2c = dataclasses.replace(a2c, **{k: v for k, v in a2c_over.items() if v is not None})
     else:
         if num_envs is not None:
-            raise InvalidValueError("--envs is for the A2C methods (*-a2c)")
+            raise InvalidValueError("--envs is for the A2C and DAgger methods")
         if not expert:
             raise InvalidValueError(
                 f"{method} imitates an RL policy: pass --expert CHECKPOINT (a *-a2c run's best.pt)"
             )
         il_over: dict[str, Any] = {"expert": expert, "trajectories": trajectories, "lr": lr}
         il = dataclasses.replace(il, **{k: v for k, v in il_over.items() if v is not None})
-    return dataclasses.replace(base, a2c=a2c, il=il, **over)
+    return dataclasses.replace(base, a2c=a2c, il=il, dagger=dagger, **over)
 
 
 def _resume_key(config: TrainConfig) -> dict[str, Any]:
@@ -274,6 +308,8 @@ def train(
     trainer: _Trainer
     if config.algorithm == "a2c":
         trainer = _A2CTrainer(config, net, sim)
+    elif config.algorithm == "dagger":
+        trainer = _DAggerTrainer(config, net, sim)
     else:
         trainer = _BCTrainer(config, net, sim, out, say)
     logs: dict[str, Any] = {
@@ -347,6 +383,25 @@ class _BCTrainer(_Trainer):
         say: Callable[[str], None],
     ) -> None:
         self.learner = BCLearner(net, sim, config.il, config.task("train"), out, config.seed, say)
+        self.net = net
+
+    @property
+    def step(self) -> int:  # type: ignore[override]
+        return self.learner.steps
+
+    def advance(self) -> dict[str, Any]:
+        return self.learner.update()
+
+    def state(self) -> dict[str, Any]:
+        return self.learner.state()
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.learner.load_state(state)
+
+
+class _DAggerTrainer(_Trainer):
+    def __init__(self, config: TrainConfig, net: ActorCritic, sim: EmbodiedSimulator) -> None:
+        self.learner = DAggerLearner(net, sim, config.dagger, config.task("train"), config.seed)
         self.net = net
 
     @property
@@ -528,15 +583,24 @@ def _loop(
 def _train_row(step: int, wall_s: float, w: dict[str, float]) -> dict[str, Any]:
     n = max(w.get("updates", 1.0), 1.0)
     row: dict[str, Any] = {"step": step, "wall_s": round(wall_s, 2)}
-    if "episodes" in w:  # A2C
+    if "episodes" in w:  # A2C and DAgger: the episodes played while training
         eps = w["episodes"]
         row.update(
             episodes=int(eps),
             train_success=w["successes"] / eps if eps else math.nan,
             train_mean_length=w["sum_length"] / eps if eps else math.nan,
-            train_mean_return=w["sum_return"] / eps if eps else math.nan,
         )
-    for k in ("policy_loss", "value_loss", "entropy", "grad_norm", "loss", "accuracy"):
+        if "sum_return" in w:
+            row["train_mean_return"] = w["sum_return"] / eps if eps else math.nan
+    for k in (
+        "policy_loss",
+        "value_loss",
+        "entropy",
+        "grad_norm",
+        "loss",
+        "accuracy",
+        "beta",
+    ):
         if k in w:
             row[k] = w[k] / n
     return row

@@ -1,0 +1,209 @@
+"""DAgger: a student network learns the privileged oracle-greedy teacher's actions.
+
+Behaviour cloning (:mod:`redsim.training.imitation`) learns only the states an
+expert visits; a student that drifts off them has never been told what to do
+there. DAgger (Ross, Gordon and Bagnell, AISTATS 2011) fixes that by letting the
+student act and asking the teacher, at every state the student reaches, what it
+would have done:
+
+1. every ``collect_every`` gradient steps, ``num_envs`` environments take
+   ``rollout_steps`` steps; each action is the teacher's with probability beta and
+   the student's otherwise (greedy, or sampled with ``sample_student``); beta falls
+   linearly from ``beta_start`` to 0 over ``beta_steps`` gradient steps;
+2. every visited state is stored with the teacher's label, as (scene, view, target,
+   action): the buffer keeps the latest ``buffer_size`` of them;
+3. a gradient step of cross-entropy on ``batch_size`` states drawn from the buffer,
+   each re-observed from the simulator (fresh point samples, as in imitation).
+
+The teacher is :func:`redsim.policies.baselines.greedy_actions`, the batched form of
+``oracle-greedy``: it reads the true visibility of the neighbouring views, which the
+student never sees. Students are feed-forward (no LSTM): a state's label does not
+depend on the path that led there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.nn import functional as F
+
+from redsim.envs.simulator import EmbodiedSimulator
+from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
+from redsim.errors import InvalidValueError
+from redsim.policies.baselines import greedy_actions
+from redsim.policies.networks import ActorCritic, obs_to_tensors
+
+TEACHERS = ("oracle-greedy",)
+
+
+@dataclasses.dataclass(frozen=True)
+class DAggerConfig:
+    """DAgger settings (module docstring)."""
+
+    teacher: str = "oracle-greedy"
+    num_envs: int = 64
+    rollout_steps: int = 4
+    collect_every: int = 1
+    """Gradient steps between two collections."""
+    beta_start: float = 1.0
+    beta_steps: int = 1000
+    """Gradient steps over which beta falls linearly from ``beta_start`` to 0."""
+    sample_student: bool = False
+    """The student's actions during collection: sampled (True) or greedy (False)."""
+    buffer_size: int = 200_000
+    batch_size: int = 256
+    lr: float = 1e-3
+    max_grad_norm: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.teacher not in TEACHERS:
+            from redsim.errors import UnknownNameError
+
+            raise UnknownNameError("DAgger teacher", self.teacher, TEACHERS)
+        for name in (
+            "num_envs",
+            "rollout_steps",
+            "collect_every",
+            "buffer_size",
+            "batch_size",
+            "beta_steps",
+        ):
+            if getattr(self, name) < 1:
+                raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.beta_start <= 1.0:
+            raise InvalidValueError(f"beta_start must be in [0, 1], got {self.beta_start}")
+        if self.lr <= 0 or self.max_grad_norm <= 0:
+            raise InvalidValueError("lr and max_grad_norm must be > 0")
+
+
+class DAggerLearner:
+    """The student, its optimizer, the collection environments and the state buffer."""
+
+    def __init__(
+        self,
+        net: ActorCritic,
+        sim: EmbodiedSimulator,
+        config: DAggerConfig,
+        task: ViewpointTaskConfig,
+        seed: int,
+    ) -> None:
+        if net.recurrent:
+            raise InvalidValueError(
+                "DAgger trains feed-forward students: use --lstm 0 (a state's teacher label "
+                "does not depend on the path that led to it)"
+            )
+        self.net, self.sim, self.config = net, sim, config
+        self.uses_images = net.config.uses_images
+        task = dataclasses.replace(task, images=self.uses_images)
+        self.delta = task.delta
+        self.env = BatchedViewpointEnv(sim, task, config.num_envs, seed=seed)
+        self.obs: dict[str, NDArray[Any]] = self.env.reset()
+        self.rng = np.random.default_rng(seed + 7919)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+        n = config.buffer_size
+        self.buffer = np.zeros((n, 4), dtype=np.int64)  # scene, view, target, label
+        self.stored = 0  # rows written so far (the ring's write position is stored % n)
+        self.steps = 0
+        self.env_steps = 0
+        self._episodes = {"n": 0, "success": 0, "length": 0}
+
+    @property
+    def beta(self) -> float:
+        c = self.config
+        return c.beta_start * max(0.0, 1.0 - self.steps / c.beta_steps)
+
+    def teacher_actions(self) -> NDArray[np.int64]:
+        """The teacher's action in every collection environment's current state."""
+        return greedy_actions(self.env.psi, self.env.neighbour_psi(), self.delta, self.rng)
+
+    def collect(self) -> None:
+        """``rollout_steps`` steps of every environment, each state stored with its label."""
+        c, env, net = self.config, self.env, self.net
+        net.eval()
+        for _ in range(c.rollout_steps):
+            label = self.teacher_actions()
+            self._store(np.stack([env.scene, env.view, env.target, label], axis=1))
+            with torch.no_grad():
+                logits, _, _ = net(obs_to_tensors(self.obs, self.uses_images))
+            if c.sample_student:
+                own = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator)
+                student = own.squeeze(1).numpy()
+            else:
+                student = logits.argmax(-1).numpy()
+            use_teacher = self.rng.random(len(label)) < self.beta
+            actions = np.where(use_teacher, label, student)
+            self.obs, _, done, info = env.step(actions)
+            self.env_steps += len(actions)
+            ep = self._episodes
+            ep["n"] += int(done.sum())
+            ep["success"] += int(info["success"][done].sum())
+            ep["length"] += int(info["episode_length"][done].sum())
+
+    def _store(self, rows: NDArray[np.int64]) -> None:
+        n = self.config.buffer_size
+        at = (self.stored + np.arange(len(rows))) % n
+        self.buffer[at] = rows
+        self.stored += len(rows)
+
+    def update(self) -> dict[str, Any]:
+        """Collect (every ``collect_every`` steps), then one gradient step."""
+        c, net = self.config, self.net
+        if self.steps % c.collect_every == 0:
+            self.collect()
+        size = min(self.stored, c.buffer_size)
+        rows = self.buffer[self.rng.integers(0, size, size=c.batch_size)]
+        obs = self.sim.observe_batch(
+            rows[:, 0], rows[:, 1], rows[:, 2], self.rng, images=self.uses_images, poses=False
+        )
+        net.train()
+        logits, _, _ = net(obs_to_tensors(obs, self.uses_images))
+        target = torch.from_numpy(rows[:, 3])
+        loss = F.cross_entropy(logits, target)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), c.max_grad_norm)
+        self.optimizer.step()
+        self.steps += 1
+        ep, self._episodes = self._episodes, {"n": 0, "success": 0, "length": 0}
+        return {
+            "loss": float(loss.detach()),
+            "accuracy": float((logits.argmax(-1) == target).float().mean()),
+            "grad_norm": float(grad_norm),
+            "beta": self.beta,
+            "episodes": ep["n"],
+            "successes": ep["success"],
+            "sum_length": float(ep["length"]),
+        }
+
+    def state(self) -> dict[str, Any]:
+        size = min(self.stored, self.config.buffer_size)
+        return {
+            "optimizer": self.optimizer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+            "env": self.env.get_state(),
+            "obs": {
+                k: torch.from_numpy(np.ascontiguousarray(v).copy()) for k, v in self.obs.items()
+            },
+            "buffer": torch.from_numpy(self.buffer[:size].copy()),
+            "stored": self.stored,
+            "steps": self.steps,
+            "env_steps": self.env_steps,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.env.set_state(state["env"])
+        self.obs = {k: v.numpy().copy() for k, v in state["obs"].items()}
+        buf = state["buffer"].numpy()
+        self.buffer[: len(buf)] = buf
+        self.stored = int(state["stored"])
+        self.steps = int(state["steps"])
+        self.env_steps = int(state["env_steps"])

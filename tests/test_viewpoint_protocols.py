@@ -1,0 +1,258 @@
+"""Viewpoint protocols (paper / released), fresh point sampling, the oracle-greedy teacher
+and DAgger, and viewpoint-only benchmark trials (planner ``none``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from redsim import geometry as geo
+from redsim.envs import Action, BatchedViewpointEnv, ViewpointTaskConfig, rewards
+from redsim.envs.simulator import EmbodiedSimulator
+from redsim.episode.rules import EpisodeRules, choose_episodes, protocol_rules
+from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.observation import ObservationConfig
+from redsim.policies import make_policy
+from redsim.policies.baselines import greedy_actions
+from redsim.training import checkpoint as ckpt
+from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
+from redsim.training.run import make_config, train
+
+NUM_POINTS = 128
+
+
+@pytest.fixture(scope="module")
+def sim(dataset_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> EmbodiedSimulator:
+    return EmbodiedSimulator(
+        dataset_dir,
+        ObservationConfig(num_points=NUM_POINTS),
+        cache_dir=tmp_path_factory.mktemp("c"),
+    )
+
+
+# ---------------------------------------------------------------- protocols
+
+
+def test_protocols_and_rule_names() -> None:
+    paper, released = protocol_rules("paper"), protocol_rules("released", achievable_only=False)
+    assert (paper.reward, paper.delta, paper.target_rule) == ("paper", 0.9, "least_visible")
+    assert (released.reward, released.delta, released.target_rule) == ("released", 0.85, "released")
+    assert paper.achievable_only and not released.achievable_only
+    assert EpisodeRules() == paper  # the default is the paper's protocol with the filter
+    assert EpisodeRules(target_rule="least").target_rule == "least_visible"
+    assert EpisodeRules(target_rule="random").target_rule == "uniform"
+    with pytest.raises(UnknownNameError, match="valid: paper, released"):
+        protocol_rules("nope")
+    with pytest.raises(UnknownNameError, match="reward"):
+        EpisodeRules(reward="sparse")
+
+
+def test_the_released_target_rule_takes_the_first_or_second_least_visible() -> None:
+    """Among the objects visible at the start view, the released rule picks the least or
+    the second least visible at random; the least rule always the least; an invisible
+    object is never picked while a visible one exists; a lone candidate is always it."""
+    n = 4000
+    vis = np.zeros((n, geo.NUM_VIEWPOINTS, 4))
+    vis[:, :, :] = [0.0, 0.7, 0.2, 0.5]  # object 0 invisible; order 2 < 3 < 1
+    ids = np.tile([1, 2, 3, 4], (n, 1))
+    rules = EpisodeRules(target_rule="released", achievable_only=False)
+    _, cols = choose_episodes(rules, vis, ids, np.random.default_rng(0))
+    counts = np.bincount(cols, minlength=4)
+    assert counts[0] == counts[1] == 0
+    assert abs(counts[2] / n - 0.5) < 0.05 and counts[2] + counts[3] == n
+    _, least = choose_episodes(
+        EpisodeRules(achievable_only=False), vis, ids, np.random.default_rng(0)
+    )
+    assert np.all(least == 2)
+    vis[:, :, 3] = 0.0
+    vis[:, :, 1] = 0.0  # only object 2 is visible
+    _, lone = choose_episodes(rules, vis, ids, np.random.default_rng(1))
+    assert np.all(lone == 2)
+
+
+def test_released_reward_branches() -> None:
+    """The released reward: 0.25 psi for a success, -0.5 - (1 - psi) - 0.05 (20 - t) for a
+    failed grasp after t actions, -1 for the step that reaches the cap."""
+    grasp, move = int(Action.GRASP), int(Action.LEFT)
+
+    def r(before: float, after: float, a: int, t: int, valid: bool = True) -> float:
+        return float(
+            rewards.reward(before, after, a, valid, 0.85, scheme="released", steps_before=t)
+        )
+
+    assert r(0.9, 0.9, grasp, 3) == pytest.approx(0.225)
+    assert r(0.5, 0.5, grasp, 0) == pytest.approx(-0.5 - 0.5 - 1.0)
+    assert r(0.5, 0.5, grasp, 15) == pytest.approx(-0.5 - 0.5 - 0.25)
+    assert r(0.85, 0.85, grasp, 19) == pytest.approx(-0.5 - 0.15 - 0.05)  # delta itself fails
+    assert r(0.3, 0.6, move, 5) == pytest.approx(0.3)
+    assert r(0.3, 0.6, move, 19) == pytest.approx(-1.0)  # the 20th action without a grasp
+    assert r(0.9, 0.9, grasp, 19) == pytest.approx(0.225)  # a grasp at the cap is a grasp
+    assert r(0.5, 0.5, int(Action.UP), 4, valid=False) == pytest.approx(-1.0)
+
+
+def test_a_released_episode_never_telescopes_to_a_free_timeout(sim: EmbodiedSimulator) -> None:
+    """Under the released protocol an episode that never grasps ends at the cap with -1 in
+    its return; under the paper's, its return is psi_end - psi_start (no penalty)."""
+    for name in ("paper", "released"):
+        env = BatchedViewpointEnv(
+            sim, ViewpointTaskConfig(split="all", episode=protocol_rules(name)), 16, seed=3
+        )
+        env.reset()
+        psi0 = env.psi.copy()
+        for _ in range(19):
+            env.step(np.full(16, int(Action.LEFT)))  # azimuth wraps: always a valid move
+        psi_end = env.psi.copy()
+        _, r, done, info = env.step(np.full(16, int(Action.LEFT)))
+        assert done.all() and info["truncated"].all()
+        telescoped = info["psi"] - psi0
+        if name == "paper":
+            assert np.allclose(info["episode_return"], telescoped)
+        else:
+            assert np.allclose(r, -1.0)
+            assert np.allclose(info["episode_return"], psi_end - psi0 - 1.0)
+
+
+# ---------------------------------------------------------------- fresh observations
+
+
+def test_fresh_points_are_drawn_anew_from_all_valid_pixels(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """``sampling="fresh"``: every point is a valid stride-grid pixel of the view,
+    unprojected, with the right target flag; successive draws differ and together cover
+    far more pixels than the window's cache; the window mode is unchanged."""
+    cfg = ObservationConfig(num_points=256, cache_points=256, sampling="fresh")
+    fresh = EmbodiedSimulator(dataset_dir, cfg, cache_dir=tmp_path)
+    window = EmbodiedSimulator(
+        dataset_dir, ObservationConfig(num_points=256, cache_points=256), cache_dir=tmp_path
+    )
+    assert fresh.cache_dir == window.cache_dir  # one cache; the pixel lists are derived files
+    sid = fresh.scene_ids[0]
+    target = int(fresh.instance_ids[0][0])
+    rng = np.random.default_rng(0)
+    obs = fresh.observe(sid, 40, target, rng, images=True)
+    depth, mask = obs.depth_m, obs.target_mask
+    assert depth is not None and mask is not None
+    k = fresh.reader.intrinsics
+    rows, cols = np.nonzero(depth > 0)
+    z = depth[rows, cols]
+    grid = np.stack(
+        [(cols * 3 - k.cx) / k.fx * z, (rows * 3 - k.cy) / k.fy * z, z], axis=1
+    )  # every valid pixel of the stride grid, unprojected
+    seen: set[tuple[float, float, float]] = set()
+    for _ in range(40):
+        pts = fresh.observe(sid, 40, target, rng).points
+        d = np.linalg.norm(pts[:, None, :3] - grid[None], axis=-1)
+        nearest = d.argmin(axis=1)
+        assert d[np.arange(len(pts)), nearest].max() < 1e-5
+        flag = np.where(mask[rows[nearest], cols[nearest]], 1.0, -1.0)
+        assert np.array_equal(pts[:, 3], flag)
+        seen.update(map(tuple, np.round(pts[:, :3], 6).tolist()))
+    assert len(seen) > 4 * 256  # not a fixed window of 256 cached pixels
+    w = window.observe(sid, 40, target, np.random.default_rng(0)).points
+    assert len({tuple(p) for p in np.round(w[:, :3], 6).tolist()}) <= 256
+
+
+def test_fresh_sampling_is_seeded_and_batched(dataset_dir: Path, tmp_path: Path) -> None:
+    cfg = ObservationConfig(num_points=64, sampling="fresh")
+    sim = EmbodiedSimulator(dataset_dir, cfg, cache_dir=tmp_path)
+    scenes, views, targets = np.array([0, 1]), np.array([3, 100]), sim.instance_ids[[0, 1], 0]
+    a = sim.observe_batch(scenes, views, targets, np.random.default_rng(4))["points"]
+    b = sim.observe_batch(scenes, views, targets, np.random.default_rng(4))["points"]
+    c = sim.observe_batch(scenes, views, targets, np.random.default_rng(5))["points"]
+    assert a.shape == (2, 64, 4) and np.array_equal(a, b) and not np.array_equal(a, c)
+    with pytest.raises(UnknownNameError, match="fresh, window"):
+        ObservationConfig(sampling="cached")
+
+
+# ---------------------------------------------------------------- teacher and DAgger
+
+
+def test_greedy_actions_follow_oracle_greedy() -> None:
+    nan = np.nan
+    psi = np.array([0.95, 0.4, 0.4, 0.4, 0.0])
+    nb = np.array(
+        [
+            [0.1, 0.2, 0.3, 0.4, 0.95],  # psi > delta: grasp
+            [0.1, 0.6, nan, 0.3, 0.4],  # best neighbour: R
+            [0.1, 0.2, 0.3, 0.35, 0.4],  # a local maximum: grasp
+            [0.7, 0.7, nan, 0.1, 0.4],  # a tie between L and R
+            [nan, nan, nan, nan, 0.0],  # no valid move: grasp
+        ]
+    )
+    a = greedy_actions(psi, nb, 0.9, np.random.default_rng(0))
+    assert a[0] == a[2] == a[4] == int(Action.GRASP) and a[1] == int(Action.RIGHT)
+    ties = {
+        int(greedy_actions(psi[3:4], nb[3:4], 0.9, np.random.default_rng(s))[0]) for s in range(20)
+    }
+    assert ties == {int(Action.LEFT), int(Action.RIGHT)}
+
+
+def test_oracle_greedy_policy_and_the_batched_teacher_agree(sim: EmbodiedSimulator) -> None:
+    """The per-episode policy (through its context) and the batched teacher give the
+    same success on the same evaluation episodes."""
+    ev = EvalConfig(split="all", episodes=150, seed=8)
+
+    def teacher(obs: dict, idx: np.ndarray, env: BatchedViewpointEnv) -> np.ndarray:
+        return greedy_actions(
+            env.psi[idx], env.neighbour_psi(idx), ev.episode.delta, np.random.default_rng(0)
+        )
+
+    from redsim.training.evaluate import run_episodes
+
+    batched = run_episodes(sim, ev, teacher, images=False)
+    single = evaluate_policy(lambda i: make_policy("oracle-greedy", seed=i), sim, ev)
+    assert batched.success_rate == pytest.approx(single.success_rate, abs=0.02)
+    assert single.success_rate > 0.8
+
+
+def test_dagger_learns_the_teacher_and_resumes_exactly(
+    dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
+) -> None:
+    """A short DAgger run: the loss falls, the greedy student beats random on its
+    training scenes by a wide margin, and a run stopped and resumed ends with the same
+    weights as an uninterrupted one."""
+
+    def config(steps: int, every: int):  # type: ignore[no-untyped-def]
+        return make_config(
+            "pointnet-dagger", data=str(dataset_dir), num_points=NUM_POINTS, steps=steps,
+            eval_every=every, eval_episodes=20, threads=1, num_envs=16,
+        )  # fmt: skip
+
+    whole = train(config(300, 150), tmp_path / "whole", progress=False, simulator=sim)
+    assert whole.summary["complete"] and whole.summary["steps"] == 300
+    rows = (tmp_path / "whole" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
+    assert loss[-1] < loss[0]
+    net = ckpt.network_from_payload(ckpt.load(tmp_path / "whole" / "final.pt"))
+    ev = EvalConfig(split="train", episodes=200, seed=99)
+    student = evaluate_network(net, sim, ev).success_rate
+    rand = evaluate_policy(lambda i: make_policy("random", seed=i), sim, ev).success_rate
+    assert student > rand + 0.2, (student, rand)
+    assert make_policy("pointnet-dagger", checkpoint=tmp_path / "whole" / "best.pt") is not None
+    short = config(30, 15)
+    train(short, tmp_path / "short", progress=False, simulator=sim)
+    first = train(short, tmp_path / "split", progress=False, simulator=sim, stop_after_s=0.0)
+    assert not first.summary["complete"]
+    train(short, tmp_path / "split", progress=False, simulator=sim)
+    a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
+    b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_dagger_refuses_recurrent_students_and_il_options(
+    dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
+) -> None:
+    with pytest.raises(InvalidValueError, match="--expert"):
+        make_config("pointnet-dagger", data=str(dataset_dir), expert="x.pt")
+    cfg = make_config(
+        "pointnet-dagger", data=str(dataset_dir), lstm=16, protocol="released",
+        num_points=NUM_POINTS,
+    )  # fmt: skip
+    assert cfg.episode.reward == "released" and cfg.dagger.teacher == "oracle-greedy"
+    with pytest.raises(InvalidValueError, match="feed-forward"):
+        train(cfg, tmp_path, progress=False, simulator=sim)
