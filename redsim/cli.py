@@ -263,6 +263,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         threads=args.threads,
         protocol=args.protocol,
         achievable_only=not args.all_targets,
+        sampling=args.sampling,
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
     best, last = result.summary["best_val"], result.summary["final_val"]
@@ -685,6 +686,13 @@ def _add_train(sub: Any) -> None:
     )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
+    p.add_argument(
+        "--sampling",
+        default="window",
+        choices=("window", "fresh"),
+        help="points per step: a window of a cached permutation (fast) or drawn anew from "
+        "all valid pixels (the released code)",
+    )
     p.add_argument(
         "--delta", type=float, default=None, help="success threshold on psi (the protocol's)"
     )

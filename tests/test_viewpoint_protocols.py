@@ -256,3 +256,86 @@ def test_dagger_refuses_recurrent_students_and_il_options(
     assert cfg.episode.reward == "released" and cfg.dagger.teacher == "oracle-greedy"
     with pytest.raises(InvalidValueError, match="feed-forward"):
         train(cfg, tmp_path, progress=False, simulator=sim)
+
+
+# ---------------------------------------------------------------- info-gain
+
+
+def test_info_gain_maps_views_and_moves_toward_hidden_space(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """The occupancy map marks the target's surface and frees the space in front of it;
+    a second view of the far side reveals unknown target-region voxels; on the tiny
+    dataset the policy beats grasping at once, and it times its steps."""
+    from redsim.policies.info_gain import _POSES, InfoGainPolicy, _toward
+
+    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=1024), cache_dir=tmp_path)
+    # a partly hidden target seen from the middle elevation
+    vis = sim.visibility[0]
+    middle = (np.arange(180) // 36 == 2)[:, None]
+    view, col = map(int, np.argwhere((vis > 0.3) & (vis < 0.9) & middle)[0])
+    target = int(sim.instance_ids[0][col])
+    pol = InfoGainPolicy()
+    obs = sim.observe(sim.scene_ids[0], view, target, np.random.default_rng(0))
+    pol.integrate(obs.points, _POSES[view])
+    assert pol.target.sum() > 0 and (pol.state == 1).sum() > (pol.state == 2).sum() > 0
+    before = len(pol.region())
+    far = (view + 18) % 36 + 36 * (view // 36)  # the same elevation, opposite azimuth
+    gain = pol.gains(np.array([far, view]))
+    assert gain[0] > gain[1] >= 0
+    pol.integrate(
+        sim.observe(sim.scene_ids[0], far, target, np.random.default_rng(1)).points, _POSES[far]
+    )
+    assert len(pol.region()) < before
+    assert _toward(0, 36) == int(Action.UP) and _toward(0, 1) == int(Action.RIGHT)
+    assert _toward(0, 35) == int(Action.LEFT)
+    ev = EvalConfig(split="all", episodes=40, seed=3)
+    made: list[InfoGainPolicy] = []
+
+    def make(i: int) -> InfoGainPolicy:
+        made.append(make_policy("info-gain", seed=i))  # type: ignore[arg-type]
+        return made[-1]
+
+    ig = evaluate_policy(make, sim, ev).success_rate
+    init = evaluate_policy(lambda i: make_policy("initial"), sim, ev).success_rate
+    assert ig > init + 0.2, (ig, init)
+    assert sum(p.steps for p in made) > 40 and sum(p.seconds for p in made) > 0
+
+
+# ---------------------------------------------------------------- planner none
+
+
+def test_viewpoint_only_trials_run_no_execution(tmp_path: Path) -> None:
+    """``--planner none``: live viewpoint trials with no planning, physics or feasibility
+    check; the summary reports viewpoint success and pairs rows on it."""
+    from redsim.benchmark.report import markdown_table
+    from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
+
+    cfg = BenchConfig(
+        "red_clutter",
+        ("initial", "oracle-greedy"),
+        ("oracle",),
+        ("none",),
+        2,
+        height=120,
+        width=160,
+    )
+    summary = run_benchmark(cfg, tmp_path / "run", workers=1, progress=False, cache=tmp_path / "c")
+    records = read_records(tmp_path / "run" / "trials.jsonl")
+    assert len(records) == 4
+    for r in records:
+        assert r["failure"] == "not_executed" and not r["physical_success"]
+        assert r["execution"] is None and r["target"]["oracle_grasp"] is None
+        assert "execute" not in r["timing"] and "physics_build" not in r["timing"]
+    assert summary["paired"] == [] and len(summary["paired_viewpoint"]) == 1
+    assert "not executed" in markdown_table(summary)
+    greedy = [r for r in records if r["spec"]["policy"] == "oracle-greedy"]
+    assert any(r["views"] > 1 for r in greedy)
+    with pytest.raises(UnknownNameError, match="none"):
+        run_benchmark(
+            BenchConfig(
+                "red_clutter", ("initial",), ("oracle",), ("nope",), 1, height=120, width=160
+            ),
+            tmp_path / "bad",
+            progress=False,
+        )

@@ -67,7 +67,8 @@ class ViewpointPolicy(abc.ABC):
 
 
 POLICIES: Registry[ViewpointPolicy] = Registry(
-    "policy", builtins=("redsim.policies.baselines", "redsim.policies.learned")
+    "policy",
+    builtins=("redsim.policies.baselines", "redsim.policies.learned", "redsim.policies.info_gain"),
 )
 
 

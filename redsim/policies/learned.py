@@ -79,7 +79,11 @@ class LearnedPolicy(ViewpointPolicy):
         }
         obs = dict(payload.get("observation") or {})
         self.observation_config = ObservationConfig(
-            **{k: v for k, v in obs.items() if k in ("num_points", "stride", "normalize")}
+            **{
+                k: v
+                for k, v in obs.items()
+                if k in ("num_points", "stride", "normalize", "sampling")
+            }
         )
         self.deterministic = deterministic
         self._gen = torch.Generator().manual_seed(int(seed))

@@ -83,6 +83,9 @@ class TrainConfig:
     """LSTM units after the global feature (0: none; the released code: 1024)."""
     num_points: int = 256
     """Points per observation (paper: 3000)."""
+    sampling: str = "window"
+    """How the simulator draws them: ``window`` (a window of a cached permutation) or
+    ``fresh`` (anew from all valid pixels each step, as the released code)."""
     episode: EpisodeRules = dataclasses.field(default_factory=EpisodeRules)
     """Start view, target, delta and step cap of the training and validation episodes."""
     a2c: A2CConfig = dataclasses.field(default_factory=lambda: CPU_RECIPE)
@@ -130,7 +133,7 @@ class TrainConfig:
         return cls(a2c=a2c, il=il, dagger=dagger, episode=EpisodeRules(**episode), **data)
 
     def observation(self) -> ObservationConfig:
-        return ObservationConfig(num_points=self.num_points)
+        return ObservationConfig(num_points=self.num_points, sampling=self.sampling)
 
     def task(self, split: str = "train") -> ViewpointTaskConfig:
         return ViewpointTaskConfig(split=split, episode=self.episode, images=self.kind == "cnn")
@@ -173,6 +176,7 @@ def make_config(
     threads: int = 0,
     protocol: str = "paper",
     achievable_only: bool = True,
+    sampling: str = "window",
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
 
@@ -188,6 +192,7 @@ def make_config(
         lstm=lstm,
         threads=threads,
         episode=protocol_rules(protocol, achievable_only=achievable_only),
+        sampling=sampling,
     )
     over: dict[str, Any] = dict(_ALGO_DEFAULTS[algo])
     for key, value in (
@@ -280,9 +285,10 @@ def train(
         torch.set_num_threads(config.threads)
     say = log or (lambda _m: None)
     sim = simulator or EmbodiedSimulator(config.data, config.observation(), progress=progress)
-    if sim.obs_config.num_points != config.num_points:
+    if (sim.obs_config.num_points, sim.obs_config.sampling) != (config.num_points, config.sampling):
         raise InvalidValueError(
-            f"the simulator gives {sim.obs_config.num_points} points, the config asks {config.num_points}"
+            f"the simulator gives {sim.obs_config.num_points} points ({sim.obs_config.sampling}), "
+            f"the config asks {config.num_points} ({config.sampling})"
         )
     ckpt_path = out / "checkpoint.pt"
     saved = ckpt.load(ckpt_path) if ckpt_path.is_file() else None

@@ -1,0 +1,303 @@
+"""Issue 13's viewpoint table: DAgger students against the heuristics, paired, per protocol.
+
+Usage:
+  python benchmarks/viewpoint_table.py run --data data/red --runs runs/dagger \\
+      [--seeds 0 1 2 3 4] [--steps 4000] [--parallel 2] [--protocol paper] [--all-targets]
+  python benchmarks/viewpoint_table.py report --data data/red --runs runs/dagger
+
+``run`` trains one ``redsim train viewpoint --policy pointnet-dagger`` run per seed
+(one torch thread each, ``--parallel`` at a time; every run resumes where it stopped,
+finished runs are skipped). ``report`` plays the same 1,000 seeded test episodes
+with every seed's best-validation checkpoint and with the baselines (``initial``,
+``random``, ``top-down``, ``oracle-greedy``, ``info-gain``, ``info-gain-blind`` and
+the shipped ``pointnet-a2c``), under the run's protocol, and writes
+
+* the mean test success over seeds with a 95 % t interval, mean steps and training
+  wall time;
+* McNemar's exact test of every seed against each baseline on the same episodes
+  (paired; the largest p over the seeds is the claim's p);
+* each method under both protocols, with and without the achievable filter;
+* info-gain's compute time per step;
+
+to the ``viewpoint_<protocol>`` section of benchmarks/RESULTS.md and
+results/viewpoint_<protocol>.json (the commit, the machine and the configs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+BASELINES = ("initial", "random", "top-down", "oracle-greedy", "info-gain", "info-gain-blind")
+SETTINGS = (("paper", True), ("paper", False), ("released", True), ("released", False))
+
+
+def _tag(protocol: str, achievable: bool) -> str:
+    return f"{protocol}{'' if achievable else '-all'}"
+
+
+def run_dir(args: argparse.Namespace, seed: int) -> Path:
+    return args.runs / f"{args.method}-{_tag(args.protocol, not args.all_targets)}-s{seed}"
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    args.runs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    todo = [s for s in args.seeds if not (run_dir(args, s) / "summary.json").is_file()]
+    running: dict[int, subprocess.Popen[bytes]] = {}
+    failed = []
+    while todo or running:
+        for s, proc in list(running.items()):
+            if proc.poll() is not None:
+                del running[s]
+                print(f"{time.strftime('%H:%M:%S')} seed {s}: rc {proc.returncode}", flush=True)
+                if proc.returncode:
+                    failed.append(s)
+        while todo and len(running) < args.parallel:
+            s = todo.pop(0)
+            cmd = [
+                sys.executable, "-m", "redsim.cli", "train", "viewpoint", "--policy", args.method,
+                "--data", str(args.data), "--seed", str(s), "--out", str(run_dir(args, s)),
+                "--threads", "1", "--quiet", "--protocol", args.protocol,
+                "--sampling", args.sampling,
+            ]  # fmt: skip
+            if args.steps:
+                cmd += ["--steps", str(args.steps)]
+            if args.all_targets:
+                cmd.append("--all-targets")
+            print(f"{time.strftime('%H:%M:%S')} start seed {s}: {' '.join(cmd[2:])}", flush=True)
+            with open(args.runs / f"{run_dir(args, s).name}.log", "ab") as log:
+                running[s] = subprocess.Popen(
+                    cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
+                )
+        time.sleep(2.0)
+    if failed:
+        sys.exit(f"failed seeds: {failed}")
+
+
+def _t_interval(values: list[float]) -> tuple[float, float]:
+    import numpy as np
+    from scipy import stats
+
+    v = np.asarray(values, dtype=float)
+    if len(v) < 2:
+        return float(v.mean()), float("nan")
+    half = stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+    return float(v.mean()), float(half)
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    sys.path.insert(0, str(HERE))
+    import numpy as np
+    from _common import git_commit, machine, write_section
+
+    from redsim.benchmark.report import mcnemar_exact
+    from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.episode.rules import protocol_rules
+    from redsim.observation import ObservationConfig
+    from redsim.policies import make_policy
+    from redsim.training import checkpoint as ckpt
+    from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
+
+    sims: dict[tuple[int, str], EmbodiedSimulator] = {}
+
+    def sim_for(n: int, sampling: str = "window") -> EmbodiedSimulator:
+        if (n, sampling) not in sims:
+            sims[(n, sampling)] = EmbodiedSimulator(
+                args.data, ObservationConfig(num_points=n, sampling=sampling)
+            )
+        return sims[(n, sampling)]
+
+    own = (args.protocol, not args.all_targets)
+    results: dict[str, dict[str, Any]] = {}  # setting tag -> method -> per-episode outcome
+    learned: list[dict[str, Any]] = []
+    for s in args.seeds:
+        d = run_dir(args, s)
+        if (d / "summary.json").is_file():
+            learned.append({"seed": s, "dir": d, **json.loads((d / "summary.json").read_text())})
+    ig_ms: dict[str, float] = {}
+    for protocol, achievable in SETTINGS:
+        tag = _tag(protocol, achievable)
+        if args.own_only and (protocol, achievable) != own:
+            continue
+        cfg = EvalConfig(
+            split="test",
+            episodes=args.episodes,
+            seed=args.eval_seed,
+            episode=protocol_rules(protocol, achievable_only=achievable),
+        )
+        out: dict[str, Any] = {}
+        for run in learned:
+            payload = ckpt.load(run["dir"] / "best.pt")
+            net = ckpt.network_from_payload(payload)
+            obs = payload["observation"]
+            r = evaluate_network(
+                net, sim_for(int(obs["num_points"]), obs.get("sampling", "window")), cfg
+            )
+            out[f"seed{run['seed']}"] = r
+        shipped = make_policy("pointnet-a2c")
+        out["pointnet-a2c (shipped)"] = evaluate_network(
+            shipped.net, sim_for(shipped.observation_config.num_points), cfg
+        )
+        for b in BASELINES:
+            pols: list[Any] = []
+
+            kw = {"delta": cfg.episode.delta} if b in ("oracle-greedy", "info-gain") else {}
+
+            def make(i: int, b: str = b, kw: dict[str, Any] = kw, pols: list[Any] = pols) -> Any:
+                p = make_policy(b, seed=i, **kw)
+                pols.append(p)
+                return p
+
+            t0 = time.perf_counter()
+            n_pts = 1024 if b.startswith("info-gain") else 256
+            out[b] = evaluate_policy(make, sim_for(n_pts), cfg)
+            if b.startswith("info-gain"):
+                steps = sum(p.steps for p in pols)
+                ig_ms[f"{tag}/{b}"] = 1000 * sum(p.seconds for p in pols) / max(steps, 1)
+            print(
+                f"{tag} {b}: {out[b].success_rate:.3f} ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+        results[tag] = out
+        for k, v in out.items():
+            print(
+                f"{tag} {k}: success {v.success_rate:.3f}, steps {v.steps.mean():.2f}", flush=True
+            )
+
+    lines = [
+        f"## Viewpoint policies: DAgger students, protocol `{_tag(*own)}` (`benchmarks/viewpoint_table.py`)",
+        "",
+        f"Commit `{git_commit()}`, {machine()['cpu']}, {machine()['cores']} cores, {machine()['date']}. "
+        f"Data `{args.data}`; the same {args.episodes} seeded test episodes (seed {args.eval_seed}) for "
+        "every row; learned rows: each seed's best-validation checkpoint, greedy.",
+        "",
+    ]
+    summary: dict[str, Any] = {}
+    for tag, out in results.items():
+        seeds = [k for k in out if k.startswith("seed")]
+        rates = [out[k].success_rate for k in seeds]
+        row: dict[str, Any] = {}
+        if seeds:
+            mean, half = _t_interval(rates)
+            row["dagger"] = {
+                "mean": mean,
+                "ci95_half": half,
+                "per_seed": dict(zip(seeds, rates, strict=True)),
+                "mean_steps": float(np.mean([out[k].steps.mean() for k in seeds])),
+            }
+            row["paired"] = {}
+            for b in (*BASELINES, "pointnet-a2c (shipped)"):
+                ps, wins = [], []
+                for k in seeds:
+                    a, c = out[k].success, out[b].success
+                    ps.append(mcnemar_exact(int((a & ~c).sum()), int((c & ~a).sum())))
+                    wins.append((int((a & ~c).sum()), int((c & ~a).sum())))
+                row["paired"][b] = {"max_p": max(ps), "p": ps, "only_student_only_baseline": wins}
+        row["baselines"] = {
+            b: {"success": out[b].success_rate, "ci95_half": out[b].summary()["success_ci95"],
+                "mean_steps": float(out[b].steps.mean())}
+            for b in out if not b.startswith("seed")
+        }  # fmt: skip
+        summary[tag] = row
+    if _tag(*own) in summary:
+        row = summary[_tag(*own)]
+        lines += [
+            "| policy | test success | mean steps | paired vs the student (McNemar, max p over seeds; only student / only baseline, summed) |",
+            "|---|---|---:|---|",
+        ]
+        if "dagger" in row:
+            d = row["dagger"]
+            per = ", ".join(f"{v:.3f}" for v in d["per_seed"].values())
+            wall = np.mean([r["wall_s"] for r in learned]) / 60
+            lines.append(
+                f"| {args.method} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
+                f"**{d['mean']:.3f}** +- {d['ci95_half']:.3f} (95 % t; seeds {per}) | {d['mean_steps']:.2f} | - |"
+            )
+        for b, v in row["baselines"].items():
+            pair = row.get("paired", {}).get(b)
+            ptxt = "-"
+            if pair:
+                a_only = sum(w[0] for w in pair["only_student_only_baseline"])
+                b_only = sum(w[1] for w in pair["only_student_only_baseline"])
+                ptxt = f"p <= {pair['max_p']:.2g} ({a_only} / {b_only})"
+            lines.append(
+                f"| {b} | {v['success']:.3f} +- {v['ci95_half']:.3f} (95 % Wilson) | {v['mean_steps']:.2f} | {ptxt} |"
+            )
+    if len(summary) > 1:
+        lines += [
+            "",
+            "Every method under both protocols, with and without the achievable filter "
+            f"(the students were trained under `{_tag(*own)}`):",
+            "",
+            "| setting | "
+            + " | ".join(["student (mean over seeds)", *BASELINES, "pointnet-a2c (shipped)"])
+            + " |",
+            "|---|" + "---:|" * (len(BASELINES) + 2),
+        ]
+        for tag, row in summary.items():
+            cells = [f"{row['dagger']['mean']:.3f}" if "dagger" in row else "-"]
+            cells += [
+                f"{row['baselines'][b]['success']:.3f}"
+                for b in (*BASELINES, "pointnet-a2c (shipped)")
+            ]
+            lines.append(f"| {tag} | " + " | ".join(cells) + " |")
+    if ig_ms:
+        lines += ["", "info-gain compute per step (map update and gains, one core): "
+                  + ", ".join(f"{k} {v:.0f} ms" for k, v in ig_ms.items()) + "."]  # fmt: skip
+    lines += [
+        "",
+        "```bash",
+        f"python benchmarks/viewpoint_table.py run --data {args.data} --runs {args.runs} "
+        f"--seeds {' '.join(map(str, args.seeds))} --protocol {args.protocol}"
+        + (" --all-targets" if args.all_targets else "")
+        + (f" --steps {args.steps}" if args.steps else ""),
+        f"python benchmarks/viewpoint_table.py report --data {args.data} --runs {args.runs} "
+        f"--protocol {args.protocol}" + (" --all-targets" if args.all_targets else ""),
+        "```",
+    ]
+    payload = {
+        "commit": git_commit(),
+        "machine": machine(),
+        "data": str(args.data),
+        "episodes": args.episodes,
+        "eval_seed": args.eval_seed,
+        "summary": summary,
+        "info_gain_ms_per_step": ig_ms,
+        "runs": [{k: v for k, v in r.items() if k != "dir"} for r in learned],
+    }
+    write_section(f"viewpoint_{_tag(*own)}", "\n".join(lines), payload)
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in ("run", "report"):
+        p = sub.add_parser(name)
+        p.add_argument("--data", type=Path, required=True)
+        p.add_argument("--runs", type=Path, default=ROOT / "runs" / "dagger")
+        p.add_argument("--method", default="pointnet-dagger")
+        p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+        p.add_argument("--steps", type=int, default=None)
+        p.add_argument("--parallel", type=int, default=2)
+        p.add_argument("--protocol", default="paper", choices=("paper", "released"))
+        p.add_argument("--all-targets", action="store_true")
+        p.add_argument("--sampling", default="window", choices=("window", "fresh"))
+        p.add_argument("--episodes", type=int, default=1000)
+        p.add_argument("--eval-seed", type=int, default=2020)
+        p.add_argument("--own-only", action="store_true", help="report: the run's protocol only")
+    args = parser.parse_args()
+    cmd_run(args) if args.command == "run" else cmd_report(args)
+
+
+if __name__ == "__main__":
+    main()
