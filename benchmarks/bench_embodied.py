@@ -82,6 +82,13 @@ def main() -> None:
         results[f"BatchedViewpointEnv B = {b}"] = rate(
             lambda env=env, b=b: env.step(rng.integers(0, 5, b)), b
         )
+    fresh = EmbodiedSimulator(root, ObservationConfig(num_points=1024, sampling="fresh"))
+    for b in (64, 256):
+        env = BatchedViewpointEnv(fresh, task, batch_size=b, seed=0)
+        env.reset()
+        results[f"BatchedViewpointEnv B = {b}, fresh points"] = rate(
+            lambda env=env, b=b: env.step(rng.integers(0, 5, b)), b
+        )
     sim3000 = EmbodiedSimulator(root, ObservationConfig(num_points=3000))
     env = BatchedViewpointEnv(sim3000, task, batch_size=256, seed=0)
     env.reset()
@@ -100,7 +107,7 @@ def main() -> None:
     red_root = root.parent / f"{root.name}_red_original"
     if not (red_root / "redsim_export.json").is_file():
         export(root, red_root, layout="red-original", progress=False)
-    group = sorted(p for p in red_root.iterdir() if p.is_dir())[0]
+    group = sorted(red_root.glob("Group_*_a/*/RGB"))[0].parent  # the first scene folder
     info0 = reader.scene_info(reader.scene_ids[0])
     target_class = int(info0.class_ids[0])
     rows, cols = np.mgrid[0 : k.height : 3, 0 : k.width : 3]
@@ -139,6 +146,7 @@ def main() -> None:
     baseline = {n: rate(lambda n=n: released_vectorised(n), 1) for n in (1024, 3000)}
     naive = rate(released_naive, 1)
     best = max(v for key, v in results.items() if "3000" not in key)
+    best_fresh = max(v for key, v in results.items() if "fresh" in key)
     info = machine()
     commit = git_commit()
     lines = [
@@ -169,6 +177,9 @@ def main() -> None:
         f"Goals of issue 15 against the vectorised baseline: single env >= 30x: "
         f"**{'reached' if single >= 30 else 'not reached'}** ({single:.1f}x); batched at 3000 points "
         f">= 100x: **{'reached' if batched3000 >= 100 else 'not reached'}** ({batched3000:.1f}x).",
+        f"Issue 13, fresh points on every step (drawn anew from all valid stride-3 pixels, "
+        f"`sampling=\"fresh\"`) >= 20,000 steps/s at 1024 points: "
+        f"**{'reached' if best_fresh >= 20_000 else 'not reached'}**, best {best_fresh:,.0f} steps/s.",
         "Steps are random actions with auto-reset; each returns a fresh observation per environment. "
         "The baselines read the dataset exported to the released RED layout (`redsim dataset export "
         "--layout red-original`): JSON visibility, PNG class mask, `.npy` depth.",

@@ -202,9 +202,11 @@ def test_original_layout_round_trips_through_export(dataset_dir: Path, tmp_path:
     ours = RedsimReader(dataset_dir)
     mapping = json.loads((out / "redsim_export.json").read_text())["groups"]
     assert sorted(mapping.values()) == list(ours.scene_ids)
-    assert (out / "Group_1_a" / "RGB" / "30_RGB_0.jpg").is_file()
-    assert (out / "Group_1_a" / "RGB" / "30_RGB_0" / "direct_mask.png").is_file()
-    assert (out / "Group_1_a" / "depth" / "70_depth_35.npy").is_file()
+    # the release's nesting: Group_{k}_a/<four-digit scene>/ (e.g. Group_12_a/0091/)
+    assert sorted(mapping) == ["Group_1_a/0000", "Group_1_a/0001", "Group_1_a/0002"]
+    assert (out / "Group_1_a" / "0000" / "RGB" / "30_RGB_0.jpg").is_file()
+    assert (out / "Group_1_a" / "0001" / "RGB" / "30_RGB_0" / "direct_mask.png").is_file()
+    assert (out / "Group_1_a" / "0002" / "depth" / "70_depth_35.npy").is_file()
     for group, sid in mapping.items():
         info, red_info = ours.scene_info(sid), red.scene_info(group)
         assert sorted(info.names) == sorted(red_info.names)

@@ -18,14 +18,21 @@ from redsim.errors import DatasetError, UnknownNameError
 LAYOUTS = ("red-original",)
 
 
+SCENES_PER_GROUP = 8
+"""Scenes per ``Group_{k}_a`` folder, as in the release (group 12 holds 0090..0097)."""
+
+
 def export(
     root: str | Path, out: str | Path, *, layout: str = "red-original", progress: bool = True
 ) -> list[Path]:
-    """Write every complete scene of ``root`` under ``out`` as ``Group_{k}_a`` folders (k from 1).
+    """Write every complete scene of ``root`` under ``out`` in the release's nesting:
+    ``Group_{k}_a/<scene>/`` with ``<scene>`` a four-digit running number and
+    :data:`SCENES_PER_GROUP` scenes per group (scene 0091 in ``Group_12_a``).
 
     The RGB JPEG bytes are copied as they are; depth becomes ``.npy`` uint16 mm,
     the modal mask a class-id PNG and the visibility a name -> psi JSON. A
-    ``redsim_export.json`` records which scene became which group.
+    ``redsim_export.json`` records which scene became which folder. Returns the
+    scene folders written.
     """
     if layout not in LAYOUTS:
         raise UnknownNameError("export layout", layout, LAYOUTS)
@@ -43,12 +50,12 @@ def export(
         iterator = tqdm(scenes, unit="scene", desc="export")
     written = []
     mapping = {}
-    for k, sid in enumerate(iterator, start=1):
+    for i, sid in enumerate(iterator):
         info = reader.scene_info(sid)
         class_of = np.zeros(256, dtype=np.uint8)
         class_of[list(info.instance_ids)] = info.class_ids
-        group = out / f"Group_{k}_a"
-        mapping[group.name] = sid
+        group = out / f"Group_{i // SCENES_PER_GROUP + 1}_a" / f"{i:04d}"
+        mapping[f"{group.parent.name}/{group.name}"] = sid
         for v in range(geo.NUM_VIEWPOINTS):
             rec = reader.record(sid, v)
             view = reader.view(sid, v, depth=True, modal=True)
