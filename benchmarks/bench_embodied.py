@@ -178,7 +178,7 @@ def main() -> None:
         f"**{'reached' if single >= 30 else 'not reached'}** ({single:.1f}x); batched at 3000 points "
         f">= 100x: **{'reached' if batched3000 >= 100 else 'not reached'}** ({batched3000:.1f}x).",
         f"Issue 13, fresh points on every step (drawn anew from all valid stride-3 pixels, "
-        f"`sampling=\"fresh\"`) >= 20,000 steps/s at 1024 points: "
+        f'`sampling="fresh"`) >= 20,000 steps/s at 1024 points: '
         f"**{'reached' if best_fresh >= 20_000 else 'not reached'}**, best {best_fresh:,.0f} steps/s.",
         "Steps are random actions with auto-reset; each returns a fresh observation per environment. "
         "The baselines read the dataset exported to the released RED layout (`redsim dataset export "
