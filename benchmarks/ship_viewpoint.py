@@ -1,11 +1,12 @@
-"""Ship a trained PointNet-A2C run as the package's default weights, with a model card.
+"""Ship a trained run (PointNet-A2C or PointNet-DAgger) as package weights, with a model card.
 
 Usage: python benchmarks/ship_viewpoint.py --run runs/ship/pointnet-a2c-s0 --data data/red
 
 Evaluates the run's best-validation checkpoint on the validation and test splits
 (the same seeded episodes as benchmarks/train_viewpoint.py), strips the training
-state and writes redsim/policies/weights/pointnet_a2c.pt and MODEL_CARD.md beside it
-(data, seed, command, config, metrics, size, commit).
+state and writes the method's file of redsim/policies/weights/ (pointnet_a2c.pt,
+pointnet_dagger.pt) and its model card beside it (MODEL_CARD.md for pointnet-a2c,
+MODEL_CARD_pointnet_dagger.md; data, seed, command, config, metrics, size, commit).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ ROOT = HERE.parent
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--run", type=Path, required=True, help="a finished pointnet-a2c run folder"
+        "--run", type=Path, required=True, help="a finished pointnet-a2c or -dagger run folder"
     )
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--episodes", type=int, default=1000)
@@ -34,6 +35,7 @@ def main() -> None:
 
     from redsim import io
     from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.episode.rules import EpisodeRules
     from redsim.observation import ObservationConfig
     from redsim.policies.learned import SHIPPED
     from redsim.policies.networks import num_parameters
@@ -42,17 +44,24 @@ def main() -> None:
 
     summary = json.loads((args.run / "summary.json").read_text())
     config = summary["config"]
-    if config["method"] != "pointnet-a2c":
-        sys.exit(f"{args.run} is a {config['method']} run, not pointnet-a2c")
+    method = config["method"]
+    if method not in SHIPPED:
+        sys.exit(f"{args.run} is a {method} run; shipped methods: {', '.join(SHIPPED)}")
+    rules = EpisodeRules(**config["episode"])
     payload = ckpt.load(args.run / "best.pt")
     net = ckpt.network_from_payload(payload, source=str(args.run / "best.pt"))
-    sim = EmbodiedSimulator(args.data, ObservationConfig(num_points=config["num_points"]))
+    sim = EmbodiedSimulator(
+        args.data,
+        ObservationConfig(
+            num_points=config["num_points"], sampling=config.get("sampling", "window")
+        ),
+    )
     metrics = {}
     for split in ("val", "test"):
-        cfg = EvalConfig(split=split, episodes=args.episodes, seed=args.eval_seed)
+        cfg = EvalConfig(split=split, episodes=args.episodes, seed=args.eval_seed, episode=rules)
         metrics[split] = evaluate_network(net, sim, cfg).summary()
         print(split, metrics[split])
-    dst = SHIPPED["pointnet-a2c"]
+    dst = SHIPPED[method]
     payload["train_state"] = None
     payload["metrics"] = {
         **metrics,
@@ -61,35 +70,42 @@ def main() -> None:
         "eval_seed": args.eval_seed,
     }
     command = args.command or (
-        f"redsim train viewpoint --policy pointnet-a2c --data {config['data']} "
+        f"redsim train viewpoint --policy {method} --data {config['data']} "
         f"--seed {config['seed']} --steps {config['steps']} --out {args.run}"
     )
     payload["run"] = {**payload.get("run", {}), "command": command, "shipped_commit": git_commit()}
     ckpt.save(dst, payload)
     size = dst.stat().st_size
     te, va = metrics["test"], metrics["val"]
-    card = f"""# Model card: `pointnet-a2c` (shipped default weights)
+    how = {
+        "pointnet-a2c": "PointNet actor-critic trained by A2C with GAE (redsim.training.a2c)",
+        "pointnet-dagger": "PointNet policy trained by DAgger with the privileged oracle-greedy "
+        "teacher (redsim.training.dagger)",
+    }[method]
+    unit = "environment steps" if method.endswith("a2c") else "gradient steps"
+    algo = "a2c" if method.endswith("a2c") else "dagger"
+    card = f"""# Model card: `{method}` (shipped weights)
 
-`make_policy("pointnet-a2c")` loads `pointnet_a2c.pt` from this folder; no training step.
+`make_policy("{method}")` loads `{dst.name}` from this folder; no training step.
 
 | | |
 |---|---|
-| method | PointNet actor-critic trained by A2C with GAE (redsim.training) |
+| method | {how} |
 | network | {json.dumps(payload["network"])} |
 | parameters | {num_parameters(net):,} ({size / 2**20:.2f} MB file) |
 | observation | {config["num_points"]} points of the stride-3 view cloud: camera-frame xyz [m] + target flag (+1 / -1), as the Real Embodied Simulator gives them |
 | actions | redsim encoding L R U D GRASP = 0..4; greedy (argmax) in evaluation mode |
 | data | generated RED-format dataset `{config["data"]}` ({len(sim.scene_ids)} scenes, 480 x 640), train split for training, val split for model selection |
-| task | delta = {config["delta"]}, step cap 20, start view uniform, target = least visible object at the start view among those some view shows with psi > delta (`achievable_only`) |
+| task | {json.dumps(config["episode"])} (delta {rules.delta}, step cap {rules.max_steps}, start view uniform) |
 | seed | {config["seed"]} |
-| training | {summary["steps"]:,} environment steps in {summary["wall_s"] / 60:.1f} min; selected at step {summary["best_val"]["step"]:,} (best validation success) |
-| A2C | {json.dumps(config["a2c"])} |
+| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min on one core; selected at step {summary["best_val"]["step"]:,} (best validation success) |
+| {algo} settings | {json.dumps(config[algo])} |
 | command | `{command}` |
 | training commit | `{payload["provenance"]["git_commit"]}` |
 
 ## Metrics ({args.episodes} seeded episodes per split, seed {args.eval_seed})
 
-| split | success (psi > {config["delta"]} at grasp) | 95 % CI | mean steps | mean steps of successes | grasp rate |
+| split | success (psi > {rules.delta} at grasp) | 95 % CI | mean steps | mean steps of successes | grasp rate |
 |---|---|---|---|---|---|
 | val | {va["success_rate"]:.3f} | +- {va["success_ci95"]:.3f} | {va["mean_steps"]:.2f} | {va["mean_steps_success"]:.2f} | {va["grasp_rate"]:.3f} |
 | test | {te["success_rate"]:.3f} | +- {te["success_ci95"]:.3f} | {te["mean_steps"]:.2f} | {te["mean_steps_success"]:.2f} | {te["grasp_rate"]:.3f} |
@@ -98,10 +114,13 @@ Limits: trained and evaluated on generated data only (no sensor noise, oracle ta
 masks); the baselines and the 5-seed comparison are in benchmarks/RESULTS.md
 (section `train_viewpoint`) and docs/viewpoint.md.
 """
-    io.atomic_write_text(dst.parent / "MODEL_CARD.md", card)
-    for path in (dst, dst.parent / "MODEL_CARD.md"):
+    card_path = dst.parent / (
+        "MODEL_CARD.md" if method == "pointnet-a2c" else f"MODEL_CARD_{method.replace('-', '_')}.md"
+    )
+    io.atomic_write_text(card_path, card)
+    for path in (dst, card_path):
         path.chmod(0o644)  # atomic writes are private (0600); package data is world-readable
-    print(f"wrote {dst} ({size / 2**20:.2f} MB) and {dst.parent / 'MODEL_CARD.md'}")
+    print(f"wrote {dst} ({size / 2**20:.2f} MB) and {card_path}")
 
 
 if __name__ == "__main__":

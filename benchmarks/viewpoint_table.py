@@ -116,6 +116,28 @@ def cmd_report(args: argparse.Namespace) -> None:
             )
         return sims[(n, sampling)]
 
+    from redsim.training.evaluate import EvalResult
+
+    cache_dir = args.runs / "eval"
+    cache_dir.mkdir(parents=True, exist_ok=True)
+
+    def cached(tag: str, name: str, fn: Any, stamp: float = 0.0) -> EvalResult:
+        """Per-episode outcomes, kept in ``runs/eval`` (deterministic: same episodes, same
+        weights; a newer checkpoint than the file makes it stale)."""
+        path = (
+            cache_dir
+            / f"{tag}_{name.replace(' ', '_').replace('(', '').replace(')', '')}_{args.episodes}_{args.eval_seed}.npz"
+        )
+        if path.is_file() and path.stat().st_mtime >= stamp:
+            with np.load(path) as z:
+                return EvalResult(**{k: z[k] for k in z.files})
+        r = fn()
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, success=r.success, steps=r.steps, returns=r.returns,
+                 final_psi=r.final_psi, grasped=r.grasped)  # fmt: skip
+        os.replace(tmp, path)
+        return r
+
     own = (args.protocol, not args.all_targets)
     results: dict[str, dict[str, Any]] = {}  # setting tag -> method -> per-episode outcome
     learned: list[dict[str, Any]] = []
@@ -135,19 +157,32 @@ def cmd_report(args: argparse.Namespace) -> None:
             episode=protocol_rules(protocol, achievable_only=achievable),
         )
         out: dict[str, Any] = {}
-        for run in learned:
-            payload = ckpt.load(run["dir"] / "best.pt")
-            net = ckpt.network_from_payload(payload)
-            obs = payload["observation"]
-            r = evaluate_network(
-                net, sim_for(int(obs["num_points"]), obs.get("sampling", "window")), cfg
+        for run in learned if not args.only else []:
+            best = run["dir"] / "best.pt"
+
+            def learned_eval(best: Path = best, cfg: Any = cfg) -> EvalResult:
+                payload = ckpt.load(best)
+                net = ckpt.network_from_payload(payload)
+                obs = payload["observation"]
+                sim = sim_for(int(obs["num_points"]), obs.get("sampling", "window"))
+                return evaluate_network(net, sim, cfg)
+
+            key = f"seed{run['seed']}"
+            out[key] = cached(tag, f"{run['dir'].name}", learned_eval, best.stat().st_mtime)
+        if not args.only:
+            shipped = make_policy("pointnet-a2c")
+            out["pointnet-a2c (shipped)"] = cached(
+                tag,
+                "pointnet-a2c-shipped",
+                lambda cfg=cfg, shipped=shipped: evaluate_network(
+                    shipped.net, sim_for(shipped.observation_config.num_points), cfg
+                ),
             )
-            out[f"seed{run['seed']}"] = r
-        shipped = make_policy("pointnet-a2c")
-        out["pointnet-a2c (shipped)"] = evaluate_network(
-            shipped.net, sim_for(shipped.observation_config.num_points), cfg
-        )
         for b in BASELINES:
+            if args.only and b not in args.only:
+                continue
+            if b.startswith("info-gain") and (protocol, achievable) != own and not args.only:
+                continue  # ~7 min per 1,000 episodes: the run's own setting only
             pols: list[Any] = []
 
             kw = {"delta": cfg.episode.delta} if b in ("oracle-greedy", "info-gain") else {}
@@ -159,10 +194,19 @@ def cmd_report(args: argparse.Namespace) -> None:
 
             t0 = time.perf_counter()
             n_pts = 1024 if b.startswith("info-gain") else 256
-            out[b] = evaluate_policy(make, sim_for(n_pts), cfg)
+            out[b] = cached(
+                tag,
+                b,
+                lambda make=make, n_pts=n_pts, cfg=cfg: evaluate_policy(make, sim_for(n_pts), cfg),
+            )
             if b.startswith("info-gain"):
-                steps = sum(p.steps for p in pols)
-                ig_ms[f"{tag}/{b}"] = 1000 * sum(p.seconds for p in pols) / max(steps, 1)
+                timing = cache_dir / f"{tag}_{b}_ms_per_step.json"
+                if pols:
+                    steps = sum(p.steps for p in pols)
+                    ms = 1000 * sum(p.seconds for p in pols) / max(steps, 1)
+                    timing.write_text(json.dumps({"ms_per_step": ms, "steps": steps}))
+                if timing.is_file():
+                    ig_ms[f"{tag}/{b}"] = json.loads(timing.read_text())["ms_per_step"]
             print(
                 f"{tag} {b}: {out[b].success_rate:.3f} ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
@@ -173,6 +217,8 @@ def cmd_report(args: argparse.Namespace) -> None:
                 f"{tag} {k}: success {v.success_rate:.3f}, steps {v.steps.mean():.2f}", flush=True
             )
 
+    if args.only:
+        return  # filled the cache only
     lines = [
         f"## Viewpoint policies: DAgger students, protocol `{_tag(*own)}` (`benchmarks/viewpoint_table.py`)",
         "",
@@ -295,6 +341,12 @@ def main() -> None:
         p.add_argument("--episodes", type=int, default=1000)
         p.add_argument("--eval-seed", type=int, default=2020)
         p.add_argument("--own-only", action="store_true", help="report: the run's protocol only")
+        p.add_argument(
+            "--only",
+            nargs="+",
+            default=[],
+            help="report: evaluate these baselines into the cache only",
+        )
     args = parser.parse_args()
     cmd_run(args) if args.command == "run" else cmd_report(args)
 

@@ -678,7 +678,12 @@ def _add_train(sub: Any) -> None:
     p.add_argument(
         "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"
     )
-    p.add_argument("--size", default="default", help="network size: default (CPU) or paper")
+    p.add_argument(
+        "--size",
+        default="default",
+        help="network size: default (CPU), paper, or released (PointNet with the input "
+        "transform net, 64-128-1024; add --lstm 1024 for the released LSTM)",
+    )
     p.add_argument(
         "--hparams",
         default="default",

@@ -339,3 +339,28 @@ def test_viewpoint_only_trials_run_no_execution(tmp_path: Path) -> None:
             tmp_path / "bad",
             progress=False,
         )
+
+
+# ---------------------------------------------------------------- released networks
+
+
+def test_the_released_pointnet_has_an_input_transform_that_starts_as_the_identity() -> None:
+    from redsim.policies.networks import build_network, network_config
+
+    cfg = network_config("pointnet", "released", 1024)
+    assert cfg.input_transform and cfg.point_channels == (64, 128, 1024) and cfg.lstm_hidden == 1024
+    net = build_network(cfg)
+    x = {"points": torch.randn(2, 300, 4)}
+    with torch.no_grad():
+        with_tnet = net.features(x)
+        tnet, net.tnet = net.tnet, None
+        without = net.features(x)
+        net.tnet = tnet
+    assert torch.allclose(with_tnet, without, atol=1e-6)  # identity at initialisation
+    logits, value, state = net(x)
+    assert logits.shape == (2, 5) and value.shape == (2,) and state is not None
+    loss = logits.sum() + value.sum()
+    loss.backward()
+    assert net.tnet is not None and any(p.grad is not None for p in net.tnet.parameters())
+    with pytest.raises(InvalidValueError, match="RGB"):
+        network_config("cnn", "released")

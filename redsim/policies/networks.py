@@ -7,7 +7,9 @@ paper's size (docs/paper.md, "Policies"):
 
 * PointNet: a shared per-point MLP, symmetric pooling over the points, then two MLP
   heads (policy and value). Paper: point MLP 64-64-64-128-1024, max-pool, heads of
-  512 and 256 units. Default: point MLP 32-64-128 on the xyz, the target flag and
+  512 and 256 units. Released (``size="released"``): the input transform net
+  (T-Net), point MLP 64-128-1024, max-pool, heads 512-256 (with ``lstm_hidden=1024``
+  the released code's LSTM cell; ``redsim train viewpoint --size released --lstm 1024``). Default: point MLP 32-64-128 on the xyz, the target flag and
   the xyz relative to the visible target's centroid, max+mean pooling, heads 128-64.
 * CNN on depth + target-mask images (the stride-3 grid, resized to a fixed size):
   paper conv 64@10x10, 64@5x5, 32@3x3, 16@3x3 then fc 4096, 2048, 1024 (strides 4, 2,
@@ -36,7 +38,7 @@ from redsim.errors import InvalidValueError, UnknownNameError
 
 POOLINGS = ("max", "max+mean")
 KINDS = ("pointnet", "cnn")
-SIZES = ("default", "paper")
+SIZES = ("default", "paper", "released")
 
 Hidden = tuple[torch.Tensor, torch.Tensor]
 
@@ -62,6 +64,10 @@ class PointNetConfig:
     """Hidden widths of the policy MLP and of the value MLP (paper: 512, 256)."""
     lstm_hidden: int = 0
     """Units of an LSTM cell after the global feature; 0: none (released code: 1024)."""
+    input_transform: bool = False
+    """PointNet's input transform net (T-Net, "STN3d" in the released code): a small
+    PointNet predicts a 3 x 3 matrix, initialised to the identity, that multiplies the
+    xyz before the point MLP."""
 
     kind = "pointnet"
 
@@ -157,17 +163,29 @@ def network_config(
         raise UnknownNameError("network size", size, SIZES)
     cfg: NetworkConfig
     if kind == "pointnet":
-        cfg = (
-            PointNetConfig(
+        if size == "paper":
+            cfg = PointNetConfig(
                 point_channels=(64, 64, 64, 128, 1024),
                 pooling="max",
                 target_centred=False,
                 head_hidden=(512, 256),
             )
-            if size == "paper"
-            else PointNetConfig()
-        )
+        elif size == "released":  # the released code: STN3d, 64-128-1024 (+ its LSTM 1024)
+            cfg = PointNetConfig(
+                point_channels=(64, 128, 1024),
+                pooling="max",
+                target_centred=False,
+                head_hidden=(512, 256),
+                input_transform=True,
+            )
+        else:
+            cfg = PointNetConfig()
     else:
+        if size == "released":
+            raise InvalidValueError(
+                "the released CNN sees RGB + mask, which the simulator does not serve; "
+                "use --size paper (depth + mask with the paper's layers)"
+            )
         cfg = (
             CNNConfig(
                 input_hw=(160, 214),
@@ -281,13 +299,29 @@ class PointNetActorCritic(ActorCritic):
         super().__init__(pooled, config.head_hidden, config.lstm_hidden)
         self.config = config
         self.point_mlp = _mlp([in_ch, *config.point_channels], final_activation=True)
+        self.tnet: nn.ModuleDict | None = None
+        if config.input_transform:  # T-Net: 64-128-256 point MLP, max-pool, fc 128 -> 3 x 3
+            last = nn.Linear(128, 9)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)  # starts as the identity transform
+            self.tnet = nn.ModuleDict(
+                {
+                    "points": _mlp([4, 64, 128, 256], final_activation=True),
+                    "head": nn.Sequential(nn.Linear(256, 128), nn.ReLU(), last),
+                }
+            )
 
     def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         pts = obs["points"]  # (B, N, 4): camera-frame xyz [m] and the flag +1 / -1
         xyz, flag = pts[..., :3], pts[..., 3:4]
         # fixed input scaling: the clouds sit ~0.5 m ahead and span ~0.3 m; unit-scale
         # inputs let the first layer learn at RL learning rates
-        parts = [(xyz - _CLOUD_CENTRE_M) / _CLOUD_SCALE_M, flag]
+        scaled = (xyz - _CLOUD_CENTRE_M) / _CLOUD_SCALE_M
+        if self.tnet is not None:
+            g = self.tnet["points"](torch.cat([scaled, flag], dim=-1)).max(dim=1).values
+            m = self.tnet["head"](g).view(-1, 3, 3) + torch.eye(3, dtype=pts.dtype)
+            scaled = scaled @ m
+        parts = [scaled, flag]
         if self.config.target_centred:
             on = (flag > 0).to(pts.dtype)
             count = on.sum(dim=1, keepdim=True)
