@@ -472,7 +472,10 @@ def _add_bench(sub: Any) -> None:
         "user objects included)",
     )
     p.add_argument(
-        "--planner", default=None, help="comma-separated planners (default: gpd, else baseline)"
+        "--planner",
+        default=None,
+        help="comma-separated planners (default: gpd, else baseline); none: viewpoint-only "
+        "trials, no grasp planned or executed",
     )
     p.add_argument("--trials", type=int, default=10, help="trials per policy x detector x planner")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)))

@@ -16,8 +16,10 @@ window of that permutation (any N consecutive entries are a uniform sample
 without replacement) gathered with numpy, for one view or a batch of views at
 once. With ``sampling="fresh"`` the N pixels are drawn anew on every step from
 all of the view's valid grid pixels (uniformly, with replacement: about 1.5 % of
-1,024 draws repeat a pixel of a 34,000-pixel view), then unprojected; the list of
-each view's valid pixels is built from the cached depth once, on first use.
+1,024 draws repeat a pixel of a 34,000-pixel view; by rejection: invalid draws are
+drawn again), then unprojected; two derived files are built from the cache once,
+on first use: each view's list of valid pixels and the depth and instance id
+packed in one uint32 per pixel (one gather per point).
 
 Optional seeded noise: depth noise growing with z^2 (stereo sensors), erosion or
 dilation of the target mask, and jitter of the returned camera pose.
@@ -348,15 +350,28 @@ class EmbodiedSimulator:
             os.replace(tmp_index, index_path)
             os.replace(tmp_offsets, offsets_path)
         try:
-            self._valid_pixels = np.load(index_path, mmap_mode="r")
+            # a plain ndarray view of the memory map (no memmap subclass cost per gather)
+            self._valid_pixels = np.asarray(np.load(index_path, mmap_mode="r"))
             self._valid_offsets = np.load(offsets_path)
         except (OSError, ValueError) as exc:
             raise DatasetError(
                 f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
             ) from exc
         self._valid_count = np.diff(self._valid_offsets)
-        self._depth_flat = np.asarray(self._depth).reshape(-1)
-        self._modal_flat = np.asarray(self._modal).reshape(-1)
+        self._ray_x = np.ascontiguousarray(self._rays[:, 0])
+        self._ray_y = np.ascontiguousarray(self._rays[:, 1])
+        # depth [mm] and instance id of every grid pixel in one uint32 (one gather, not two)
+        packed_path = folder / "depth_modal_u32.npy"
+        if not packed_path.is_file():
+            tmp = folder / f".depth_modal_u32-{os.getpid()}.npy"
+            depth, modal = np.asarray(self._depth), np.asarray(self._modal)
+            out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint32, shape=depth.shape)
+            for i in range(len(depth)):  # one scene at a time
+                out[i] = depth[i].astype(np.uint32) | (modal[i].astype(np.uint32) << 16)
+            out.flush()
+            del out
+            os.replace(tmp, packed_path)
+        self._packed = np.asarray(np.load(packed_path, mmap_mode="r")).reshape(-1)
 
     # ------------------------------------------------------------------ lookups
 
@@ -507,21 +522,46 @@ class EmbodiedSimulator:
         self, base: NDArray[np.int64], rng: np.random.Generator
     ) -> tuple[NDArray[np.float32], NDArray[np.int64]]:
         """(B, N, 4) points drawn anew from all valid grid pixels of each view, and their
-        (B, N) grid pixel indices."""
+        (B, N) grid pixel indices.
+
+        Rejection sampling: pixels are drawn uniformly over the grid and the invalid ones
+        (no depth) drawn again, which is exactly uniform over the valid ones and reads
+        only the view's own pixels (cache-friendly); after 4 rounds the few left are
+        drawn from the view's list of valid pixels (views mostly without depth)."""
         h, w = self.grid_hw
+        hw = h * w
         n = self.obs_config.num_points
-        count = self._valid_count[base]
-        pos = (rng.random((len(base), n)) * count[:, None]).astype(np.int64)
-        pos += self._valid_offsets[base][:, None]
-        pix = np.take(self._valid_pixels, np.minimum(pos, max(len(self._valid_pixels) - 1, 0)))
-        pix = pix.astype(np.int64)
-        flat = base[:, None] * (h * w) + pix
-        z = np.take(self._depth_flat, flat).astype(np.float32) / np.float32(geo.DEPTH_SCALE)
-        points = np.empty((len(base), n, 4), dtype=np.float32)
-        rays = np.take(self._rays, pix, axis=0)  # (B, N, 2)
-        points[..., :2] = rays * z[..., None]
+        b = len(base)
+        pix = (rng.random((b, n), dtype=np.float32) * np.float32(hw)).astype(np.int64)
+        np.minimum(pix, hw - 1, out=pix)
+        offset = (base * hw)[:, None]
+        packed = np.take(self._packed, pix + offset)
+        for _ in range(4):
+            bad = np.nonzero((packed & 0xFFFF) == 0)
+            if not len(bad[0]):
+                break
+            redraw = (rng.random(len(bad[0]), dtype=np.float32) * np.float32(hw)).astype(np.int64)
+            redraw = np.minimum(redraw, hw - 1)
+            pix[bad] = redraw
+            packed[bad] = np.take(self._packed, redraw + offset[bad[0], 0])
+        bad = np.nonzero((packed & 0xFFFF) == 0)
+        if len(bad[0]):  # views (nearly) without depth: draw from their valid pixels
+            rows = base[bad[0]]
+            count = self._valid_count[rows]
+            has = count > 0
+            pos = (rng.random(len(rows)) * np.maximum(count, 1)).astype(np.int64)
+            pos = np.minimum(pos, np.maximum(count - 1, 0)) + self._valid_offsets[rows]
+            last = max(len(self._valid_pixels) - 1, 0)
+            pick = np.take(self._valid_pixels, np.minimum(pos, last)).astype(np.int64)
+            pix[bad] = np.where(has, pick, pix[bad])
+            packed[bad] = np.take(self._packed, pix[bad] + rows * hw)
+        z = (packed & 0xFFFF).astype(np.float32)
+        z *= np.float32(1.0 / geo.DEPTH_SCALE)
+        points = np.empty((b, n, 4), dtype=np.float32)
+        np.multiply(np.take(self._ray_x, pix), z, out=points[..., 0])
+        np.multiply(np.take(self._ray_y, pix), z, out=points[..., 1])
         points[..., 2] = z
-        points[..., 3] = np.take(self._modal_flat, flat)
+        points[..., 3] = packed >> 16
         return points, pix
 
     def _target_masks(
