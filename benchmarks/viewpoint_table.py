@@ -242,6 +242,8 @@ def cmd_report(args: argparse.Namespace) -> None:
             }
             row["paired"] = {}
             for b in (*BASELINES, "pointnet-a2c (shipped)"):
+                if b not in out:
+                    continue
                 ps, wins = [], []
                 for k in seeds:
                     a, c = out[k].success, out[b].success
@@ -292,7 +294,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         for tag, row in summary.items():
             cells = [f"{row['dagger']['mean']:.3f}" if "dagger" in row else "-"]
             cells += [
-                f"{row['baselines'][b]['success']:.3f}"
+                f"{row['baselines'][b]['success']:.3f}" if b in row["baselines"] else "-"
                 for b in (*BASELINES, "pointnet-a2c (shipped)")
             ]
             lines.append(f"| {tag} | " + " | ".join(cells) + " |")
@@ -305,7 +307,11 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"python benchmarks/viewpoint_table.py run --data {args.data} --runs {args.runs} "
         f"--seeds {' '.join(map(str, args.seeds))} --protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
-        + (f" --steps {args.steps}" if args.steps else ""),
+        + (
+            f" --steps {steps}"
+            if (steps := args.steps or (learned[0]["steps"] if learned else 0))
+            else ""
+        ),
         f"python benchmarks/viewpoint_table.py report --data {args.data} --runs {args.runs} "
         f"--protocol {args.protocol}" + (" --all-targets" if args.all_targets else ""),
         "```",

@@ -234,17 +234,23 @@ def test_wrong_architecture_fails_clearly(tmp_path: Path) -> None:
         make_policy("cnn-il")
 
 
-def test_shipped_pointnet_a2c_loads_without_training(sim: EmbodiedSimulator) -> None:
-    """make_policy("pointnet-a2c") loads the packaged weights (<= 20 MB, with a model card)
-    and acts on environment observations."""
-    path = SHIPPED["pointnet-a2c"]
+@pytest.mark.parametrize(
+    ("name", "card"),
+    [("pointnet-a2c", "MODEL_CARD.md"), ("pointnet-dagger", "MODEL_CARD_pointnet_dagger.md")],
+)
+def test_shipped_policies_load_without_training(
+    sim: EmbodiedSimulator, name: str, card: str
+) -> None:
+    """make_policy(name) loads the packaged weights (<= 20 MB, with a model card) and acts
+    on environment observations."""
+    path = SHIPPED[name]
     assert path.is_file(), "the shipped checkpoint is missing"
     assert path.stat().st_size <= 20 * 2**20
-    assert (path.parent / "MODEL_CARD.md").is_file()
-    policy = make_policy("pointnet-a2c")
+    assert (path.parent / card).is_file()
+    policy = make_policy(name)
     assert isinstance(policy, LearnedPolicy) and policy.checkpoint == path
     meta = policy.metadata
-    assert meta["method"] == "pointnet-a2c" and meta["metrics"]["test"]["success_rate"] > 0
+    assert meta["method"] == name and meta["metrics"]["test"]["success_rate"] > 0
     ts = ViewpointEnv(sim, ViewpointTaskConfig(split="all"), seed=0).reset()
     policy.reset(ts.observation)
     assert 0 <= policy.act(ts.observation) < NUM_ACTIONS

@@ -33,7 +33,10 @@ from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Checkpoints shipped inside the package (they travel in the wheel)."""
-SHIPPED = {"pointnet-a2c": WEIGHTS_DIR / "pointnet_a2c.pt"}
+SHIPPED = {
+    "pointnet-a2c": WEIGHTS_DIR / "pointnet_a2c.pt",
+    "pointnet-dagger": WEIGHTS_DIR / "pointnet_dagger.pt",
+}
 
 
 class LearnedPolicy(ViewpointPolicy):
