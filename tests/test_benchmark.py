@@ -76,7 +76,7 @@ def test_two_trials_end_to_end(two_trials: tuple[Path, dict]) -> None:
     top_down = [r for r in records if r["spec"]["policy"] == "top-down"]
     assert all(r["viewpoints"][-1][0] == 70.0 for r in top_down)
     data = json.loads((out / "summary.json").read_text())
-    assert set(data) == {"config", "commit", "rows", "paired", "errors"}
+    assert set(data) == {"config", "commit", "rows", "paired", "paired_viewpoint", "errors"}
     assert all({"achievable", "by_psi", "disturbance_mm"} <= set(row) for row in data["rows"])
     assert len(data["rows"]) == 2
     for row in data["rows"]:
