@@ -315,9 +315,11 @@ def train(
     if config.algorithm == "a2c":
         trainer = _A2CTrainer(config, net, sim)
     elif config.algorithm == "dagger":
-        trainer = _DAggerTrainer(config, net, sim)
+        dagger = DAggerLearner(net, sim, config.dagger, config.task("train"), config.seed)
+        trainer = _SupervisedTrainer(dagger, net)
     else:
-        trainer = _BCTrainer(config, net, sim, out, say)
+        bc = BCLearner(net, sim, config.il, config.task("train"), out, config.seed, say)
+        trainer = _SupervisedTrainer(bc, net)
     logs: dict[str, Any] = {
         "train": [],
         "eval": [],
@@ -379,36 +381,11 @@ class _A2CTrainer(_Trainer):
         self.learner.load_state(state)
 
 
-class _BCTrainer(_Trainer):
-    def __init__(
-        self,
-        config: TrainConfig,
-        net: ActorCritic,
-        sim: EmbodiedSimulator,
-        out: Path,
-        say: Callable[[str], None],
-    ) -> None:
-        self.learner = BCLearner(net, sim, config.il, config.task("train"), out, config.seed, say)
-        self.net = net
+class _SupervisedTrainer(_Trainer):
+    """Imitation and DAgger: a learner counted in gradient steps (``steps``, ``update``)."""
 
-    @property
-    def step(self) -> int:  # type: ignore[override]
-        return self.learner.steps
-
-    def advance(self) -> dict[str, Any]:
-        return self.learner.update()
-
-    def state(self) -> dict[str, Any]:
-        return self.learner.state()
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        self.learner.load_state(state)
-
-
-class _DAggerTrainer(_Trainer):
-    def __init__(self, config: TrainConfig, net: ActorCritic, sim: EmbodiedSimulator) -> None:
-        self.learner = DAggerLearner(net, sim, config.dagger, config.task("train"), config.seed)
-        self.net = net
+    def __init__(self, learner: BCLearner | DAggerLearner, net: ActorCritic) -> None:
+        self.learner, self.net = learner, net
 
     @property
     def step(self) -> int:  # type: ignore[override]
