@@ -162,7 +162,15 @@ def _cmd_dataset_generate(args: argparse.Namespace) -> int:
     from redsim.dataset import generate as gen
 
     height, width = geometry.parse_resolution(args.resolution)
-    config = gen.GenerateConfig(scenes=args.scenes, seed=args.seed, height=height, width=width)
+    from redsim.randomization import Randomization
+
+    config = gen.GenerateConfig(
+        scenes=args.scenes,
+        seed=args.seed,
+        height=height,
+        width=width,
+        randomization=Randomization(enabled=args.randomize),
+    )
     from redsim.parallel import make_backend
 
     report = gen.generate(
@@ -426,6 +434,12 @@ def _add_dataset(sub: Any) -> None:
         "--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes"
     )
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
+    p.add_argument(
+        "--randomize",
+        action="store_true",
+        help="domain randomisation: lights, object colours, table textures, camera noise "
+        "and a D435-like depth model (docs/detection.md); recorded in dataset.json",
+    )
     p.add_argument(
         "--repair",
         action="store_true",

@@ -34,6 +34,7 @@ from redsim import _gl
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError, RenderError
 from redsim.occlusion import occlusion_from_depth
+from redsim.randomization import Randomization, Randomizer, camera_image, d435_depth
 from redsim.scene import SceneModel
 from redsim.view import View
 
@@ -130,6 +131,10 @@ class Renderer:
       hidden_geoms: geom ids never drawn (e.g. the robot in dataset views).
       own_context: give this renderer a GL context of its own instead of the process's
         shared one (:func:`shared_context`), e.g. to render from another thread.
+      randomization: domain randomisation of RGB and depth
+        (:class:`redsim.randomization.Randomization`); off by default. When on, draw the
+        scene's appearance with :meth:`randomize_scene` and pass each view's generator
+        to :meth:`render_view` (``rng``).
     """
 
     def __init__(
@@ -142,6 +147,7 @@ class Renderer:
         instance_of_geom: NDArray[np.integer] | None = None,
         hidden_geoms: NDArray[np.integer] | None = None,
         own_context: bool = False,
+        randomization: Randomization | None = None,
     ) -> None:
         if height <= 0 or width <= 0 or height * 4 != width * 3:
             raise InvalidValueError(
@@ -199,6 +205,9 @@ class Renderer:
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
         self._depth = np.empty((height, width), dtype=np.float32)
         self._background = _sky_colour(model)
+        self.randomizer: Randomizer | None = None
+        if randomization is not None and randomization.enabled:
+            self.randomizer = Randomizer(model, randomization, instance_of_geom)
         extent = model.stat.extent
         self._znear = np.float32(model.vis.map.znear * extent)
         self._zfar = np.float32(model.vis.map.zfar * extent)
@@ -227,6 +236,25 @@ class Renderer:
             self.close()
         except Exception:
             pass
+
+    # ------------------------------------------------------------------ randomisation
+
+    def randomize_scene(self, rng: np.random.Generator) -> None:
+        """Draw the scene's appearance (object colours, table and turntable textures)."""
+        if self.randomizer is None:
+            raise InvalidValueError("this renderer was built without randomization")
+        self._upload_textures(self.randomizer.randomize_scene(rng))
+
+    def restore_appearance(self) -> None:
+        """Undo :meth:`randomize_scene` and the view lighting (the model's own look)."""
+        if self.randomizer is not None:
+            self._upload_textures(self.randomizer.restore())
+
+    def _upload_textures(self, texture_ids: list[int]) -> None:
+        if texture_ids:
+            self._gl.make_current()
+            for tid in texture_ids:
+                mujoco.mjr_uploadTexture(self.model, self._con, tid)
 
     # ------------------------------------------------------------------ camera
 
@@ -468,14 +496,25 @@ class Renderer:
         modal: bool = True,
         amodal: bool = True,
         occlusion: bool = False,
+        rng: np.random.Generator | None = None,
     ) -> View:
         """Render a full view from ``world_T_cam`` (moves the view camera) or a named camera.
 
         ``occlusion`` also renders each object's own depth with its amodal mask and
-        derives the occlusion order from it (needs ``amodal``).
+        derives the occlusion order from it (needs ``amodal``). ``rng``: the view's
+        randomisation draws (lighting, camera and depth noise); needed, and only
+        allowed, when the renderer randomises.
         """
         if occlusion and not amodal:
             raise InvalidValueError("occlusion needs the amodal masks (amodal=True)")
+        if (rng is None) != (self.randomizer is None):
+            raise InvalidValueError(
+                "a randomizing renderer needs the view's generator (rng=...); "
+                "a plain one takes none"
+            )
+        if self.randomizer is not None and rng is not None:
+            self.randomizer.randomize_lights(rng)
+            mujoco.mj_camlight(self.model, data)
         if world_T_cam is not None:
             if camera is not None:
                 raise InvalidValueError("give either world_T_cam or camera, not both")
@@ -488,6 +527,12 @@ class Renderer:
             rgb_img = self.render_rgb(data, camera)
         elif depth:
             depth_img = self.render_depth(data, camera)
+        if self.randomizer is not None and rng is not None:
+            cfg = self.randomizer.config
+            if depth_img is not None:
+                depth_img = d435_depth(depth_img, cfg, rng, fx_px=self.intrinsics.fx, rgb=rgb_img)
+            if rgb_img is not None:
+                rgb_img = camera_image(rgb_img, cfg, rng)
         modal_img = self.render_modal(data, camera) if modal else None
         amodal_masks = occ = None
         amodal_depth = None
@@ -546,6 +591,7 @@ class SceneRenderer(Renderer):
         *,
         hide_robot: bool = True,
         own_context: bool = False,
+        randomization: Randomization | None = None,
     ) -> None:
         super().__init__(
             scene_model.model,
@@ -554,6 +600,7 @@ class SceneRenderer(Renderer):
             instance_of_geom=scene_model.instance_of_geom,
             hidden_geoms=scene_model.robot_geoms if hide_robot else None,
             own_context=own_context,
+            randomization=randomization,
         )
         self.scene_model = scene_model
 
@@ -568,9 +615,17 @@ class SceneRenderer(Renderer):
         modal: bool = True,
         amodal: bool = True,
         occlusion: bool = False,
+        rng: np.random.Generator | None = None,
     ) -> View:
         """Render the hemisphere viewpoint (elevation, azimuth) [deg] of the scene."""
         pose = viewpoint_pose(self.scene_model.turntable_pose(data), viewpoint, radius_m)
         return self.render_view(
-            data, pose, rgb=rgb, depth=depth, modal=modal, amodal=amodal, occlusion=occlusion
+            data,
+            pose,
+            rgb=rgb,
+            depth=depth,
+            modal=modal,
+            amodal=amodal,
+            occlusion=occlusion,
+            rng=rng,
         )

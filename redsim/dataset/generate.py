@@ -24,6 +24,7 @@ from redsim import io, provenance
 from redsim.assets import catalog
 from redsim.dataset import format as fmt
 from redsim.errors import InvalidValueError, RedsimError
+from redsim.randomization import OFF, Randomization, scene_rng, view_rng
 from redsim.scene import turntable_top_pose
 
 SPLIT_NAMES = ("train", "val", "test")
@@ -45,8 +46,12 @@ class GenerateConfig:
     """RGB JPEG quality."""
     split: tuple[float, float, float] = (0.70, 0.15, 0.15)
     """Train / validation / test fractions, by scene."""
+    randomization: Randomization = OFF
+    """Domain randomisation of RGB and depth (:mod:`redsim.randomization`); off by default."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.randomization, Randomization):
+            object.__setattr__(self, "randomization", Randomization.from_value(self.randomization))
         if not (isinstance(self.scenes, int) and self.scenes >= 1):
             raise InvalidValueError(f"scenes must be a positive integer, got {self.scenes!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
@@ -62,7 +67,20 @@ class GenerateConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["split"] = list(self.split)
+        # a plain dataset's config reads as it did before randomisation existed
+        if self.randomization.enabled:
+            d["randomization"] = self.randomization.to_dict()
+        else:
+            del d["randomization"]
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> GenerateConfig:
+        d = dict(d)
+        d["split"] = tuple(d["split"])
+        if "randomization" in d:
+            d["randomization"] = Randomization.from_value(d["randomization"])
+        return cls(**d)
 
 
 def scene_seed(seed: int, index: int) -> int:
@@ -110,6 +128,7 @@ def manifest(config: GenerateConfig) -> dict[str, Any]:
         "resolution": [config.height, config.width],
         "intrinsics": k.to_dict(),
         "depth_scale": geo.DEPTH_SCALE,
+        "randomization": config.randomization.to_dict(),
         "encodings": fmt.ENCODINGS,
         "viewpoint_grid": {
             "world_T_center": [[float(x) for x in row] for row in turntable_top_pose()],
@@ -215,7 +234,7 @@ def _generate_scene(task: tuple[str, int, dict[str, Any]]) -> tuple[str, int, fl
     """Worker: sample (or reload) one scene and write its missing views."""
     root_s, index, cfg_dict = task
     root = Path(root_s)
-    cfg = GenerateConfig(**{**cfg_dict, "split": tuple(cfg_dict["split"])})
+    cfg = GenerateConfig.from_dict(cfg_dict)
     t0 = time.perf_counter()
     from redsim import render, scene
 
@@ -231,11 +250,20 @@ def _generate_scene(task: tuple[str, int, dict[str, Any]]) -> tuple[str, int, fl
         sc.save(scene_path)
     missing = [v for v in range(geo.NUM_VIEWPOINTS) if not view_done(root, sid, v)]
     if missing:
-        sm = scene.build_model(sc, with_robot=False)  # the robot is hidden in dataset views
+        dr = cfg.randomization
+        # the robot is hidden in dataset views
+        sm = scene.build_model(sc, with_robot=False, textured=dr.enabled)
         data = sm.make_data()
-        with render.SceneRenderer(sm, cfg.height, cfg.width) as renderer:
+        with render.SceneRenderer(sm, cfg.height, cfg.width, randomization=dr) as renderer:
+            if dr.enabled:
+                renderer.randomize_scene(scene_rng(cfg.seed, index))
             for v in missing:
-                view = renderer.render_viewpoint(data, geo.viewpoint_from_index(v), occlusion=True)
+                view = renderer.render_viewpoint(
+                    data,
+                    geo.viewpoint_from_index(v),
+                    occlusion=True,
+                    rng=view_rng(cfg.seed, index, v) if dr.enabled else None,
+                )
                 assert view.rgb is not None and view.depth_m is not None
                 assert view.modal is not None and view.amodal is not None
                 files = {

@@ -48,9 +48,38 @@ def _object_spec(name: str) -> mujoco.MjSpec:
     return spec
 
 
-def build_spec(scene: Scene | None, *, with_robot: bool = True) -> mujoco.MjSpec:
-    """The world (+ robot) (+ the scene's objects at their settled poses)."""
+def _add_randomized_textures(world: mujoco.MjSpec) -> None:
+    """Give the table and turntable top a blank texture each, for domain randomisation
+    (:mod:`redsim.randomization` draws into them; white until then, so the look is
+    unchanged)."""
+    from redsim.randomization import RANDOMIZED_TEXTURES, TEXTURE_SIZE
+
+    for mat_name, tex_name in RANDOMIZED_TEXTURES.items():
+        world.add_texture(
+            name=tex_name,
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+            width=TEXTURE_SIZE,
+            height=TEXTURE_SIZE,
+            rgb1=[1, 1, 1],
+            rgb2=[1, 1, 1],
+        )
+        mat = world.material(mat_name)
+        if mat is None:
+            raise SceneError(f"the world has no material {mat_name!r} to texture")
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex_name
+        mat.texrepeat = [4, 4]
+        mat.texuniform = True
+
+
+def build_spec(
+    scene: Scene | None, *, with_robot: bool = True, textured: bool = False
+) -> mujoco.MjSpec:
+    """The world (+ robot) (+ the scene's objects at their settled poses); ``textured``
+    adds the blank table and turntable textures that domain randomisation draws into."""
     world = robot.world_spec()
+    if textured:
+        _add_randomized_textures(world)
     if with_robot:
         robot.attach_robot(world)
     if scene is not None:
@@ -118,9 +147,11 @@ class SceneModel:
         return geo.make_transform(site.xmat.reshape(3, 3), site.xpos)
 
 
-def build_model(scene: Scene | None, *, with_robot: bool = True) -> SceneModel:
-    """Compile a scene and index its objects and robot."""
-    model = robot.compile_spec(build_spec(scene, with_robot=with_robot))
+def build_model(
+    scene: Scene | None, *, with_robot: bool = True, textured: bool = False
+) -> SceneModel:
+    """Compile a scene and index its objects and robot (``textured``: see :func:`build_spec`)."""
+    model = robot.compile_spec(build_spec(scene, with_robot=with_robot, textured=textured))
     objects = scene.objects if scene is not None else ()
     instance_of_geom = np.zeros(model.ngeom, dtype=np.int64)
     body_ids, qpos_adr, dof_adr = [], [], []
