@@ -249,6 +249,53 @@ def _cmd_train_gpd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_detector(args: argparse.Namespace) -> int:
+    from redsim import geometry
+    from redsim.training.detector import DetectorTrainConfig, train_detector
+
+    config = DetectorTrainConfig(
+        model=args.model,
+        fusion=args.depth,
+        seed=args.seed,
+        steps=args.steps,
+        batch=args.batch,
+        resolution=geometry.parse_resolution(args.resolution),
+        crop=geometry.parse_resolution(args.crop),
+        lr=args.lr,
+        eval_every=args.eval_every,
+        threads=args.threads,
+    )
+    summary = train_detector(args.data, args.out, config, progress=not args.quiet)
+    print(
+        f"deeplab-{args.depth}: {summary['steps_done']} steps, best validation mean IU "
+        f"{summary['best_val_mean_iu']:.4f} -> {args.out}/best.pt"
+    )
+    return 0
+
+
+def _cmd_eval_detector(args: argparse.Namespace) -> int:
+    from redsim.training.detector import evaluate_detector
+
+    if (args.data is None) == (args.scenes is None):
+        raise InvalidValueError("give either --data DIR or --scenes N (fresh randomised scenes)")
+    result = evaluate_detector(
+        args.detector,
+        args.out,
+        data=args.data,
+        split=args.split,
+        scenes=args.scenes,
+        seed=args.seed,
+        weights=args.weights,
+        view_stride=args.view_stride,
+        progress=not args.quiet,
+    )
+    m, ci = result["metrics"], result["intervals_95"]
+    for k in ("pixel_acc", "mean_acc", "mean_iu", "fw_iu"):
+        print(f"  {k}: {100 * m[k]:.2f} % (95 % CI {100 * ci[k][0]:.2f}-{100 * ci[k][1]:.2f})")
+    print(f"{result['images']} views -> {args.out}/metrics.json")
+    return 0
+
+
 def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
     from redsim.training.run import make_config, train
 
@@ -727,6 +774,52 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_viewpoint)
+    p = train_cmd.add_parser(
+        "detector", help="train a semantic-segmentation detector (resumes in --out)"
+    )
+    p.add_argument("--model", default="deeplabv3", choices=("deeplabv3",))
+    p.add_argument(
+        "--depth",
+        default="none",
+        choices=("none", "pixel", "feature"),
+        help="depth fusion: none (RGB), pixel (RGB-D input) or feature (a depth encoder)",
+    )
+    p.add_argument("--data", type=Path, required=True, help="RED-format dataset folder")
+    p.add_argument(
+        "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=3000, help="gradient steps")
+    p.add_argument("--batch", type=int, default=8, help="crops per step")
+    p.add_argument("--resolution", default="240x320", help="network input ROWSxCOLUMNS")
+    p.add_argument("--crop", default="120x160", help="training crop ROWSxCOLUMNS")
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--eval-every", type=int, default=250, help="steps between validations")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train_detector)
+
+
+def _add_eval(sub: Any) -> None:
+    """`redsim eval detector`."""
+    eval_cmd = sub.add_parser("eval", help="evaluate learned components").add_subparsers(
+        dest="eval_command", required=True, metavar="SUBCOMMAND"
+    )
+    p = eval_cmd.add_parser(
+        "detector", help="segmentation metrics of a detector on a dataset split or fresh scenes"
+    )
+    p.add_argument("--detector", required=True, help="a registered detector, e.g. learned")
+    p.add_argument("--weights", type=Path, default=None, help="weights file (default: shipped)")
+    p.add_argument("--data", type=Path, default=None, help="RED-format dataset folder")
+    p.add_argument("--split", default="test", help="split of --data (train, val, test, all)")
+    p.add_argument(
+        "--scenes", type=int, default=None, help="instead of --data: render N fresh scenes"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the fresh scenes")
+    p.add_argument("--view-stride", type=int, default=1, help="every k-th of the 180 views")
+    p.add_argument("--out", type=Path, required=True, help="folder for metrics.json")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_eval_detector)
 
 
 def _add_demo(sub: Any) -> None:
@@ -751,6 +844,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_bench,
         _add_cache,
         _add_train,
+        _add_eval,
         _add_demo,
     ):
         add(sub)

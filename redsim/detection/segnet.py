@@ -1,0 +1,189 @@
+"""DeepLabV3+ for semantic segmentation of RED views, with three ways to use depth.
+
+The network follows DeepLabV3+ (Chen et al., ECCV 2018): a residual encoder whose last
+stages trade stride for dilation (output stride 8), atrous spatial pyramid pooling
+(ASPP: a 1x1 branch, three dilated 3x3 branches and an image-pooling branch), and a
+decoder that upsamples the ASPP features and joins the stride-4 features before the
+per-pixel classifier. It is sized for a CPU (about 0.4 M parameters at the default
+widths) and trained from scratch: no pretrained weights can be fetched here.
+
+``segmentation-models-pytorch`` builds the same architecture, but it imports
+``torchvision`` (through ``timm``), and PyPI's torchvision wheels are linked against a
+CUDA build of torch: beside the CPU build ``torch==2.13.0`` they fail at import
+(``operator torchvision::nms does not exist``). The network is therefore written
+here in plain PyTorch.
+
+Depth fusions (the paper's three variants):
+
+* ``none``: RGB only;
+* ``pixel``: RGB-D, depth as a fourth input channel;
+* ``feature``: a separate, half-width depth encoder whose stride-4 and stride-8
+  features are concatenated with the RGB encoder's before the decoder and ASPP.
+
+Inputs are (B, 3, H, W) RGB in [0, 1] and (B, 1, H, W) normalised depth
+(:func:`normalise_depth`); output (B, classes, H, W) logits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from redsim.errors import InvalidValueError
+
+FUSIONS = ("none", "pixel", "feature")
+DEPTH_CENTRE_M = 0.55
+"""Depth normalisation: (z - 0.55 m) / 0.2 m; 0 (no return) maps to 0."""
+DEPTH_SCALE_M = 0.2
+
+
+def normalise_depth(depth_m: torch.Tensor) -> torch.Tensor:
+    """Depth [m] -> network input; missing pixels (0) read 0, as the mean would."""
+    return torch.where(depth_m > 0, (depth_m - DEPTH_CENTRE_M) / DEPTH_SCALE_M, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SegNetConfig:
+    """The network's shape (stored in its weights file)."""
+
+    fusion: str = "none"
+    classes: int = 18
+    """Background + the 17 RED classes."""
+    widths: tuple[int, int, int, int] = (16, 32, 64, 96)
+    """Channels of the encoder stages at strides 4, 8, 8 (dilation 2) and 8 (dilation 4)."""
+    aspp: int = 64
+    """ASPP and decoder channels."""
+    rates: tuple[int, int, int] = (3, 6, 9)
+    """ASPP dilation rates at output stride 8 (a 30 x 40 map at 240 x 320)."""
+
+    def __post_init__(self) -> None:
+        if self.fusion not in FUSIONS:
+            raise InvalidValueError(
+                f"unknown depth fusion {self.fusion!r}; valid: {', '.join(FUSIONS)}"
+            )
+        if self.classes < 2:
+            raise InvalidValueError(f"classes must be >= 2, got {self.classes}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SegNetConfig:
+        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+
+def _conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: int = 1) -> nn.Sequential:
+    pad = dilation * (k // 2)
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, stride, pad, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class _Residual(nn.Module):
+    """A basic residual block (two 3x3 convs), optionally strided or dilated."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1) -> None:
+        super().__init__()
+        self.conv1 = _conv_bn(cin, cout, 3, stride, dilation)
+        self.conv2 = nn.Sequential(
+            nn.Conv2d(cout, cout, 3, 1, dilation, dilation=dilation, bias=False),
+            nn.BatchNorm2d(cout),
+        )
+        self.skip: nn.Module = nn.Identity()
+        if stride != 1 or cin != cout:
+            self.skip = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout)
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.conv2(self.conv1(x)) + self.skip(x), inplace=True)
+
+
+class Encoder(nn.Module):
+    """Stem to stride 4, then residual stages at strides 4, 8, 8 (d2), 8 (d4)."""
+
+    def __init__(self, cin: int, widths: tuple[int, int, int, int]) -> None:
+        super().__init__()
+        w0, w1, w2, w3 = widths
+        self.stem = nn.Sequential(
+            _conv_bn(cin, w0 // 2, 3, 2), _conv_bn(w0 // 2, w0, 3, 1), nn.MaxPool2d(3, 2, 1)
+        )
+        self.stage1 = _Residual(w0, w0)
+        self.stage2 = _Residual(w0, w1, stride=2)
+        self.stage3 = _Residual(w1, w2, dilation=2)
+        self.stage4 = _Residual(w2, w3, dilation=4)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        low = self.stage1(self.stem(x))
+        high = self.stage4(self.stage3(self.stage2(low)))
+        return low, high
+
+
+def _separable(cin: int, cout: int, dilation: int = 1) -> nn.Sequential:
+    """Atrous separable convolution (DeepLabV3+): depthwise 3x3, then pointwise 1x1."""
+    return nn.Sequential(
+        nn.Conv2d(cin, cin, 3, 1, dilation, dilation=dilation, groups=cin, bias=False),
+        nn.BatchNorm2d(cin),
+        nn.ReLU(inplace=True),
+        _conv_bn(cin, cout, 1),
+    )
+
+
+class ASPP(nn.Module):
+    def __init__(self, cin: int, cout: int, rates: tuple[int, int, int]) -> None:
+        super().__init__()
+        self.branches = nn.ModuleList(
+            [_conv_bn(cin, cout, 1)] + [_separable(cin, cout, dilation=r) for r in rates]
+        )
+        self.pool = nn.Sequential(
+            nn.AdaptiveAvgPool2d(1), nn.Conv2d(cin, cout, 1, bias=False), nn.ReLU(inplace=True)
+        )
+        self.project = nn.Sequential(_conv_bn(cout * 5, cout, 1), nn.Dropout(0.1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pooled = self.pool(x).expand(-1, -1, x.shape[2], x.shape[3])
+        return self.project(torch.cat([b(x) for b in self.branches] + [pooled], dim=1))
+
+
+class DeepLabV3Plus(nn.Module):
+    """DeepLabV3+ with the depth fusion of ``config.fusion``."""
+
+    def __init__(self, config: SegNetConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or SegNetConfig()
+        w = cfg.widths
+        self.encoder = Encoder(4 if cfg.fusion == "pixel" else 3, w)
+        low_c, high_c = w[0], w[3]
+        self.depth_encoder: Encoder | None = None
+        if cfg.fusion == "feature":
+            half = (w[0] // 2, w[1] // 2, w[2] // 2, w[3] // 2)
+            self.depth_encoder = Encoder(1, half)  # type: ignore[arg-type]
+            low_c, high_c = low_c + half[0], high_c + half[3]
+        self.aspp = ASPP(high_c, cfg.aspp, cfg.rates)
+        self.low_proj = _conv_bn(low_c, 24, 1)
+        self.decoder = nn.Sequential(
+            _separable(cfg.aspp + 24, cfg.aspp), _separable(cfg.aspp, cfg.aspp)
+        )
+        self.classifier = nn.Conv2d(cfg.aspp, cfg.classes, 1)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        fusion = self.config.fusion
+        if fusion != "none" and depth is None:
+            raise InvalidValueError(f"the {fusion!r} fusion needs a depth input")
+        x = torch.cat([rgb, depth], dim=1) if fusion == "pixel" else rgb
+        low, high = self.encoder(x)
+        if self.depth_encoder is not None:
+            d_low, d_high = self.depth_encoder(depth)
+            low, high = torch.cat([low, d_low], 1), torch.cat([high, d_high], 1)
+        y = self.aspp(high)
+        y = F.interpolate(y, size=low.shape[2:], mode="bilinear", align_corners=False)
+        y = self.decoder(torch.cat([y, self.low_proj(low)], dim=1))
+        y = self.classifier(y)
+        return F.interpolate(y, size=rgb.shape[2:], mode="bilinear", align_corners=False)

@@ -1,0 +1,548 @@
+"""Train and evaluate the semantic-segmentation detectors on a RED-format dataset.
+
+Data: the views of a split are decoded once into a cache of three arrays (RGB, depth
+in mm, class labels) at the network's resolution, written atomically in the run
+folder (``data/``); training reads random crops of them. Labels are class ids per
+pixel (0 = background, 1..17 the catalog classes), from each view's instance mask and
+its scene's objects.
+
+Training: AdamW with a linear warm-up and cosine decay, cross-entropy, random crops
+and horizontal flips. The run folder holds ``checkpoint.pt`` (everything needed to
+resume exactly, written every ``eval_every`` steps), ``best.pt`` (the weights with the
+best validation mean IU) and ``log.jsonl``. A run that is stopped resumes where its
+checkpoint stands; the same seed gives the same weights.
+
+Metrics (:func:`segmentation_metrics`) come from the summed confusion matrix
+(``torchmetrics``): pixel accuracy, mean class accuracy, mean IU and frequency-weighted
+IU, as in the paper's Table I (Long et al.'s definitions). Intervals are a bootstrap
+over test images.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io as _io
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from redsim import io, provenance
+from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, normalise_depth
+from redsim.errors import InvalidValueError, RedsimError
+
+FORMAT = "redsim-detector"
+FORMAT_VERSION = 1
+MODELS = ("deeplabv3",)
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorTrainConfig:
+    """A detector training run (stored in its checkpoint)."""
+
+    model: str = "deeplabv3"
+    fusion: str = "none"
+    seed: int = 0
+    steps: int = 3000
+    batch: int = 8
+    crop: tuple[int, int] = (120, 160)
+    """Training crops (rows, cols) of the full-resolution views."""
+    resolution: tuple[int, int] = (240, 320)
+    """The network's input size; views of another size are resized to it."""
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    warmup: int = 100
+    view_stride: int = 3
+    """Train on every ``view_stride``-th view of each training scene (60 of 180)."""
+    val_stride: int = 9
+    eval_every: int = 250
+    threads: int = 0
+    """Torch threads (0: torch's default)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise InvalidValueError(
+                f"unknown detector model {self.model!r}; valid: {', '.join(MODELS)}"
+            )
+        SegNetConfig(fusion=self.fusion)  # checks the fusion name
+        for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
+            if int(getattr(self, name)) < 1:
+                raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.crop[0] > self.resolution[0] or self.crop[1] > self.resolution[1]:
+            raise InvalidValueError(f"crop {self.crop} must fit the resolution {self.resolution}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DetectorTrainConfig:
+        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+
+# --------------------------------------------------------------------------- data
+
+
+@dataclasses.dataclass
+class SegmentationData:
+    """Decoded views: rgb (N, H, W, 3) uint8, depth_mm (N, H, W) uint16, label (N, H, W) uint8."""
+
+    rgb: NDArray[np.uint8]
+    depth_mm: NDArray[np.uint16]
+    label: NDArray[np.uint8]
+
+    def __len__(self) -> int:
+        return len(self.label)
+
+    @staticmethod
+    def load(folder: Path) -> SegmentationData:
+        return SegmentationData(
+            *(np.load(folder / f"{k}.npy", mmap_mode="r") for k in ("rgb", "depth_mm", "label"))
+        )
+
+
+def view_labels(
+    modal: NDArray[np.uint8], instance_ids: tuple[int, ...], class_ids: tuple[int, ...]
+) -> NDArray[np.uint8]:
+    """Class id per pixel from a view's instance mask and its scene's objects."""
+    lut = np.zeros(256, dtype=np.uint8)
+    for iid, cid in zip(instance_ids, class_ids, strict=True):
+        lut[iid] = cid
+    return lut[modal]
+
+
+def _resize(img: NDArray[Any], size: tuple[int, int], nearest: bool) -> NDArray[Any]:
+    import cv2
+
+    if img.shape[:2] == size:
+        return img
+    interp = cv2.INTER_NEAREST if nearest else cv2.INTER_AREA
+    return cv2.resize(img, (size[1], size[0]), interpolation=interp)
+
+
+def build_data(
+    reader: Any,
+    split: str,
+    stride: int,
+    resolution: tuple[int, int],
+    folder: Path,
+    progress: bool = False,
+) -> SegmentationData:
+    """Decode every ``stride``-th view of a split into ``folder`` (atomically; reused)."""
+    if (folder / "done.json").is_file():
+        return SegmentationData.load(folder)
+    scenes = reader.split(split)
+    if not scenes:
+        raise RedsimError(f"{reader.root} has no {split!r} scenes")
+    views = [(s, v) for s in scenes for v in range(0, 180, stride)]
+    h, w = resolution
+    tmp = folder.with_name(folder.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    rgb = np.lib.format.open_memmap(tmp / "rgb.npy", "w+", np.uint8, (len(views), h, w, 3))
+    depth = np.lib.format.open_memmap(tmp / "depth_mm.npy", "w+", np.uint16, (len(views), h, w))
+    label = np.lib.format.open_memmap(tmp / "label.npy", "w+", np.uint8, (len(views), h, w))
+    it: Any = enumerate(views)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(views), desc=f"decode {split}", unit="view")
+    infos: dict[str, Any] = {}
+    for k, (sid, v) in it:
+        info = infos.get(sid) or infos.setdefault(sid, reader.scene_info(sid))
+        view = reader.view(sid, v, rgb=True, depth=True, modal=True)
+        if view.rgb is None:
+            raise RedsimError(f"{reader.root}: scene {sid} view {v} has no RGB image")
+        rgb[k] = _resize(view.rgb, resolution, nearest=False)
+        mm = np.rint(np.asarray(view.depth_m) * 1000.0).clip(0, 65535).astype(np.uint16)
+        depth[k] = _resize(mm, resolution, nearest=True)
+        label[k] = _resize(
+            view_labels(view.modal, info.instance_ids, info.class_ids), resolution, nearest=True
+        )
+    for a in (rgb, depth, label):
+        a.flush()
+    del rgb, depth, label
+    io.atomic_write_json(tmp / "done.json", {"split": split, "stride": stride, "views": len(views)})
+    shutil.rmtree(folder, ignore_errors=True)
+    os.replace(tmp, folder)
+    return SegmentationData.load(folder)
+
+
+def to_tensors(
+    rgb: NDArray[np.uint8], depth_mm: NDArray[np.uint16]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, H, W, 3) uint8 and (B, H, W) mm -> the network's (B, 3, H, W), (B, 1, H, W)."""
+    x = torch.from_numpy(np.array(rgb, dtype=np.uint8)).permute(0, 3, 1, 2).float().div_(255.0)
+    d = torch.from_numpy(np.asarray(depth_mm, dtype=np.float32) / 1000.0).unsqueeze(1)
+    return x, normalise_depth(d)
+
+
+def _batch(
+    data: SegmentationData, rng: np.random.Generator, batch: int, crop: tuple[int, int]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    n, h, w = data.label.shape
+    idx = rng.integers(0, n, size=batch)
+    ch, cw = crop
+    rgb = np.empty((batch, ch, cw, 3), np.uint8)
+    dep = np.empty((batch, ch, cw), np.uint16)
+    lab = np.empty((batch, ch, cw), np.uint8)
+    for b, i in enumerate(idx):
+        y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+        sl = (int(i), slice(y0, y0 + ch), slice(x0, x0 + cw))
+        r, d, lb = data.rgb[sl], data.depth_mm[sl], data.label[sl]
+        if rng.random() < 0.5:
+            r, d, lb = r[:, ::-1], d[:, ::-1], lb[:, ::-1]
+        rgb[b], dep[b], lab[b] = r, d, lb
+    x, d_t = to_tensors(rgb, dep)
+    return x, d_t, torch.from_numpy(lab.astype(np.int64))
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def confusion_per_image(
+    net: DeepLabV3Plus, data: SegmentationData, batch: int = 8, progress: bool = False
+) -> NDArray[np.int64]:
+    """(N, C, C) confusion matrix of each image (rows: truth, columns: prediction)."""
+    from torchmetrics.functional.classification import multiclass_confusion_matrix
+
+    c = net.config.classes
+    out = np.zeros((len(data), c, c), dtype=np.int64)
+    net.eval()
+    starts: Any = range(0, len(data), batch)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="evaluate", unit="batch")
+    with torch.inference_mode():
+        for s in starts:
+            sl = slice(s, min(s + batch, len(data)))
+            x, d = to_tensors(data.rgb[sl], data.depth_mm[sl])
+            pred = net(x, d).argmax(1)
+            truth = torch.from_numpy(np.asarray(data.label[sl], dtype=np.int64))
+            for k in range(pred.shape[0]):
+                out[s + k] = multiclass_confusion_matrix(
+                    pred[k].reshape(-1), truth[k].reshape(-1), num_classes=c
+                ).numpy()
+    return out
+
+
+def segmentation_metrics(confusion: NDArray[np.integer]) -> dict[str, float]:
+    """Pixel acc, mean acc, mean IU, f.w. IU from a (C, C) confusion matrix; classes
+    absent from the truth do not count in the means."""
+    cm = np.asarray(confusion, dtype=np.float64)
+    truth = cm.sum(axis=1)
+    pred = cm.sum(axis=0)
+    tp = np.diag(cm)
+    present = truth > 0
+    union = truth + pred - tp
+    iu = np.where(union > 0, tp / np.maximum(union, 1), 0.0)
+    acc = np.where(present, tp / np.maximum(truth, 1), 0.0)
+    freq = truth / max(truth.sum(), 1.0)
+    return {
+        "pixel_acc": float(tp.sum() / max(cm.sum(), 1.0)),
+        "mean_acc": float(acc[present].mean()),
+        "mean_iu": float(iu[present].mean()),
+        "fw_iu": float((freq[present] * iu[present]).sum()),
+    }
+
+
+def bootstrap_intervals(
+    per_image: NDArray[np.integer], resamples: int = 1000, seed: int = 0
+) -> dict[str, list[float]]:
+    """95 % percentile intervals of each metric, resampling images with replacement."""
+    rng = np.random.default_rng(seed)
+    n = len(per_image)
+    flat = per_image.reshape(n, -1)
+    samples: dict[str, list[float]] = {}
+    for _ in range(resamples):
+        counts = np.bincount(rng.integers(0, n, n), minlength=n)
+        cm = (counts @ flat).reshape(per_image.shape[1:])
+        for k, v in segmentation_metrics(cm).items():
+            samples.setdefault(k, []).append(v)
+    return {
+        k: [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] for k, v in samples.items()
+    }
+
+
+# --------------------------------------------------------------------------- weights
+
+
+def save_weights(path: Path, net: DeepLabV3Plus, extra: dict[str, Any]) -> Path:
+    payload = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "model": "deeplabv3",
+        "network": net.config.to_dict(),
+        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "provenance": {"git_commit": provenance.git_commit(), **provenance.versions()},
+        **extra,
+    }
+    buf = _io.BytesIO()
+    torch.save(payload, buf)
+    return io.atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_weights(path: str | os.PathLike[str]) -> tuple[DeepLabV3Plus, dict[str, Any]]:
+    payload = io.load_torch_payload(path, FORMAT, RedsimError, "detector weights file")
+    try:
+        net = DeepLabV3Plus(SegNetConfig.from_dict(payload["network"]))
+        net.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise RedsimError(f"{path}: detector weights do not match their network: {exc}") from exc
+    return net.eval(), payload
+
+
+# --------------------------------------------------------------------------- training
+
+
+def _lr_at(step: int, cfg: DetectorTrainConfig) -> float:
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+    return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * min(t, 1.0)))
+
+
+def train_detector(
+    data_dir: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: DetectorTrainConfig,
+    *,
+    progress: bool = True,
+    stop_after: int | None = None,
+    on_eval: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Train (or resume) in ``out``; returns the summary written to ``out/metrics.json``.
+
+    ``stop_after``: stop once this many steps are done in total (a test's interruption).
+    """
+    from redsim.dataset.readers import open_dataset
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if config.threads > 0:
+        torch.set_num_threads(config.threads)
+    reader = open_dataset(data_dir)
+    ckpt_path = out / "checkpoint.pt"
+    torch.manual_seed(config.seed)
+    net = DeepLabV3Plus(SegNetConfig(fusion=config.fusion))
+    opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xDE7]))
+    step, best, log = 0, -1.0, []
+    if ckpt_path.is_file():
+        state = io.load_torch_payload(
+            ckpt_path, FORMAT + "-train", RedsimError, "detector checkpoint"
+        )
+        if state["config"] != config.to_dict():
+            raise RedsimError(
+                f"{out} holds a run with config {state['config']}; this run asks for "
+                f"{config.to_dict()}. Resume with the same settings or use another --out"
+            )
+        net.load_state_dict(state["state_dict"])
+        opt.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = json.loads(state["rng"])
+        torch.set_rng_state(state["torch_rng"])
+        step, best, log = state["step"], state["best"], json.loads(state["log"])
+    train = build_data(
+        reader, "train", config.view_stride, config.resolution, out / "data" / "train", progress
+    )
+    val = build_data(
+        reader, "val", config.val_stride, config.resolution, out / "data" / "val", progress
+    )
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=step, desc=f"deeplab-{config.fusion}", unit="step")
+    t0 = time.perf_counter()
+    end = config.steps if stop_after is None else min(config.steps, stop_after)
+    running = 0.0
+    while step < end:
+        net.train()
+        x, d, y = _batch(train, rng, config.batch, config.crop)
+        for g in opt.param_groups:
+            g["lr"] = _lr_at(step, config)
+        loss = torch.nn.functional.cross_entropy(net(x, d), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        lv = float(loss.detach())
+        running = 0.95 * running + 0.05 * lv if step > 1 else lv
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"loss {running:.3f}")
+        if step % config.eval_every == 0 or step == config.steps:
+            m = segmentation_metrics(confusion_per_image(net, val).sum(axis=0))
+            entry = {
+                "step": step,
+                "loss": running,
+                "seconds": time.perf_counter() - t0,
+                **{f"val_{k}": v for k, v in m.items()},
+            }
+            log.append(entry)
+            if on_eval is not None:
+                on_eval(entry)
+            if m["mean_iu"] > best:
+                best = m["mean_iu"]
+                save_weights(
+                    out / "best.pt", net, {"train": config.to_dict(), "step": step, "val": m}
+                )
+            buf = _io.BytesIO()
+            torch.save(
+                {
+                    "format": FORMAT + "-train",
+                    "config": config.to_dict(),
+                    "state_dict": net.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "rng": json.dumps(rng.bit_generator.state),
+                    "torch_rng": torch.get_rng_state(),
+                    "step": step,
+                    "best": best,
+                    "log": json.dumps(log),
+                },
+                buf,
+            )
+            io.atomic_write_bytes(ckpt_path, buf.getvalue())
+            io.atomic_write_text(out / "log.jsonl", "".join(json.dumps(e) + "\n" for e in log))
+    if bar is not None:
+        bar.close()
+    summary = {
+        "config": config.to_dict(),
+        "data": str(data_dir),
+        "steps_done": step,
+        "best_val_mean_iu": best,
+        "log": log,
+        "git_commit": provenance.git_commit(),
+    }
+    io.atomic_write_json(out / "metrics.json", summary)
+    return summary
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def _fresh_views(scenes: int, seed: int, resolution: tuple[int, int], view_stride: int) -> Any:
+    """(rgb, depth_m, labels) of fresh randomised renders of ``scenes`` sampled scenes."""
+    from redsim import geometry as geo
+    from redsim import render, scene
+    from redsim.assets import catalog
+    from redsim.dataset.generate import scene_seed
+    from redsim.randomization import ON, scene_rng, view_rng
+
+    entries = catalog.load_catalog()
+    for i in range(scenes):
+        sc = scene.sample_scene_with_retries(scene_seed(seed, i))
+        sm = scene.build_model(sc, with_robot=False, textured=True)
+        data = sm.make_data()
+        ids = tuple(o.instance_id for o in sc.objects)
+        classes = tuple(entries[o.name].class_id for o in sc.objects)
+        with render.SceneRenderer(sm, *resolution, randomization=ON) as r:
+            r.randomize_scene(scene_rng(seed, i))
+            for v in range(0, geo.NUM_VIEWPOINTS, view_stride):
+                view = r.render_viewpoint(
+                    data, geo.viewpoint_from_index(v), amodal=False, rng=view_rng(seed, i, v)
+                )
+                assert view.rgb is not None and view.modal is not None
+                yield view.rgb, view.depth_m, view_labels(view.modal, ids, classes)
+
+
+def _dataset_views(data: str | os.PathLike[str], split: str, view_stride: int) -> Any:
+    from redsim.dataset.readers import open_dataset
+
+    reader = open_dataset(data)
+    for sid in reader.split(split):
+        info = reader.scene_info(sid)
+        for v in range(0, 180, view_stride):
+            view = reader.view(sid, v, rgb=True, depth=True, modal=True)
+            if view.rgb is None:
+                raise RedsimError(f"{reader.root}: scene {sid} view {v} has no RGB image")
+            yield view.rgb, view.depth_m, view_labels(view.modal, info.instance_ids, info.class_ids)
+
+
+def evaluate_detector(
+    name: str,
+    out: str | os.PathLike[str],
+    *,
+    data: str | os.PathLike[str] | None = None,
+    split: str = "test",
+    scenes: int | None = None,
+    seed: int = 0,
+    weights: str | os.PathLike[str] | None = None,
+    view_stride: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Semantic-segmentation metrics of detector ``name`` on a dataset split (``data``) or
+    on ``scenes`` fresh scenes rendered with randomisation on; writes ``out/metrics.json``."""
+    from torchmetrics.functional.classification import multiclass_confusion_matrix
+
+    from redsim.detection import make_detector
+
+    if view_stride < 1:
+        raise InvalidValueError(f"view_stride must be >= 1, got {view_stride}")
+    detector = make_detector(name, **({"weights": weights} if weights is not None else {}))
+    segment = getattr(detector, "segment", None)
+    if segment is None:
+        raise InvalidValueError(
+            f"detector {name!r} gives target masks only, no class map to score; "
+            "score a segmenter (deeplab-none, deeplab-pixel, deeplab-feature, learned)"
+        )
+    classes = detector.net.config.classes  # type: ignore[attr-defined]
+    if data is not None:
+        views = _dataset_views(data, split, view_stride)
+        source: dict[str, Any] = {"data": str(data), "split": split}
+    elif scenes is not None:
+        if scenes < 1:
+            raise InvalidValueError(f"scenes must be >= 1, got {scenes}")
+        views = _fresh_views(scenes, seed, detector.resolution, view_stride)  # type: ignore[attr-defined]
+        source = {"scenes": scenes, "seed": seed, "randomization": "on"}
+    else:
+        raise InvalidValueError("give data=DIR or scenes=N")
+    if progress:
+        from tqdm import tqdm
+
+        views = tqdm(views, desc=f"evaluate {name}", unit="view")
+    per_image, seconds = [], 0.0
+    for rgb, depth_m, truth in views:
+        t0 = time.perf_counter()
+        pred = segment(rgb, depth_m)
+        seconds += time.perf_counter() - t0
+        per_image.append(
+            multiclass_confusion_matrix(
+                torch.from_numpy(pred.astype(np.int64)).reshape(-1),
+                torch.from_numpy(truth.astype(np.int64)).reshape(-1),
+                num_classes=classes,
+            ).numpy()
+        )
+    if not per_image:
+        raise RedsimError("no views to evaluate")
+    stack = np.stack(per_image)
+    total = stack.sum(axis=0)
+    cm = total.astype(np.float64)
+    union = cm.sum(0) + cm.sum(1) - np.diag(cm)
+    result = {
+        "detector": name,
+        "weights": str(weights) if weights is not None else "shipped",
+        **source,
+        "view_stride": view_stride,
+        "images": len(per_image),
+        "metrics": segmentation_metrics(total),
+        "intervals_95": bootstrap_intervals(stack, seed=seed),
+        "class_iu": [float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
+        "ms_per_view": 1000.0 * seconds / len(per_image),
+        "torch_threads": torch.get_num_threads(),
+        "git_commit": provenance.git_commit(),
+        **provenance.versions(),
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    io.atomic_write_json(out / "metrics.json", result)
+    return result

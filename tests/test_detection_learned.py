@@ -1,0 +1,263 @@
+"""Domain randomisation, the DeepLabV3+ detectors, their training and their evaluation.
+
+Training runs for a few steps on the shared 3-scene 120 x 160 dataset: it checks that
+the loss falls, that a stopped run resumes to the same weights, and that the detector
+interface and ``redsim eval detector`` hold. Full training is the CLI's job.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from redsim import geometry as geo
+from redsim import render, scene
+from redsim.dataset import generate as gen
+from redsim.detection import DETECTORS, DetectionInput, make_detector
+from redsim.detection.segnet import FUSIONS, DeepLabV3Plus, SegNetConfig
+from redsim.errors import InvalidValueError, RedsimError
+from redsim.randomization import (
+    ON,
+    Randomization,
+    d435_depth,
+    procedural_texture,
+    scene_rng,
+    view_rng,
+)
+from redsim.training import detector as dt
+
+
+@pytest.fixture(scope="module")
+def sampled_scene() -> scene.Scene:
+    return scene.sample_scene_with_retries(11)
+
+
+def _render(sc: scene.Scene, randomization: Randomization | None, seed: int = 0, v: int = 50):
+    on = randomization is not None and randomization.enabled
+    sm = scene.build_model(sc, with_robot=False, textured=on)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 120, 160, randomization=randomization) as r:
+        if on:
+            r.randomize_scene(scene_rng(seed, 0))
+        return r.render_viewpoint(
+            data, geo.viewpoint_from_index(v), rng=view_rng(seed, 0, v) if on else None
+        )
+
+
+# --------------------------------------------------------------------------- randomisation
+
+
+def test_blank_textures_leave_the_look_unchanged(sampled_scene: scene.Scene) -> None:
+    plain = _render(sampled_scene, None)
+    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 120, 160) as r:
+        textured = r.render_viewpoint(data, geo.viewpoint_from_index(50))
+    assert np.abs(plain.rgb.astype(int) - textured.rgb.astype(int)).max() <= 1
+    np.testing.assert_array_equal(plain.modal, textured.modal)
+
+
+def test_randomization_is_seeded_and_keeps_the_ground_truth(sampled_scene: scene.Scene) -> None:
+    plain = _render(sampled_scene, None)
+    a = _render(sampled_scene, ON, seed=3)
+    b = _render(sampled_scene, ON, seed=3)
+    c = _render(sampled_scene, ON, seed=4)
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.depth_m, b.depth_m)
+    assert np.abs(a.rgb.astype(int) - c.rgb.astype(int)).mean() > 5  # another look
+    assert np.abs(a.rgb.astype(int) - plain.rgb.astype(int)).mean() > 5
+    # masks, visibility and the occlusion order are the exact geometry's
+    np.testing.assert_array_equal(a.modal, plain.modal)
+    np.testing.assert_array_equal(a.amodal, plain.amodal)
+    np.testing.assert_allclose(a.visibility, plain.visibility)
+    # depth: dropouts read 0, the rest stays within a few mm of the truth
+    valid = (a.depth_m > 0) & (plain.depth_m > 0)
+    assert (a.depth_m[plain.depth_m == 0] == 0).all()
+    assert 0.002 < ((plain.depth_m > 0) & (a.depth_m == 0)).mean() < 0.2
+    assert np.abs(a.depth_m[valid] - plain.depth_m[valid]).mean() < 0.004
+
+
+def test_renderer_requires_a_view_generator_when_randomizing(sampled_scene: scene.Scene) -> None:
+    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 120, 160, randomization=ON) as r:
+        with pytest.raises(InvalidValueError, match="rng"):
+            r.render_viewpoint(data, geo.viewpoint_from_index(0))
+    with render.SceneRenderer(sm, 120, 160) as r:
+        with pytest.raises(InvalidValueError, match="rng"):
+            r.render_viewpoint(data, geo.viewpoint_from_index(0), rng=view_rng(0, 0, 0))
+        with pytest.raises(InvalidValueError, match="without randomization"):
+            r.randomize_scene(scene_rng(0, 0))
+
+
+def test_d435_noise_grows_with_distance() -> None:
+    cfg = Randomization(enabled=True, depth_edge_dropout=0, depth_speckle=0)
+    rng = np.random.default_rng(0)
+    sigmas = []
+    for z in (0.3, 0.6, 1.2):
+        depth = np.full((120, 160), z, np.float32)
+        noisy = d435_depth(depth, cfg, rng, fx_px=616.0)
+        sigmas.append(float(noisy.std()))
+    assert sigmas[0] < sigmas[1] < sigmas[2]
+    # sigma_z = z^2 * subpixel / (f * b): 0.65 mm at 0.5 m -> about 2.3 mm at 1.2 m
+    assert 0.001 < sigmas[2] < 0.005
+
+
+def test_randomization_config_checks_and_round_trips() -> None:
+    with pytest.raises(InvalidValueError, match="probability"):
+        Randomization(enabled=True, depth_speckle=2.0)
+    with pytest.raises(InvalidValueError, match="unknown randomization field"):
+        Randomization.from_value({"colour": True})
+    cfg = Randomization.from_value({"pixel_noise": 0.0})
+    assert cfg.enabled and cfg.pixel_noise == 0.0
+    assert Randomization.from_value(cfg.to_dict()) == cfg
+    assert procedural_texture(np.random.default_rng(1)).shape[2] == 3
+    # a plain dataset's config keeps its old form; a randomised one records itself
+    assert "randomization" not in gen.GenerateConfig(scenes=2).to_dict()
+    c = gen.GenerateConfig(scenes=2, randomization=ON)
+    assert gen.GenerateConfig.from_dict(c.to_dict()) == c
+    assert gen.manifest(c)["randomization"]["enabled"] is True
+
+
+def test_generate_randomized_dataset(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.dataset import inspect
+    from redsim.dataset.readers import open_dataset
+
+    cfg = gen.GenerateConfig(scenes=1, seed=2, height=120, width=160, randomization=ON)
+    gen.generate(tmp_path / "dr", cfg, progress=False)
+    assert json.loads((tmp_path / "dr" / "dataset.json").read_text())["randomization"]["enabled"]
+    assert inspect.verify(tmp_path / "dr", progress=False).ok
+    view = open_dataset(tmp_path / "dr").view("scene_0000", 40, rgb=True)
+    assert view.rgb is not None and view.rgb.shape == (120, 160, 3)
+
+
+# --------------------------------------------------------------------------- the network
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_network_shapes(fusion: str) -> None:
+    net = DeepLabV3Plus(SegNetConfig(fusion=fusion)).eval()
+    with torch.inference_mode():
+        out = net(torch.rand(2, 3, 120, 160), torch.rand(2, 1, 120, 160))
+    assert out.shape == (2, 18, 120, 160)
+    if fusion != "none":
+        with pytest.raises(InvalidValueError, match="depth"):
+            net(torch.rand(1, 3, 64, 64))
+    with pytest.raises(InvalidValueError, match="fusion"):
+        SegNetConfig(fusion="late")
+
+
+def test_metrics_from_a_confusion_matrix() -> None:
+    cm = np.array([[8, 2, 0], [1, 3, 0], [0, 0, 0]])  # class 2 absent
+    m = dt.segmentation_metrics(cm)
+    assert m["pixel_acc"] == pytest.approx(11 / 14)
+    assert m["mean_acc"] == pytest.approx((0.8 + 0.75) / 2)
+    assert m["mean_iu"] == pytest.approx((8 / 11 + 3 / 6) / 2)
+    assert m["fw_iu"] == pytest.approx(10 / 14 * 8 / 11 + 4 / 14 * 3 / 6)
+    ci = dt.bootstrap_intervals(np.stack([cm, cm * 2, np.eye(3, dtype=int)]), resamples=50)
+    assert all(lo <= hi for lo, hi in ci.values())
+
+
+# --------------------------------------------------------------------------- training
+
+
+def _cfg(**kw):  # type: ignore[no-untyped-def]
+    base = dict(
+        fusion="pixel",
+        steps=24,
+        batch=4,
+        crop=(64, 96),
+        resolution=(120, 160),
+        lr=3e-3,
+        warmup=4,
+        view_stride=30,
+        val_stride=90,
+        eval_every=8,
+        threads=2,
+    )
+    return dt.DetectorTrainConfig(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def trained(dataset_dir, tmp_path_factory):  # type: ignore[no-untyped-def]
+    out = tmp_path_factory.mktemp("det") / "run"
+    dt.train_detector(dataset_dir, out, _cfg(), progress=False)
+    return out
+
+
+def test_training_lowers_the_loss(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
+    data = dt.SegmentationData.load(trained / "data" / "train")
+    x, d, y = dt._batch(data, np.random.default_rng(9), 8, (120, 160))
+    trained_net, meta = dt.load_weights(trained / "best.pt")
+    torch.manual_seed(0)
+    fresh = DeepLabV3Plus(SegNetConfig(fusion="pixel")).eval()
+    with torch.inference_mode():
+        before = torch.nn.functional.cross_entropy(fresh(x, d), y)
+        after = torch.nn.functional.cross_entropy(trained_net(x, d), y)
+    assert float(after) < 0.8 * float(before)
+    log = [json.loads(line) for line in (trained / "log.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in log] == [8, 16, 24]
+    assert meta["train"]["fusion"] == "pixel"
+
+
+def test_stopped_run_resumes_to_the_same_weights(trained, dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "resumed"
+    dt.train_detector(dataset_dir, out, _cfg(), progress=False, stop_after=13)
+    dt.train_detector(dataset_dir, out, _cfg(), progress=False)
+    a = torch.load(trained / "checkpoint.pt", weights_only=True)["state_dict"]
+    b = torch.load(out / "checkpoint.pt", weights_only=True)["state_dict"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    with pytest.raises(RedsimError, match="config"):
+        dt.train_detector(dataset_dir, out, _cfg(lr=1e-3), progress=False)
+
+
+def test_learned_detector_interface(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
+    from redsim.dataset.readers import open_dataset
+
+    assert {"deeplab-none", "deeplab-pixel", "deeplab-feature", "learned"} <= set(DETECTORS.names())
+    reader = open_dataset(dataset_dir)
+    sid = reader.split("test")[0]
+    info = reader.scene_info(sid)
+    view = reader.view(sid, 10, rgb=True)
+    det = make_detector("deeplab-pixel", weights=trained / "best.pt")
+    assert not det.uses_ground_truth
+    mask = det.detect(DetectionInput(view.rgb, view.depth_m, info.names[0]))
+    assert mask.shape == (120, 160) and mask.dtype == bool
+    classes = det.segment(view.rgb, view.depth_m)  # type: ignore[attr-defined]
+    assert classes.max() < 18
+    with pytest.raises(InvalidValueError, match="fusion"):
+        make_detector("deeplab-none", weights=trained / "best.pt")
+    with pytest.raises(InvalidValueError, match="cannot find"):
+        det.detect(DetectionInput(view.rgb, view.depth_m, "teapot"))
+
+
+def test_eval_detector_cli(trained, dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.cli import main
+
+    out = tmp_path / "eval"
+    rc = main(
+        [
+            "eval", "detector", "--detector", "deeplab-pixel", "--weights", str(trained / "best.pt"),
+            "--data", str(dataset_dir), "--view-stride", "30", "--out", str(out), "--quiet",
+        ]
+    )  # fmt: skip
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["images"] == 6 * len(open_dataset_split(dataset_dir, "test"))
+    for k in ("pixel_acc", "mean_acc", "mean_iu", "fw_iu"):
+        assert 0.0 <= m["metrics"][k] <= 1.0
+        lo, hi = m["intervals_95"][k]
+        assert lo <= m["metrics"][k] + 1e-9 and m["metrics"][k] <= hi + 1e-9
+    assert m["git_commit"] and m["ms_per_view"] > 0
+    with pytest.raises(InvalidValueError, match="class map"):
+        dt.evaluate_detector("oracle", tmp_path / "o", data=dataset_dir, progress=False)
+
+
+def open_dataset_split(root, split):  # type: ignore[no-untyped-def]
+    from redsim.dataset.readers import open_dataset
+
+    return open_dataset(root).split(split)
