@@ -119,6 +119,11 @@ class TrialRecord:
     invalid_moves: int | None = None
     planner: dict[str, Any] | None = None
     execution: dict[str, Any] | None = None
+    detection: dict[str, Any] | None = None
+    """The detector's target mask at the grasp view against the truth: ``iou``,
+    ``detected_pixels``, ``true_pixels``, ``miss`` (empty or IoU below
+    :data:`DETECTOR_MISS_IOU`); with ``failure = "detector_miss"`` the executor's own
+    reason is ``planner_failure``."""
     error: str | None = None
 
     @classmethod
@@ -162,6 +167,25 @@ class _Context:
 
     def neighbour_psi(self) -> dict[int, float]:
         return rewards.neighbour_psi(self.view, lambda v: self.source.psi(v, self.target))
+
+
+DETECTOR_MISS_IOU = 0.5
+"""A learned detector's mask at the grasp view with IoU below this against the target's
+true visible pixels (or empty) is a miss; a failed trial with a miss is ``detector_miss``."""
+
+
+def detection_quality(mask: NDArray[np.bool_], truth: NDArray[np.bool_]) -> dict[str, Any]:
+    """How well a detector's target mask matches the target's true visible pixels."""
+    inter = int(np.count_nonzero(mask & truth))
+    union = int(np.count_nonzero(mask | truth))
+    detected = int(np.count_nonzero(mask))
+    iou = inter / union if union else 1.0
+    return {
+        "iou": iou,
+        "detected_pixels": detected,
+        "true_pixels": int(np.count_nonzero(truth)),
+        "miss": bool(detected == 0 or iou < DETECTOR_MISS_IOU),
+    }
 
 
 class _Detections:
@@ -243,7 +267,9 @@ def _open_views(
     """The trial's view source and its scene's (180, N) visibility table."""
     if spec.data is None:
         scene, table = trial_scene(task, spec.index, scene_cache)
-        return LiveViewSource(scene, spec.height, spec.width, rgb=rgb), table
+        randomize = (task.scenes.seed, spec.index) if task.scenes.randomize else None
+        source = LiveViewSource(scene, spec.height, spec.width, rgb=rgb, randomize=randomize)
+        return source, table
     from redsim.dataset.readers import open_dataset
 
     reader = open_dataset(spec.data)
@@ -344,6 +370,16 @@ def run_trial(
             recorder.add_caption_frames(f"{spec.key}: {outcome}")
     if attempt is not None:
         timing.update(attempt.timing)
+    failure = "not_executed" if attempt is None else (None if attempt.success else attempt.failure)
+    detection = None
+    if not detector.uses_ground_truth:
+        grasp_view = source.view(look.view)
+        detection = detection_quality(
+            detections.mask(look.view), grasp_view.need("modal") == target
+        )
+        if failure is not None and failure != "not_executed" and detection["miss"]:
+            detection["planner_failure"] = failure
+            failure = "detector_miss"
     timing["total"] = time.perf_counter() - t_all
     timing["total_cpu"] = time.process_time() - c_all
     return TrialRecord(
@@ -381,8 +417,7 @@ def run_trial(
         planner=None if attempt is None else attempt.planner,
         execution=None if attempt is None else attempt.execution,
         physical_success=bool(attempt is not None and attempt.success),
-        failure=(
-            "not_executed" if attempt is None else (None if attempt.success else attempt.failure)
-        ),
+        failure=failure,
+        detection=detection,
         timing=timing,
     )

@@ -61,17 +61,33 @@ class LiveViewSource(ViewSource):
     kind = "live"
 
     def __init__(
-        self, scene: Scene, height: int = 480, width: int = 640, *, rgb: bool = False
+        self,
+        scene: Scene,
+        height: int = 480,
+        width: int = 640,
+        *,
+        rgb: bool = False,
+        randomize: tuple[int, int] | None = None,
     ) -> None:
+        """``randomize``: ``(seed, slot)`` turns domain randomisation on, the scene's look
+        drawn from them and each view's from ``(seed, slot, view)``."""
         super().__init__(scene, rgb=rgb)
         from redsim import render
+        from redsim.randomization import ON, scene_rng
         from redsim.scene import build_model
 
-        self._sm = build_model(scene, with_robot=False)
+        self._randomize = randomize
+        self._sm = build_model(scene, with_robot=False, textured=randomize is not None)
         self._data = self._sm.make_data()
-        self._renderer = render.SceneRenderer(self._sm, height, width)
+        self._renderer = render.SceneRenderer(
+            self._sm, height, width, randomization=ON if randomize is not None else None
+        )
+        if randomize is not None:
+            self._renderer.randomize_scene(scene_rng(*randomize))
 
     def _produce(self, index: int) -> View:
+        from redsim.randomization import view_rng
+
         view = self._renderer.render_viewpoint(
             self._data,
             geo.viewpoint_from_index(index),
@@ -79,6 +95,7 @@ class LiveViewSource(ViewSource):
             depth=True,
             modal=True,
             amodal=True,
+            rng=None if self._randomize is None else view_rng(*self._randomize, index),
         )
         view.index = index
         return view

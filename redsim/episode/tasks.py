@@ -56,6 +56,10 @@ class SceneSpec:
     layout: str = "drop"
     """How objects are placed: ``drop`` (RED-like clutter), ``packed`` or ``pile``
     (:data:`redsim.scene.sampling.LAYOUTS`)."""
+    randomize: bool = False
+    """Domain randomisation of the live renders (:mod:`redsim.randomization`: lights,
+    object colours, table textures, camera noise, D435-like depth); trial i's look is
+    drawn from ``(seed, i)``. Views read from a dataset are as the dataset holds them."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -41,6 +41,7 @@ from redsim.episode.scenes import trial_scene
 from redsim.episode.tasks import TaskSpec, load_task
 from redsim.errors import InvalidValueError
 from redsim.observation import ObservationConfig, cloud_observation, grid_images, grid_shape
+from redsim.randomization import ON, scene_rng, view_rng
 from redsim.scene import Scene, build_model
 from redsim.view import View
 
@@ -66,11 +67,12 @@ class Physics(dm_mujoco.Physics):
         physics.scene_physics = ctrl
         return physics
 
-    def load_scene(self, scene: Scene) -> None:
-        """Swap in another scene's model (between episodes)."""
+    def load_scene(self, scene: Scene, *, textured: bool = False) -> None:
+        """Swap in another scene's model (between episodes); ``textured``: with the blank
+        textures that domain randomisation draws into."""
         from redsim.control.physics import ScenePhysics
 
-        sm = build_model(scene, with_robot=True)
+        sm = build_model(scene, with_robot=True, textured=textured)
         ctrl = ScenePhysics(sm)
         self._reload_from_data(mjcore.MjData(ctrl.data))
         self.scene_physics = ctrl
@@ -213,7 +215,8 @@ class ActiveGrasp(base.Task):
         seed = int(rs.randint(2**31 - 1))
         ids = [o.instance_id for o in scene.objects]
         start, col = choose_episode(self.spec.episode, table, ids, np.random.default_rng(seed))
-        physics.load_scene(scene)
+        randomize = self.spec.scenes.randomize
+        physics.load_scene(scene, textured=randomize)
         if self._renderer is not None:
             self._renderer.close()
         self._renderer = render.SceneRenderer(
@@ -221,7 +224,10 @@ class ActiveGrasp(base.Task):
             self.settings.height,
             self.settings.width,
             hide_robot=True,
+            randomization=ON if randomize else None,
         )
+        if randomize:
+            self._renderer.randomize_scene(scene_rng(seed, 0))
         vp = geo.viewpoint_from_index(start)
         move = move_camera_to(physics.scene_physics, vp.elevation_deg, vp.azimuth_deg)
         self._rng = np.random.default_rng([seed, 2])
@@ -240,13 +246,14 @@ class ActiveGrasp(base.Task):
     def _observe(self, physics: Physics, ep: EpisodeState) -> _Observed:
         """Render the current view once; keep it for the observation and the reward."""
         ctrl = physics.scene_physics
+        rng = view_rng(ep.seed, 1 + ep.steps, ep.view) if self.spec.scenes.randomize else None
         if self.settings.observe_from == "grid":
             view = self._renderer.render_viewpoint(
-                ctrl.data, geo.viewpoint_from_index(ep.view), rgb=self.settings.rgb
+                ctrl.data, geo.viewpoint_from_index(ep.view), rgb=self.settings.rgb, rng=rng
             )
         else:
             view = self._renderer.render_view(
-                ctrl.data, ctrl.wrist_camera_pose(), rgb=self.settings.rgb
+                ctrl.data, ctrl.wrist_camera_pose(), rgb=self.settings.rgb, rng=rng
             )
         psi = view.psi(ep.target) if ep.target in view.instance_ids else 0.0
         mask = self._detector.detect(

@@ -64,6 +64,9 @@ class DetectorTrainConfig:
     """Train on every ``view_stride``-th view of each training scene (60 of 180)."""
     val_stride: int = 9
     eval_every: int = 250
+    class_weights: str = "sqrt"
+    """Cross-entropy class weights: ``none``, or ``sqrt`` (1 / sqrt(frequency) on the
+    training pixels, normalised to mean 1: thin objects such as the knife count more)."""
     threads: int = 0
     """Torch threads (0: torch's default)."""
 
@@ -76,6 +79,10 @@ class DetectorTrainConfig:
         for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
             if int(getattr(self, name)) < 1:
                 raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.class_weights not in ("none", "sqrt"):
+            raise InvalidValueError(
+                f"class_weights must be none or sqrt, got {self.class_weights!r}"
+            )
         if self.crop[0] > self.resolution[0] or self.crop[1] > self.resolution[1]:
             raise InvalidValueError(f"crop {self.crop} must fit the resolution {self.resolution}")
 
@@ -357,6 +364,16 @@ def train_detector(
     val = build_data(
         reader, "val", config.val_stride, config.resolution, out / "data" / "val", progress
     )
+    weight = None
+    if config.class_weights == "sqrt":
+        classes = net.config.classes
+        freq = np.zeros(classes, np.float64)
+        for k in range(0, len(train), 256):
+            freq += np.bincount(np.asarray(train.label[k : k + 256]).ravel(), minlength=classes)[
+                :classes
+            ]
+        w = np.where(freq > 0, 1.0 / np.sqrt(np.maximum(freq, 1.0) / freq.sum()), 0.0)
+        weight = torch.tensor(w / w[freq > 0].mean(), dtype=torch.float32)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -370,7 +387,7 @@ def train_detector(
         x, d, y = _batch(train, rng, config.batch, config.crop)
         for g in opt.param_groups:
             g["lr"] = _lr_at(step, config)
-        loss = torch.nn.functional.cross_entropy(net(x, d), y)
+        loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
