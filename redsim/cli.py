@@ -266,9 +266,10 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         threads=args.threads,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
+    name = "pointnet-seg" if args.model == "pointnet-seg" else f"deeplab-{args.depth}"
     print(
-        f"deeplab-{args.depth}: {summary['steps_done']} steps, best validation mean IU "
-        f"{summary['best_val_mean_iu']:.4f} -> {args.out}/best.pt"
+        f"{name}: {summary['steps_done']} steps, best validation {summary['val_score']} "
+        f"{summary['best_val_score']:.4f} -> {args.out}/best.pt"
     )
     return 0
 
@@ -289,10 +290,19 @@ def _cmd_eval_detector(args: argparse.Namespace) -> int:
         view_stride=args.view_stride,
         progress=not args.quiet,
     )
-    m, ci = result["metrics"], result["intervals_95"]
-    for k in ("pixel_acc", "mean_acc", "mean_iu", "fw_iu"):
-        print(f"  {k}: {100 * m[k]:.2f} % (95 % CI {100 * ci[k][0]:.2f}-{100 * ci[k][1]:.2f})")
-    print(f"{result['images']} views -> {args.out}/metrics.json")
+    if "metrics" in result:
+        m, ci = result["metrics"], result["intervals_95"]
+        for k in ("pixel_acc", "mean_acc", "mean_iu", "fw_iu"):
+            print(f"  {k}: {100 * m[k]:.2f} % (95 % CI {100 * ci[k][0]:.2f}-{100 * ci[k][1]:.2f})")
+    lo, hi = result["target_iou_95"]
+    print(
+        f"  target mask IoU: {100 * result['target_iou']:.2f} % (95 % CI {100 * lo:.2f}-"
+        f"{100 * hi:.2f}), misses (IoU < 0.5): {100 * result['target_miss']:.1f} %"
+    )
+    print(
+        f"{result['images']} views, {result['ms_per_view']:.1f} ms per view -> "
+        f"{args.out}/metrics.json"
+    )
     return 0
 
 
@@ -777,7 +787,13 @@ def _add_train(sub: Any) -> None:
     p = train_cmd.add_parser(
         "detector", help="train a semantic-segmentation detector (resumes in --out)"
     )
-    p.add_argument("--model", default="deeplabv3", choices=("deeplabv3",))
+    p.add_argument(
+        "--model",
+        default="deeplabv3",
+        choices=("deeplabv3", "pointnet-seg"),
+        help="deeplabv3 (semantic segmentation of the image) or pointnet-seg (target / "
+        "other per point of the view cloud)",
+    )
     p.add_argument(
         "--depth",
         default="none",

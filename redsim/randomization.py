@@ -134,7 +134,9 @@ class Randomization:
                 raise InvalidValueError(
                     f"unknown randomization field(s) {unknown}; valid: {', '.join(sorted(names))}"
                 )
-            kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items()}
+            kwargs: dict[str, Any] = {
+                k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items()
+            }
             kwargs.setdefault("enabled", True)
             return cls(**kwargs)
         raise InvalidValueError(

@@ -253,8 +253,41 @@ def test_eval_detector_cli(trained, dataset_dir, tmp_path) -> None:  # type: ign
         lo, hi = m["intervals_95"][k]
         assert lo <= m["metrics"][k] + 1e-9 and m["metrics"][k] <= hi + 1e-9
     assert m["git_commit"] and m["ms_per_view"] > 0
-    with pytest.raises(InvalidValueError, match="class map"):
-        dt.evaluate_detector("oracle", tmp_path / "o", data=dataset_dir, progress=False)
+    assert 0.0 <= m["target_iou"] <= 1.0 and m["target_masks"] > 0
+    # the oracle detector has no class map: target masks only, and they are exact
+    o = dt.evaluate_detector(
+        "oracle", tmp_path / "o", data=dataset_dir, view_stride=60, progress=False
+    )
+    assert "metrics" not in o and o["target_iou"] == 1.0 and o["target_miss"] == 0.0
+
+
+def test_pointnet_seg_trains_and_detects(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.dataset.readers import open_dataset
+    from redsim.detection.pointseg import PointSegNet
+
+    cfg = _cfg(model="pointnet-seg", fusion="none", steps=30, batch=4, eval_every=15)
+    out = tmp_path / "pseg"
+    dt.train_detector(dataset_dir, out, cfg, progress=False)
+    net, meta = dt.load_weights(out / "best.pt")
+    assert isinstance(net, PointSegNet) and meta["model"] == "pointnet-seg"
+    data = dt.SegmentationData.load(out / "data" / "train")
+    pts, tgt, lab = dt._point_batch(data, np.random.default_rng(3), 8, 18, 2048, 2)
+    torch.manual_seed(0)
+    fresh = PointSegNet().eval()
+    with torch.inference_mode():
+        bce = torch.nn.functional.binary_cross_entropy_with_logits
+        assert float(bce(net(pts, tgt), lab)) < float(bce(fresh(pts, tgt), lab))
+    reader = open_dataset(dataset_dir)
+    sid = reader.split("test")[0]
+    view = reader.view(sid, 20, rgb=True)
+    det = make_detector("pointnet-seg", weights=out / "best.pt")
+    mask = det.detect(DetectionInput(view.rgb, view.depth_m, reader.scene_info(sid).names[0]))
+    assert mask.shape == (120, 160) and mask.dtype == bool
+    assert not mask[view.depth_m == 0].any()  # only cloud points can be flagged
+    with pytest.raises(InvalidValueError, match="fusion"):
+        dt.DetectorTrainConfig(model="pointnet-seg", fusion="pixel")
+    with pytest.raises(InvalidValueError, match="deeplabv3"):
+        make_detector("deeplab-none", weights=out / "best.pt")
 
 
 def open_dataset_split(root, split):  # type: ignore[no-untyped-def]

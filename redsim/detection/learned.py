@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim.detection.base import DETECTORS, DetectionInput, Detector
+from redsim.detection.segnet import DeepLabV3Plus
 from redsim.errors import InvalidValueError, RedsimError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -24,6 +25,7 @@ SHIPPED = {
     "deeplab-none": "deeplab_none.pt",
     "deeplab-pixel": "deeplab_pixel.pt",
     "deeplab-feature": "deeplab_feature.pt",
+    "pointnet-seg": "pointnet_seg.pt",
 }
 LEARNED = "deeplab-pixel"
 """The fusion that ``learned`` stands for (the best on the validation split)."""
@@ -40,18 +42,15 @@ class SegmentationDetector(Detector):
 
         from redsim.training.detector import load_weights
 
-        path = Path(weights) if weights is not None else WEIGHTS_DIR / SHIPPED[self.weights_name]
-        if weights is None and not path.is_file():
-            raise RedsimError(
-                f"detector {self.name!r} has no shipped weights ({path} is missing); train one "
-                f"with `redsim train detector --depth {self.fusion} --data DIR --out RUN` and "
-                "pass weights=RUN/best.pt"
-            )
+        path = _shipped_or(self.weights_name, self.fusion, weights)
         self.net, payload = load_weights(path)
-        if self.net.config.fusion != self.fusion:
+        if not isinstance(self.net, DeepLabV3Plus) or self.net.config.fusion != self.fusion:
+            held = payload.get("model", "deeplabv3")
+            if isinstance(self.net, DeepLabV3Plus):
+                held += f" with depth fusion {self.net.config.fusion!r}"
             raise InvalidValueError(
-                f"{path} holds a {self.net.config.fusion!r}-fusion network; detector "
-                f"{self.name!r} needs {self.fusion!r}"
+                f"{path} holds a {held} network; detector {self.name!r} needs a deeplabv3 "
+                f"network with depth fusion {self.fusion!r}"
             )
         self.resolution = tuple(payload.get("train", {}).get("resolution", (240, 320)))
         self.payload_meta = {k: v for k, v in payload.items() if k != "state_dict"}
@@ -82,7 +81,7 @@ class SegmentationDetector(Detector):
             mm = np.rint(np.asarray(depth_m) * 1000.0).clip(0, 65535).astype(np.uint16)
             if mm.shape != (rh, rw):
                 mm = cv2.resize(mm, (rw, rh), interpolation=cv2.INTER_NEAREST)
-        x, d = to_tensors(small[None], mm[None])
+        x, d = to_tensors(np.asarray(small, np.uint8)[None], mm[None])
         prev = torch.get_num_threads()
         if self.threads > 0:
             torch.set_num_threads(self.threads)
@@ -99,18 +98,75 @@ class SegmentationDetector(Detector):
         return logits[0].argmax(0).numpy().astype(np.uint8)
 
     def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
-        from redsim.assets import catalog
+        class_id = _class_id(view.target_class, self.net.config.classes, self.name)
+        if view.rgb is None:
+            raise InvalidValueError(f"detector {self.name!r} needs the RGB image")
+        return self.segment(view.rgb, view.depth_m) == class_id
 
-        entries = catalog.load_catalog()
-        entry = entries.get(view.target_class)
-        if entry is None or entry.class_id >= self.net.config.classes:
-            known = sorted(k for k, e in entries.items() if e.class_id < self.net.config.classes)
+
+def _shipped_or(name: str, fusion: str, weights: str | os.PathLike[str] | None) -> Path:
+    path = Path(weights) if weights is not None else WEIGHTS_DIR / SHIPPED[name]
+    if weights is None and not path.is_file():
+        model = "pointnet-seg" if name == "pointnet-seg" else f"deeplabv3 --depth {fusion}"
+        raise RedsimError(
+            f"detector {name!r} has no shipped weights ({path} is missing); train one with "
+            f"`redsim train detector --model {model} --data DIR --out RUN` and pass "
+            "weights=RUN/best.pt"
+        )
+    return path
+
+
+@DETECTORS.register
+class PointSegDetector(Detector):
+    """PointNet point-cloud segmentation: the view cloud's target points, as pixels."""
+
+    name = "pointnet-seg"
+
+    def __init__(self, weights: str | os.PathLike[str] | None = None) -> None:
+        from redsim.detection.pointseg import PointSegNet
+        from redsim.training.detector import load_weights
+
+        path = _shipped_or(self.name, "none", weights)
+        self.net, payload = load_weights(path)
+        if not isinstance(self.net, PointSegNet):
             raise InvalidValueError(
-                f"detector {self.name!r} was trained on {self.net.config.classes - 1} classes and "
-                f"cannot find {view.target_class!r}; it knows: {', '.join(known)}"
+                f"{path} holds a {payload.get('model')!r} network, not pointnet-seg"
             )
-        assert view.rgb is not None
-        return self.segment(view.rgb, view.depth_m) == entry.class_id
+        self.resolution = tuple(payload.get("train", {}).get("resolution", (240, 320)))
+
+    def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
+        import cv2
+
+        from redsim.detection.pointseg import predict_masks
+
+        if view.rgb is None or view.depth_m is None:
+            raise InvalidValueError("detector 'pointnet-seg' needs the RGB and depth images")
+        class_id = _class_id(view.target_class, self.net.config.classes, self.name)
+        h, w = view.depth_m.shape
+        rh, rw = self.resolution
+        rgb: Any = view.rgb
+        depth: Any = np.asarray(view.depth_m, np.float32)
+        if (h, w) != (rh, rw):
+            rgb = cv2.resize(rgb, (rw, rh), interpolation=cv2.INTER_AREA)
+            depth = cv2.resize(depth, (rw, rh), interpolation=cv2.INTER_NEAREST)
+        mask = predict_masks(self.net, rgb, depth, [class_id])[0]
+        if (h, w) != (rh, rw):
+            mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        return mask
+
+
+def _class_id(target_class: str, classes: int, name: str) -> int:
+    from redsim.assets import catalog
+
+    entries = catalog.load_catalog()
+    entry = entries.get(target_class)
+    if entry is None or entry.class_id >= classes:
+        known = sorted(k for k, e in entries.items() if e.class_id < classes)
+        raise InvalidValueError(
+            f"detector {name!r} was trained on {classes - 1} classes and cannot find "
+            f"{target_class!r}; it knows: {', '.join(known)}"
+        )
+    return int(entry.class_id)
 
 
 def _detector_class(

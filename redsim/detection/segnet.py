@@ -74,7 +74,8 @@ class SegNetConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SegNetConfig:
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+        kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        return cls(**kwargs)
 
 
 def _conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: int = 1) -> nn.Sequential:
@@ -177,9 +178,9 @@ class DeepLabV3Plus(nn.Module):
         fusion = self.config.fusion
         if fusion != "none" and depth is None:
             raise InvalidValueError(f"the {fusion!r} fusion needs a depth input")
-        x = torch.cat([rgb, depth], dim=1) if fusion == "pixel" else rgb
+        x = torch.cat([rgb, depth], dim=1) if fusion == "pixel" and depth is not None else rgb
         low, high = self.encoder(x)
-        if self.depth_encoder is not None:
+        if self.depth_encoder is not None and depth is not None:
             d_low, d_high = self.depth_encoder(depth)
             low, high = torch.cat([low, d_low], 1), torch.cat([high, d_high], 1)
         y = self.aspp(high)

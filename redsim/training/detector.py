@@ -41,7 +41,9 @@ from redsim.errors import InvalidValueError, RedsimError
 
 FORMAT = "redsim-detector"
 FORMAT_VERSION = 1
-MODELS = ("deeplabv3",)
+MODELS = ("deeplabv3", "pointnet-seg")
+"""``deeplabv3``: semantic segmentation of the image (:mod:`redsim.detection.segnet`);
+``pointnet-seg``: target / other per point of the view cloud (:mod:`redsim.detection.pointseg`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,10 @@ class DetectorTrainConfig:
                 f"unknown detector model {self.model!r}; valid: {', '.join(MODELS)}"
             )
         SegNetConfig(fusion=self.fusion)  # checks the fusion name
+        if self.model == "pointnet-seg" and self.fusion != "none":
+            raise InvalidValueError(
+                "pointnet-seg reads depth as its point cloud: it takes no --depth fusion"
+            )
         for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
             if int(getattr(self, name)) < 1:
                 raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -92,7 +98,8 @@ class DetectorTrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DetectorTrainConfig:
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+        kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        return cls(**kwargs)
 
 
 # --------------------------------------------------------------------------- data
@@ -283,11 +290,25 @@ def bootstrap_intervals(
 # --------------------------------------------------------------------------- weights
 
 
-def save_weights(path: Path, net: DeepLabV3Plus, extra: dict[str, Any]) -> Path:
+def _model_name(net: torch.nn.Module) -> str:
+    from redsim.detection.pointseg import PointSegNet
+
+    return "pointnet-seg" if isinstance(net, PointSegNet) else "deeplabv3"
+
+
+def build_net(config: DetectorTrainConfig) -> Any:
+    from redsim.detection.pointseg import PointSegNet
+
+    if config.model == "pointnet-seg":
+        return PointSegNet()
+    return DeepLabV3Plus(SegNetConfig(fusion=config.fusion))
+
+
+def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
     payload = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
-        "model": "deeplabv3",
+        "model": _model_name(net),
         "network": net.config.to_dict(),
         "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
         "provenance": {"git_commit": provenance.git_commit(), **provenance.versions()},
@@ -298,14 +319,100 @@ def save_weights(path: Path, net: DeepLabV3Plus, extra: dict[str, Any]) -> Path:
     return io.atomic_write_bytes(Path(path), buf.getvalue())
 
 
-def load_weights(path: str | os.PathLike[str]) -> tuple[DeepLabV3Plus, dict[str, Any]]:
+def load_weights(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
+    """The network of a weights file (eval mode) and the file's metadata."""
+    from redsim.detection.pointseg import PointSegConfig, PointSegNet
+
     payload = io.load_torch_payload(path, FORMAT, RedsimError, "detector weights file")
     try:
-        net = DeepLabV3Plus(SegNetConfig.from_dict(payload["network"]))
+        net: torch.nn.Module
+        if payload.get("model") == "pointnet-seg":
+            net = PointSegNet(PointSegConfig.from_dict(payload["network"]))
+        else:
+            net = DeepLabV3Plus(SegNetConfig.from_dict(payload["network"]))
         net.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, RuntimeError) as exc:
         raise RedsimError(f"{path}: detector weights do not match their network: {exc}") from exc
     return net.eval(), payload
+
+
+# --------------------------------------------------------------------------- point clouds
+
+
+def _point_batch(
+    data: SegmentationData, rng: np.random.Generator, batch: int, classes: int, n: int, stride: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Clouds of random views, each with a target class (present 90 % of the time) and
+    its per-point labels; mirrored left-right half the time."""
+    from redsim.detection.pointseg import view_cloud
+
+    pts = np.zeros((batch, n, 6), np.float32)
+    lab = np.zeros((batch, n), np.float32)
+    tgt = np.zeros(batch, np.int64)
+    for b in range(batch):
+        i = int(rng.integers(len(data)))
+        depth = np.asarray(data.depth_mm[i], np.float32) / 1000.0
+        feats, rc = view_cloud(np.asarray(data.rgb[i]), depth, stride)
+        labels = np.asarray(data.label[i])[rc[:, 0], rc[:, 1]]
+        present = np.unique(labels[labels > 0])
+        if present.size == 0 or rng.random() < 0.1:
+            t = int(rng.integers(1, classes))
+        else:
+            t = int(rng.choice(present))
+        if len(feats) == 0:
+            continue
+        pick = rng.choice(len(feats), size=n, replace=len(feats) < n)
+        f = feats[pick]
+        if rng.random() < 0.5:
+            f[:, 0] = -f[:, 0]
+        pts[b], lab[b], tgt[b] = f, labels[pick] == t, t
+    return torch.from_numpy(pts), torch.from_numpy(tgt), torch.from_numpy(lab)
+
+
+def target_ious(
+    masks_of: Callable[[int, list[int]], list[NDArray[np.bool_]]],
+    data: SegmentationData,
+    progress: bool = False,
+) -> NDArray[np.float64]:
+    """IoU of the target mask of every object of every view (``masks_of(i, classes)``
+    gives view i's masks for those classes); an object with no visible pixel is skipped."""
+    out: list[float] = []
+    it: Any = range(len(data))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="target masks", unit="view")
+    for i in it:
+        label = np.asarray(data.label[i])
+        present = [int(c) for c in np.unique(label) if c > 0]
+        for c, mask in zip(present, masks_of(i, present), strict=True):
+            truth = label == c
+            union = np.count_nonzero(mask | truth)
+            out.append(np.count_nonzero(mask & truth) / union if union else 1.0)
+    return np.asarray(out)
+
+
+def _pointseg_masks(net: Any, data: SegmentationData) -> Callable[[int, list[int]], list[Any]]:
+    from redsim.detection.pointseg import predict_masks
+
+    def masks_of(i: int, classes: list[int]) -> list[NDArray[np.bool_]]:
+        depth = np.asarray(data.depth_mm[i], np.float32) / 1000.0
+        return predict_masks(net, np.asarray(data.rgb[i]), depth, classes)
+
+    return masks_of
+
+
+def _validate(
+    net: Any, val: SegmentationData, config: DetectorTrainConfig
+) -> tuple[float, dict[str, float]]:
+    """(the score that picks the best checkpoint, the validation metrics)."""
+    if config.model == "pointnet-seg":
+        net.eval()
+        ious = target_ious(_pointseg_masks(net, val), val)
+        m = {"target_iou": float(ious.mean()), "target_miss": float((ious < 0.5).mean())}
+        return m["target_iou"], m
+    m = segmentation_metrics(confusion_per_image(net, val).sum(axis=0))
+    return m["mean_iu"], m
 
 
 # --------------------------------------------------------------------------- training
@@ -340,7 +447,7 @@ def train_detector(
     reader = open_dataset(data_dir)
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(config.seed)
-    net = DeepLabV3Plus(SegNetConfig(fusion=config.fusion))
+    net = build_net(config)
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xDE7]))
     step, best, log = 0, -1.0, []
@@ -365,7 +472,7 @@ def train_detector(
         reader, "val", config.val_stride, config.resolution, out / "data" / "val", progress
     )
     weight = None
-    if config.class_weights == "sqrt":
+    if config.class_weights == "sqrt" and config.model == "deeplabv3":
         classes = net.config.classes
         freq = np.zeros(classes, np.float64)
         for k in range(0, len(train), 256):
@@ -378,16 +485,24 @@ def train_detector(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.steps, initial=step, desc=f"deeplab-{config.fusion}", unit="step")
+        name = "pointnet-seg" if config.model == "pointnet-seg" else f"deeplab-{config.fusion}"
+        bar = tqdm(total=config.steps, initial=step, desc=name, unit="step")
     t0 = time.perf_counter()
     end = config.steps if stop_after is None else min(config.steps, stop_after)
     running = 0.0
     while step < end:
         net.train()
-        x, d, y = _batch(train, rng, config.batch, config.crop)
         for g in opt.param_groups:
             g["lr"] = _lr_at(step, config)
-        loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
+        if config.model == "pointnet-seg":
+            pc = net.config
+            pts, tgt, lab = _point_batch(
+                train, rng, config.batch, pc.classes, pc.num_points, pc.stride
+            )
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(pts, tgt), lab)
+        else:
+            x, d, y = _batch(train, rng, config.batch, config.crop)
+            loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -398,7 +513,7 @@ def train_detector(
             bar.update(1)
             bar.set_postfix_str(f"loss {running:.3f}")
         if step % config.eval_every == 0 or step == config.steps:
-            m = segmentation_metrics(confusion_per_image(net, val).sum(axis=0))
+            score, m = _validate(net, val, config)
             entry = {
                 "step": step,
                 "loss": running,
@@ -408,8 +523,8 @@ def train_detector(
             log.append(entry)
             if on_eval is not None:
                 on_eval(entry)
-            if m["mean_iu"] > best:
-                best = m["mean_iu"]
+            if score > best:
+                best = score
                 save_weights(
                     out / "best.pt", net, {"train": config.to_dict(), "step": step, "val": m}
                 )
@@ -436,7 +551,8 @@ def train_detector(
         "config": config.to_dict(),
         "data": str(data_dir),
         "steps_done": step,
-        "best_val_mean_iu": best,
+        "best_val_score": best,
+        "val_score": "target_iou" if config.model == "pointnet-seg" else "mean_iu",
         "log": log,
         "git_commit": provenance.git_commit(),
     }
@@ -447,8 +563,17 @@ def train_detector(
 # --------------------------------------------------------------------------- evaluation
 
 
+@dataclasses.dataclass
+class _EvalView:
+    rgb: NDArray[np.uint8]
+    depth_m: NDArray[np.float32]
+    modal: NDArray[np.uint8]
+    objects: list[tuple[int, int, str]]
+    """(instance id, class id, name) of each object of the scene."""
+
+
 def _fresh_views(scenes: int, seed: int, resolution: tuple[int, int], view_stride: int) -> Any:
-    """(rgb, depth_m, labels) of fresh randomised renders of ``scenes`` sampled scenes."""
+    """Views of ``scenes`` freshly sampled scenes, rendered with randomisation on."""
     from redsim import geometry as geo
     from redsim import render, scene
     from redsim.assets import catalog
@@ -460,16 +585,14 @@ def _fresh_views(scenes: int, seed: int, resolution: tuple[int, int], view_strid
         sc = scene.sample_scene_with_retries(scene_seed(seed, i))
         sm = scene.build_model(sc, with_robot=False, textured=True)
         data = sm.make_data()
-        ids = tuple(o.instance_id for o in sc.objects)
-        classes = tuple(entries[o.name].class_id for o in sc.objects)
+        objects = [(o.instance_id, entries[o.name].class_id, o.name) for o in sc.objects]
         with render.SceneRenderer(sm, *resolution, randomization=ON) as r:
             r.randomize_scene(scene_rng(seed, i))
             for v in range(0, geo.NUM_VIEWPOINTS, view_stride):
                 view = r.render_viewpoint(
                     data, geo.viewpoint_from_index(v), amodal=False, rng=view_rng(seed, i, v)
                 )
-                assert view.rgb is not None and view.modal is not None
-                yield view.rgb, view.depth_m, view_labels(view.modal, ids, classes)
+                yield _EvalView(view.need("rgb"), view.need("depth_m"), view.need("modal"), objects)
 
 
 def _dataset_views(data: str | os.PathLike[str], split: str, view_stride: int) -> Any:
@@ -478,11 +601,17 @@ def _dataset_views(data: str | os.PathLike[str], split: str, view_stride: int) -
     reader = open_dataset(data)
     for sid in reader.split(split):
         info = reader.scene_info(sid)
+        objects = list(zip(info.instance_ids, info.class_ids, info.names, strict=True))
         for v in range(0, 180, view_stride):
             view = reader.view(sid, v, rgb=True, depth=True, modal=True)
             if view.rgb is None:
                 raise RedsimError(f"{reader.root}: scene {sid} view {v} has no RGB image")
-            yield view.rgb, view.depth_m, view_labels(view.modal, info.instance_ids, info.class_ids)
+            yield _EvalView(view.rgb, view.need("depth_m"), view.need("modal"), objects)
+
+
+def _mask_iou(mask: NDArray[np.bool_], truth: NDArray[np.bool_]) -> float:
+    union = np.count_nonzero(mask | truth)
+    return np.count_nonzero(mask & truth) / union if union else 1.0
 
 
 def evaluate_detector(
@@ -495,70 +624,98 @@ def evaluate_detector(
     seed: int = 0,
     weights: str | os.PathLike[str] | None = None,
     view_stride: int = 1,
+    resolution: tuple[int, int] = (240, 320),
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Semantic-segmentation metrics of detector ``name`` on a dataset split (``data``) or
-    on ``scenes`` fresh scenes rendered with randomisation on; writes ``out/metrics.json``."""
+    """Score detector ``name`` on a dataset split (``data``) or on ``scenes`` fresh scenes
+    rendered with randomisation on (at ``resolution``); writes ``out/metrics.json``.
+
+    Every detector gets the target-mask scores: for each visible object of each view, the
+    IoU of its mask against the object's true visible pixels (``target_iou``, the mean;
+    ``target_miss``, the fraction below 0.5, the benchmark's ``detector_miss``). A
+    semantic segmenter also gets pixel acc, mean acc, mean IU and f.w. IU over its class
+    map, with 95 % bootstrap intervals over views.
+    """
     from torchmetrics.functional.classification import multiclass_confusion_matrix
 
-    from redsim.detection import make_detector
+    from redsim.detection import DetectionInput, make_detector
 
     if view_stride < 1:
         raise InvalidValueError(f"view_stride must be >= 1, got {view_stride}")
     detector = make_detector(name, **({"weights": weights} if weights is not None else {}))
     segment = getattr(detector, "segment", None)
-    if segment is None:
-        raise InvalidValueError(
-            f"detector {name!r} gives target masks only, no class map to score; "
-            "score a segmenter (deeplab-none, deeplab-pixel, deeplab-feature, learned)"
-        )
-    classes = detector.net.config.classes  # type: ignore[attr-defined]
     if data is not None:
         views = _dataset_views(data, split, view_stride)
         source: dict[str, Any] = {"data": str(data), "split": split}
     elif scenes is not None:
         if scenes < 1:
             raise InvalidValueError(f"scenes must be >= 1, got {scenes}")
-        views = _fresh_views(scenes, seed, detector.resolution, view_stride)  # type: ignore[attr-defined]
-        source = {"scenes": scenes, "seed": seed, "randomization": "on"}
+        res = tuple(getattr(detector, "resolution", resolution))
+        views = _fresh_views(scenes, seed, res, view_stride)  # type: ignore[arg-type]
+        source = {"scenes": scenes, "seed": seed, "randomization": "on", "resolution": list(res)}
     else:
         raise InvalidValueError("give data=DIR or scenes=N")
     if progress:
         from tqdm import tqdm
 
         views = tqdm(views, desc=f"evaluate {name}", unit="view")
-    per_image, seconds = [], 0.0
-    for rgb, depth_m, truth in views:
+    classes = 18
+    per_image: list[NDArray[np.int64]] = []
+    ious: list[float] = []
+    seconds, n_views = 0.0, 0
+    for ev in views:
+        n_views += 1
+        visible = [o for o in ev.objects if np.any(ev.modal == o[0])]
         t0 = time.perf_counter()
-        pred = segment(rgb, depth_m)
-        seconds += time.perf_counter() - t0
-        per_image.append(
-            multiclass_confusion_matrix(
-                torch.from_numpy(pred.astype(np.int64)).reshape(-1),
-                torch.from_numpy(truth.astype(np.int64)).reshape(-1),
-                num_classes=classes,
-            ).numpy()
-        )
-    if not per_image:
+        if segment is not None:
+            pred = segment(ev.rgb, ev.depth_m)
+            seconds += time.perf_counter() - t0
+            label = view_labels(ev.modal, *zip(*[(o[0], o[1]) for o in ev.objects], strict=True))
+            per_image.append(
+                multiclass_confusion_matrix(
+                    torch.from_numpy(pred.astype(np.int64)).reshape(-1),
+                    torch.from_numpy(label.astype(np.int64)).reshape(-1),
+                    num_classes=classes,
+                ).numpy()
+            )
+            ious += [_mask_iou(pred == c, ev.modal == iid) for iid, c, _ in visible]
+        else:
+            for iid, _, obj in visible:
+                mask = detector.detect(
+                    DetectionInput(ev.rgb, ev.depth_m, obj, modal=ev.modal, target_instance=iid)
+                )
+                ious.append(_mask_iou(mask, ev.modal == iid))
+            seconds += time.perf_counter() - t0
+    if n_views == 0:
         raise RedsimError("no views to evaluate")
-    stack = np.stack(per_image)
-    total = stack.sum(axis=0)
-    cm = total.astype(np.float64)
-    union = cm.sum(0) + cm.sum(1) - np.diag(cm)
-    result = {
+    iou_arr = np.asarray(ious)
+    rng = np.random.default_rng(seed)
+    boot = [iou_arr[rng.integers(0, len(iou_arr), len(iou_arr))].mean() for _ in range(1000)]
+    result: dict[str, Any] = {
         "detector": name,
         "weights": str(weights) if weights is not None else "shipped",
         **source,
         "view_stride": view_stride,
-        "images": len(per_image),
-        "metrics": segmentation_metrics(total),
-        "intervals_95": bootstrap_intervals(stack, seed=seed),
-        "class_iu": [float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
-        "ms_per_view": 1000.0 * seconds / len(per_image),
+        "images": n_views,
+        "target_masks": len(iou_arr),
+        "target_iou": float(iou_arr.mean()) if len(iou_arr) else None,
+        "target_iou_95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+        "target_miss": float((iou_arr < 0.5).mean()) if len(iou_arr) else None,
+        "ms_per_view": 1000.0 * seconds / n_views,
         "torch_threads": torch.get_num_threads(),
         "git_commit": provenance.git_commit(),
         **provenance.versions(),
     }
+    if per_image:
+        stack = np.stack(per_image)
+        total = stack.sum(axis=0)
+        cm = total.astype(np.float64)
+        union = cm.sum(0) + cm.sum(1) - np.diag(cm)
+        result.update(
+            metrics=segmentation_metrics(total),
+            intervals_95=bootstrap_intervals(stack, seed=seed),
+            class_iu=[float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
+        )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(out / "metrics.json", result)
