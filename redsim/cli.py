@@ -263,6 +263,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         crop=geometry.parse_resolution(args.crop),
         lr=args.lr,
         eval_every=args.eval_every,
+        class_weights=args.class_weights,
         threads=args.threads,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
@@ -811,6 +812,12 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--crop", default="120x160", help="training crop ROWSxCOLUMNS")
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--eval-every", type=int, default=250, help="steps between validations")
+    p.add_argument(
+        "--class-weights",
+        default="none",
+        choices=("none", "sqrt"),
+        help="cross-entropy class weights (sqrt: 1/sqrt(pixel frequency))",
+    )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_detector)

@@ -66,9 +66,11 @@ class DetectorTrainConfig:
     """Train on every ``view_stride``-th view of each training scene (60 of 180)."""
     val_stride: int = 9
     eval_every: int = 250
-    class_weights: str = "sqrt"
+    class_weights: str = "none"
     """Cross-entropy class weights: ``none``, or ``sqrt`` (1 / sqrt(frequency) on the
-    training pixels, normalised to mean 1: thin objects such as the knife count more)."""
+    training pixels, normalised to mean 1: thin objects count more, but the background
+    counts so little that a first run painted the textured turntable as objects: val
+    pixel acc 0.72 after 1,000 steps)."""
     threads: int = 0
     """Torch threads (0: torch's default)."""
 
