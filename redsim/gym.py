@@ -108,6 +108,7 @@ def _simulator(
     simulator: EmbodiedSimulator | None,
     num_points: int,
     noise: NoiseConfig | None,
+    detector: str = "oracle",
 ) -> EmbodiedSimulator:
     if simulator is not None:
         return simulator
@@ -116,7 +117,9 @@ def _simulator(
             f"{VIEWPOINT_ID} needs a dataset: gym.make({VIEWPOINT_ID!r}, data='DIR') "
             "(`redsim dataset generate --out DIR` makes one)"
         )
-    return EmbodiedSimulator(data, ObservationConfig(num_points=num_points), noise)
+    return EmbodiedSimulator(
+        data, ObservationConfig(num_points=num_points), noise, detector=detector
+    )
 
 
 def _task_config(
@@ -169,6 +172,8 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
       action_encoding: ``redsim`` (L R U D grasp) or ``released`` (grasp U D L R).
       task: a full :class:`ViewpointTaskConfig` instead of the seven above.
       noise: observation noise of the simulator.
+      detector: whose target flags the points carry: ``oracle`` (ground truth) or a
+        learned segmenter (``learned``, ``deeplab-*``), run once per view of the dataset.
       seed: the episodes' seed until ``reset(seed=...)`` gives another.
     """
 
@@ -189,9 +194,10 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         achievable_only: bool = True,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
+        detector: str = "oracle",
         seed: int = 0,
     ) -> None:
-        sim = _simulator(data, simulator, num_points, noise)
+        sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
             task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
         )
@@ -280,9 +286,10 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         achievable_only: bool = True,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
+        detector: str = "oracle",
         seed: int = 0,
     ) -> None:
-        sim = _simulator(data, simulator, num_points, noise)
+        sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
             task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
         )

@@ -294,3 +294,27 @@ def open_dataset_split(root, split):  # type: ignore[no-untyped-def]
     from redsim.dataset.readers import open_dataset
 
     return open_dataset(root).split(split)
+
+
+def test_simulator_serves_the_detectors_flags(trained, dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.envs.simulator import EmbodiedSimulator
+    from redsim.observation import ObservationConfig
+
+    obs = ObservationConfig(num_points=256)
+    truth = EmbodiedSimulator(dataset_dir, obs, cache_dir=tmp_path / "c")
+    learned = EmbodiedSimulator(
+        dataset_dir,
+        obs,
+        cache_dir=tmp_path / "c",
+        detector="deeplab-pixel",
+        detector_weights=trained / "best.pt",
+    )
+    assert learned.cache_dir != truth.cache_dir
+    # psi (rewards, success) is the ground truth's; the flags are the detector's
+    np.testing.assert_array_equal(learned.visibility, truth.visibility)
+    np.testing.assert_array_equal(np.asarray(learned._depth), np.asarray(truth._depth))
+    flags_l, flags_t = np.asarray(learned._modal), np.asarray(truth._modal)
+    assert (flags_l != flags_t).any() and (flags_l == flags_t).mean() > 0.3
+    with pytest.raises(InvalidValueError, match="semantic segmenter"):
+        EmbodiedSimulator(dataset_dir, obs, cache_dir=tmp_path / "c", detector="pointnet-seg",
+                          detector_weights=trained / "best.pt")  # fmt: skip

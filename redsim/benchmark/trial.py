@@ -368,15 +368,14 @@ def run_trial(
                 else ("success" if attempt.success else f"{attempt.failure}")
             )
             recorder.add_caption_frames(f"{spec.key}: {outcome}")
+        detection = None
+        if not detector.uses_ground_truth:  # the mask at the grasp view against the truth
+            truth = source.view(look.view).need("modal") == target
+            detection = detection_quality(detections.mask(look.view), truth)
     if attempt is not None:
         timing.update(attempt.timing)
     failure = "not_executed" if attempt is None else (None if attempt.success else attempt.failure)
-    detection = None
-    if not detector.uses_ground_truth:
-        grasp_view = source.view(look.view)
-        detection = detection_quality(
-            detections.mask(look.view), grasp_view.need("modal") == target
-        )
+    if detection is not None:
         if failure is not None and failure != "not_executed" and detection["miss"]:
             detection["planner_failure"] = failure
             failure = "detector_miss"

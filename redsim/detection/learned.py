@@ -104,6 +104,14 @@ class SegmentationDetector(Detector):
         return self.segment(view.rgb, view.depth_m) == class_id
 
 
+def weights_path(name: str, weights: str | os.PathLike[str] | None = None) -> Path:
+    """The weights file detector ``name`` loads (``weights`` if given, else the shipped)."""
+    if weights is not None:
+        return Path(weights)
+    cls = DETECTORS.factory(name)
+    return WEIGHTS_DIR / SHIPPED[getattr(cls, "weights_name", "") or name]
+
+
 def _shipped_or(name: str, fusion: str, weights: str | os.PathLike[str] | None) -> Path:
     path = Path(weights) if weights is not None else WEIGHTS_DIR / SHIPPED[name]
     if weights is None and not path.is_file():

@@ -100,6 +100,12 @@ class EmbodiedSimulator:
       cache_dir: where to keep the cache; default ``<dataset>/cache`` (or, if that is
         not writable, under ``redsim.paths.data_dir()``).
       progress: show a progress bar while the cache is built.
+      detector: the detector whose target flags the observations carry (default
+        ``oracle``: the ground-truth instance mask). A learned semantic segmenter
+        (``deeplab-*``, ``learned``) runs once on every view's RGB and depth when the
+        cache is built; each pixel it gives a class is flagged as that class's object of
+        the scene. Visibility psi, and so rewards and success, stay the ground truth's.
+      detector_weights: weights file of the detector (default: its shipped weights).
     """
 
     def __init__(
@@ -110,8 +116,24 @@ class EmbodiedSimulator:
         *,
         cache_dir: str | os.PathLike[str] | None = None,
         progress: bool = False,
+        detector: str = "oracle",
+        detector_weights: str | os.PathLike[str] | None = None,
     ) -> None:
         self.reader = dataset if isinstance(dataset, DatasetReader) else open_dataset(dataset)
+        self.detector_name = detector
+        self._detector_weights = None if detector_weights is None else Path(detector_weights)
+        self._detector: Any = None
+        if detector != "oracle":
+            from redsim.detection import DETECTORS, make_detector
+
+            if not hasattr(DETECTORS.factory(detector), "segment"):
+                raise InvalidValueError(
+                    f"detector {detector!r} gives one target's mask at a time; the simulator "
+                    "caches a class map per view and needs a semantic segmenter "
+                    "(deeplab-none, deeplab-pixel, deeplab-feature, learned) or oracle"
+                )
+            kwargs = {} if detector_weights is None else {"weights": detector_weights}
+            self._detector = make_detector(detector, **kwargs)
         self.obs_config = observation or ObservationConfig()
         self.noise = noise or NoiseConfig()
         k = self.reader.intrinsics
@@ -146,6 +168,13 @@ class EmbodiedSimulator:
         manifest = r.root / "dataset.json"
         if manifest.is_file():
             ident["manifest_sha256"] = io.sha256(manifest.read_bytes())
+        if self._detector is not None:  # the oracle's key is what it always was
+            from redsim.detection.learned import weights_path
+
+            ident["detector"] = self.detector_name
+            ident["detector_weights_sha256"] = io.sha256_file(
+                weights_path(self.detector_name, self._detector_weights)
+            )
         ident["files"] = self._files_digest()
         return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -221,14 +250,16 @@ class EmbodiedSimulator:
             vis[si, :, : table.shape[1]] = table
             for v in range(n_views):
                 try:
-                    rec = r.view(sid, v, depth=True, modal=True)
+                    rec = r.view(sid, v, rgb=self._detector is not None, depth=True, modal=True)
                 except DatasetError as exc:  # the environment never starts or moves there
                     skipped.append(f"{sid} view {v:03d}: {exc}")
                     continue
                 present[si, v] = True
                 poses[si, v] = rec.world_T_cam
                 d_mm = np.rint(rec.need("depth_m")[::s, ::s] * geo.DEPTH_SCALE).astype(np.uint16)
-                ids = rec.need("modal")[::s, ::s]
+                ids = (
+                    rec.need("modal") if self._detector is None else self._detected_ids(rec, info)
+                )[::s, ::s]
                 depth[si, v] = d_mm
                 modal[si, v] = ids
                 n_valid[si, v] = self._sample_view(
@@ -260,6 +291,7 @@ class EmbodiedSimulator:
             "cache_points": k_keep,
             "dataset": str(r.root),
             "layout": r.layout,
+            "detector": self.detector_name,
             "build_seconds": round(time.perf_counter() - t0, 2),
         }
         io.atomic_write_json(tmp / "meta.json", meta)
@@ -270,6 +302,15 @@ class EmbodiedSimulator:
             shutil.rmtree(tmp, ignore_errors=True)  # another process finished first
             if not (folder / "meta.json").is_file():
                 raise
+
+    def _detected_ids(self, rec: Any, info: Any) -> NDArray[np.uint8]:
+        """The detector's instance map of a view: each pixel of a class the scene holds
+        gets that object's instance id (RED: each class at most once per scene)."""
+        classes = self._detector.segment(rec.need("rgb"), rec.need("depth_m"))
+        lut = np.zeros(256, dtype=np.uint8)
+        for iid, cid in zip(info.instance_ids, info.class_ids, strict=True):
+            lut[cid] = iid
+        return lut[classes]
 
     def _sample_view(
         self,

@@ -324,8 +324,10 @@ class ViewpointEnv(dm_env.Environment):
         seed: int = 0,
         observation: ObservationConfig | None = None,
         noise: NoiseConfig | None = None,
+        detector: str = "oracle",
     ) -> ViewpointEnv:
-        return cls(EmbodiedSimulator(dataset, observation, noise), config, seed)
+        """``detector``: whose target flags the points carry (:class:`EmbodiedSimulator`)."""
+        return cls(EmbodiedSimulator(dataset, observation, noise, detector=detector), config, seed)
 
     # ---- dm_env
 
