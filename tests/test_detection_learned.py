@@ -17,6 +17,7 @@ from redsim import geometry as geo
 from redsim import render, scene
 from redsim.dataset import generate as gen
 from redsim.detection import DETECTORS, DetectionInput, make_detector
+from redsim.detection.checkpoint import load_weights
 from redsim.detection.segnet import FUSIONS, DeepLabV3Plus, SegNetConfig
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.randomization import (
@@ -191,7 +192,7 @@ def trained(dataset_dir, tmp_path_factory):  # type: ignore[no-untyped-def]
 def test_training_lowers_the_loss(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
     data = dt.SegmentationData.load(trained / "data" / "train")
     x, d, y = dt._batch(data, np.random.default_rng(9), 8, (120, 160))
-    trained_net, meta = dt.load_weights(trained / "best.pt")
+    trained_net, meta = load_weights(trained / "best.pt")
     torch.manual_seed(0)
     fresh = DeepLabV3Plus(SegNetConfig(fusion="pixel")).eval()
     with torch.inference_mode():
@@ -268,7 +269,7 @@ def test_pointnet_seg_trains_and_detects(dataset_dir, tmp_path) -> None:  # type
     cfg = _cfg(model="pointnet-seg", fusion="none", steps=30, batch=4, eval_every=15)
     out = tmp_path / "pseg"
     dt.train_detector(dataset_dir, out, cfg, progress=False)
-    net, meta = dt.load_weights(out / "best.pt")
+    net, meta = load_weights(out / "best.pt")
     assert isinstance(net, PointSegNet) and meta["model"] == "pointnet-seg"
     data = dt.SegmentationData.load(out / "data" / "train")
     pts, tgt, lab = dt._point_batch(data, np.random.default_rng(3), 8, 18, 2048, 2)

@@ -40,7 +40,7 @@ class SegmentationDetector(Detector):
     def __init__(self, weights: str | os.PathLike[str] | None = None, threads: int = 0) -> None:
         import torch
 
-        from redsim.training.detector import load_weights
+        from redsim.detection.checkpoint import load_weights
 
         path = _shipped_or(self.weights_name, self.fusion, weights)
         self.net, payload = load_weights(path)
@@ -63,7 +63,7 @@ class SegmentationDetector(Detector):
         """Class id per pixel (0 = background) at the image's own size."""
         import cv2
 
-        from redsim.training.detector import to_tensors
+        from redsim.detection.segnet import to_tensors
 
         torch = self._torch
         if rgb is None:
@@ -131,8 +131,8 @@ class PointSegDetector(Detector):
     name = "pointnet-seg"
 
     def __init__(self, weights: str | os.PathLike[str] | None = None) -> None:
+        from redsim.detection.checkpoint import load_weights
         from redsim.detection.pointseg import PointSegNet
-        from redsim.training.detector import load_weights
 
         path = _shipped_or(self.name, "none", weights)
         self.net, payload = load_weights(path)

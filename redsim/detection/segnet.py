@@ -29,7 +29,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 from torch.nn import functional as F
 
@@ -188,3 +190,12 @@ class DeepLabV3Plus(nn.Module):
         y = self.decoder(torch.cat([y, self.low_proj(low)], dim=1))
         y = self.classifier(y)
         return F.interpolate(y, size=rgb.shape[2:], mode="bilinear", align_corners=False)
+
+
+def to_tensors(
+    rgb: NDArray[np.uint8], depth_mm: NDArray[np.uint16]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, H, W, 3) uint8 and (B, H, W) mm -> the network's (B, 3, H, W), (B, 1, H, W)."""
+    x = torch.from_numpy(np.array(rgb, dtype=np.uint8)).permute(0, 3, 1, 2).float().div_(255.0)
+    d = torch.from_numpy(np.asarray(depth_mm, dtype=np.float32) / 1000.0).unsqueeze(1)
+    return x, normalise_depth(d)

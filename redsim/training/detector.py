@@ -36,11 +36,10 @@ import torch
 from numpy.typing import NDArray
 
 from redsim import io, provenance
-from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, normalise_depth
+from redsim.detection.checkpoint import FORMAT, FORMAT_VERSION
+from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, to_tensors
 from redsim.errors import InvalidValueError, RedsimError
 
-FORMAT = "redsim-detector"
-FORMAT_VERSION = 1
 MODELS = ("deeplabv3", "pointnet-seg")
 """``deeplabv3``: semantic segmentation of the image (:mod:`redsim.detection.segnet`);
 ``pointnet-seg``: target / other per point of the view cloud (:mod:`redsim.detection.pointseg`)."""
@@ -192,15 +191,6 @@ def build_data(
     return SegmentationData.load(folder)
 
 
-def to_tensors(
-    rgb: NDArray[np.uint8], depth_mm: NDArray[np.uint16]
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, H, W, 3) uint8 and (B, H, W) mm -> the network's (B, 3, H, W), (B, 1, H, W)."""
-    x = torch.from_numpy(np.array(rgb, dtype=np.uint8)).permute(0, 3, 1, 2).float().div_(255.0)
-    d = torch.from_numpy(np.asarray(depth_mm, dtype=np.float32) / 1000.0).unsqueeze(1)
-    return x, normalise_depth(d)
-
-
 def _batch(
     data: SegmentationData, rng: np.random.Generator, batch: int, crop: tuple[int, int]
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -319,23 +309,6 @@ def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
     buf = _io.BytesIO()
     torch.save(payload, buf)
     return io.atomic_write_bytes(Path(path), buf.getvalue())
-
-
-def load_weights(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
-    """The network of a weights file (eval mode) and the file's metadata."""
-    from redsim.detection.pointseg import PointSegConfig, PointSegNet
-
-    payload = io.load_torch_payload(path, FORMAT, RedsimError, "detector weights file")
-    try:
-        net: torch.nn.Module
-        if payload.get("model") == "pointnet-seg":
-            net = PointSegNet(PointSegConfig.from_dict(payload["network"]))
-        else:
-            net = DeepLabV3Plus(SegNetConfig.from_dict(payload["network"]))
-        net.load_state_dict(payload["state_dict"])
-    except (KeyError, TypeError, RuntimeError) as exc:
-        raise RedsimError(f"{path}: detector weights do not match their network: {exc}") from exc
-    return net.eval(), payload
 
 
 # --------------------------------------------------------------------------- point clouds
