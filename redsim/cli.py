@@ -263,6 +263,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         crop=geometry.parse_resolution(args.crop),
         lr=args.lr,
         eval_every=args.eval_every,
+        val_stride=args.val_stride,
         class_weights=args.class_weights,
         threads=args.threads,
     )
@@ -812,6 +813,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--crop", default="120x160", help="training crop ROWSxCOLUMNS")
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--eval-every", type=int, default=250, help="steps between validations")
+    p.add_argument(
+        "--val-stride", type=int, default=9, help="validate on every k-th view of each scene"
+    )
     p.add_argument(
         "--class-weights",
         default="none",

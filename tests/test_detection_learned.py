@@ -319,3 +319,39 @@ def test_simulator_serves_the_detectors_flags(trained, dataset_dir, tmp_path) ->
     with pytest.raises(InvalidValueError, match="semantic segmenter"):
         EmbodiedSimulator(dataset_dir, obs, cache_dir=tmp_path / "c", detector="pointnet-seg",
                           detector_weights=trained / "best.pt")  # fmt: skip
+
+
+# --------------------------------------------------------------------------- live renders
+
+
+def test_task_spec_switches_randomized_live_views(sampled_scene: scene.Scene) -> None:
+    from redsim.benchmark.views import LiveViewSource
+    from redsim.episode.tasks import TaskSpecError, parse_task
+
+    spec = parse_task({"name": "t", "scenes": {"randomize": True}}, "t.toml")
+    assert spec.scenes.randomize and not parse_task({"name": "t"}, "t.toml").scenes.randomize
+    with pytest.raises(TaskSpecError, match="randomize"):
+        parse_task({"name": "t", "scenes": {"randomize": "yes"}}, "t.toml")
+    with LiveViewSource(sampled_scene, 120, 160, rgb=True) as plain:
+        p = plain.view(30)
+    with LiveViewSource(sampled_scene, 120, 160, rgb=True, randomize=(5, 2)) as a:
+        va = a.view(30)
+    with LiveViewSource(sampled_scene, 120, 160, rgb=True, randomize=(5, 2)) as b:
+        vb = b.view(30)
+    np.testing.assert_array_equal(va.rgb, vb.rgb)
+    np.testing.assert_array_equal(va.modal, p.modal)
+    assert np.abs(va.rgb.astype(int) - p.rgb.astype(int)).mean() > 5
+
+
+def test_detection_quality_labels_misses() -> None:
+    from redsim.benchmark.trial import detection_quality
+
+    truth = np.zeros((10, 10), bool)
+    truth[2:6, 2:6] = True
+    assert detection_quality(truth, truth) == {
+        "iou": 1.0, "detected_pixels": 16, "true_pixels": 16, "miss": False,
+    }  # fmt: skip
+    assert detection_quality(np.zeros_like(truth), truth)["miss"]
+    shifted = np.roll(truth, 3, axis=1)  # 4 of 28 pixels shared
+    q = detection_quality(shifted, truth)
+    assert q["iou"] == pytest.approx(4 / 28) and q["miss"]

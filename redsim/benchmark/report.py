@@ -105,6 +105,20 @@ def execution_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def detection_stats(records: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """A learned detector's mask at the grasp views: mean IoU with the truth, misses
+    (empty or IoU < 0.5), and the trials labelled ``detector_miss``; None for the oracle."""
+    dets = [r["detection"] for r in records if r.get("detection")]
+    if not dets:
+        return None
+    return {
+        "trials": len(dets),
+        "mean_iou": float(np.mean([d["iou"] for d in dets])),
+        "misses": sum(bool(d["miss"]) for d in dets),
+        "detector_miss_failures": sum(r.get("failure") == "detector_miss" for r in records),
+    }
+
+
 def paired_tests(
     groups: dict[tuple[str, str, str], list[dict[str, Any]]], field: str = "physical_success"
 ) -> list[dict[str, Any]]:
@@ -186,6 +200,7 @@ def summarize(
                 "trial_errors": error_count[(policy, detector, planner)],
                 "by_psi": psi_split(recs, delta),
                 "achievable": achievable_rate(recs),
+                "detection": detection_stats(recs),
                 **execution_stats(recs),
             }
         )

@@ -91,11 +91,10 @@ class SegmentationDetector(Detector):
         finally:
             if self.threads > 0:
                 torch.set_num_threads(prev)
-        if (h, w) != (rh, rw):
-            logits = torch.nn.functional.interpolate(
-                logits, size=(h, w), mode="bilinear", align_corners=False
-            )
-        return logits[0].argmax(0).numpy().astype(np.uint8)
+        classes = logits[0].argmax(0).numpy().astype(np.uint8)
+        if (h, w) != (rh, rw):  # the class map, not the 18 logit planes, is resized
+            classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
+        return classes
 
     def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
         class_id = _class_id(view.target_class, self.net.config.classes, self.name)
