@@ -355,3 +355,23 @@ def test_detection_quality_labels_misses() -> None:
     shifted = np.roll(truth, 3, axis=1)  # 4 of 28 pixels shared
     q = detection_quality(shifted, truth)
     assert q["iou"] == pytest.approx(4 / 28) and q["miss"]
+
+
+def test_folded_batch_norms_give_the_same_logits() -> None:
+    from redsim.detection.segnet import fold_batch_norms
+
+    torch.manual_seed(2)
+    net = DeepLabV3Plus(SegNetConfig(fusion="feature"))
+    net.train()
+    with torch.no_grad():  # move the running statistics off their defaults
+        for _ in range(3):
+            net(torch.rand(2, 3, 64, 96), torch.rand(2, 1, 64, 96))
+    net.eval()
+    x, d = torch.rand(1, 3, 64, 96), torch.rand(1, 1, 64, 96)
+    with torch.inference_mode():
+        ref = net(x, d)
+        folded = fold_batch_norms(net)
+        assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+        torch.testing.assert_close(folded(x, d), ref, rtol=1e-4, atol=1e-4)
+    with pytest.raises(InvalidValueError, match="eval"):
+        fold_batch_norms(DeepLabV3Plus().train())

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim.detection.base import DETECTORS, DetectionInput, Detector
-from redsim.detection.segnet import DeepLabV3Plus
+from redsim.detection.segnet import DeepLabV3Plus, fold_batch_norms
 from redsim.errors import InvalidValueError, RedsimError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -52,6 +52,7 @@ class SegmentationDetector(Detector):
                 f"{path} holds a {held} network; detector {self.name!r} needs a deeplabv3 "
                 f"network with depth fusion {self.fusion!r}"
             )
+        fold_batch_norms(self.net)  # inference only: one pass fewer per conv
         self.resolution = tuple(payload.get("train", {}).get("resolution", (240, 320)))
         self.payload_meta = {k: v for k, v in payload.items() if k != "state_dict"}
         self.threads = threads

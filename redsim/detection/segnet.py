@@ -199,3 +199,29 @@ def to_tensors(
     x = torch.from_numpy(np.array(rgb, dtype=np.uint8)).permute(0, 3, 1, 2).float().div_(255.0)
     d = torch.from_numpy(np.asarray(depth_mm, dtype=np.float32) / 1000.0).unsqueeze(1)
     return x, normalise_depth(d)
+
+
+def fold_batch_norms(net: nn.Module) -> nn.Module:
+    """Fold every BatchNorm that follows a convolution in a ``Sequential`` into that
+    convolution, in place, for inference (eval mode only: the running statistics become
+    the convolution's weights and bias; the outputs agree to float rounding). Each
+    folded norm becomes an ``Identity``, one pass over the feature map fewer."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if net.training:
+        raise InvalidValueError("fold the batch norms of a network in eval mode only")
+
+    def fold(module: nn.Module) -> None:
+        for child in module.children():
+            if isinstance(child, nn.Sequential):
+                for i in range(len(child) - 1):
+                    conv, bn = child[i], child[i + 1]
+                    if isinstance(conv, nn.Conv2d | nn.Conv1d) and isinstance(
+                        bn, nn.BatchNorm2d | nn.BatchNorm1d
+                    ):
+                        child[i] = fuse_conv_bn_eval(conv, bn)  # type: ignore[arg-type]
+                        child[i + 1] = nn.Identity()
+            fold(child)
+
+    fold(net)
+    return net
