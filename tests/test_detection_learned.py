@@ -375,3 +375,26 @@ def test_folded_batch_norms_give_the_same_logits() -> None:
         torch.testing.assert_close(folded(x, d), ref, rtol=1e-4, atol=1e-4)
     with pytest.raises(InvalidValueError, match="eval"):
         fold_batch_norms(DeepLabV3Plus().train())
+
+
+def test_shipped_learned_detector_finds_objects_in_a_randomised_render(
+    sampled_scene: scene.Scene,
+) -> None:
+    """The shipped weights load and find the objects of a scene they never saw."""
+    det = make_detector("learned")
+    assert det.fusion == "feature"  # type: ignore[attr-defined]
+    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
+        r.randomize_scene(scene_rng(77, 0))
+        view = r.render_viewpoint(
+            data, geo.viewpoint_from_index(150), amodal=False, rng=view_rng(77, 0, 150)
+        )
+    ious = []
+    for obj in sampled_scene.objects:
+        truth = view.modal == obj.instance_id
+        if truth.sum() < 200:
+            continue
+        mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
+        ious.append((mask & truth).sum() / (mask | truth).sum())
+    assert ious and float(np.mean(ious)) > 0.5

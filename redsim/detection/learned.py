@@ -27,7 +27,7 @@ SHIPPED = {
     "deeplab-feature": "deeplab_feature.pt",
     "pointnet-seg": "pointnet_seg.pt",
 }
-LEARNED = "deeplab-pixel"
+LEARNED = "deeplab-feature"
 """The fusion that ``learned`` stands for (the best on the validation split)."""
 
 
