@@ -18,11 +18,11 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 WEIGHTS = ROOT / "redsim" / "detection" / "weights"
-FILES = {
-    "deeplab-none": ("dl-none", "deeplab_none.pt"),
-    "deeplab-pixel": ("dl-pixel", "deeplab_pixel.pt"),
-    "deeplab-feature": ("dl-feature", "deeplab_feature.pt"),
-    "pointnet-seg": ("pointnet-seg", "pointnet_seg.pt"),
+RUN_FOLDERS = {
+    "deeplab-none": "dl-none",
+    "deeplab-pixel": "dl-pixel",
+    "deeplab-feature": "dl-feature",
+    "pointnet-seg": "pointnet-seg",
 }
 
 
@@ -34,7 +34,10 @@ def main() -> None:
     rows = {r["detector"]: r for r in table["rows"]}
     WEIGHTS.mkdir(parents=True, exist_ok=True)
     shipped = []
-    for name, (folder, file) in FILES.items():
+    from redsim.detection.learned import SHIPPED
+
+    for name, folder in RUN_FOLDERS.items():
+        file = SHIPPED[name]
         src = args.runs / folder / "best.pt"
         if not src.is_file() or name not in rows:
             print(f"skip {name}: no {src} or no table row")
@@ -66,7 +69,7 @@ def main() -> None:
         pixel = f"{100 * m['pixel_acc']:.2f}" if m else "-"
         miou = f"{100 * m['mean_iu']:.2f}" if m else "-"
         lines.append(
-            f"| `{FILES[name][1]}` | `{name}` | {r['config']['steps']} ({r['best_step']}) | "
+            f"| `{SHIPPED[name]}` | `{name}` | {r['config']['steps']} ({r['best_step']}) | "
             f"{100 * val:.2f} | {pixel} | {miou} | {100 * t['target_iou']:.2f} | "
             f"{r['ms_per_view_1thread']:.1f} | {r['train_seconds'] / 60:.0f} |"
         )

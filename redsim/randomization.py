@@ -306,13 +306,10 @@ class Randomizer:
                     m.mat_shininess[mat] = shine
         if not (cfg.textures and self._textures):
             return []
-        for tid in self._textures:
-            adr, w, h, c = m.tex_adr[tid], m.tex_width[tid], m.tex_height[tid], m.tex_nchannel[tid]
-            img = procedural_texture(rng, int(w))
-            if h != w:
-                img = np.resize(img, (int(h), int(w), 3))
-            block = m.tex_data[adr : adr + w * h * c].reshape(int(h), int(w), int(c))
-            block[..., :3] = img
+        for tid in self._textures:  # the square slots build_model(textured=True) adds
+            adr, w, c = m.tex_adr[tid], int(m.tex_width[tid]), int(m.tex_nchannel[tid])
+            block = m.tex_data[adr : adr + w * w * c].reshape(w, w, c)
+            block[..., :3] = procedural_texture(rng, w)
         # the material colour multiplies the texture: white lets the texture show
         for mat_name in RANDOMIZED_TEXTURES:
             mid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, mat_name)

@@ -514,7 +514,8 @@ class Renderer:
             )
         if self.randomizer is not None and rng is not None:
             self.randomizer.randomize_lights(rng)
-            mujoco.mj_camlight(self.model, data)
+            if world_T_cam is None:  # set_view_pose places the lights itself
+                mujoco.mj_camlight(self.model, data)
         if world_T_cam is not None:
             if camera is not None:
                 raise InvalidValueError("give either world_T_cam or camera, not both")

@@ -113,7 +113,8 @@ def weights_path(name: str, weights: str | os.PathLike[str] | None = None) -> Pa
 
 
 def _shipped_or(name: str, fusion: str, weights: str | os.PathLike[str] | None) -> Path:
-    path = Path(weights) if weights is not None else WEIGHTS_DIR / SHIPPED[name]
+    """:func:`weights_path`, with a clear error when shipped weights are missing."""
+    path = weights_path(name, weights)
     if weights is None and not path.is_file():
         model = "pointnet-seg" if name == "pointnet-seg" else f"deeplabv3 --depth {fusion}"
         raise RedsimError(
@@ -198,9 +199,3 @@ for _fusion in ("none", "pixel", "feature"):
 _detector_class(
     "learned", LEARNED.split("-", 1)[1], LEARNED, f"The shipped best detector ({LEARNED})."
 )
-
-
-def describe(name: str) -> dict[str, Any]:
-    """What a registered learned detector is (for docs and the CLI)."""
-    cls = DETECTORS.factory(name)
-    return {"name": name, "fusion": getattr(cls, "fusion", None)}

@@ -21,7 +21,6 @@ over test images.
 from __future__ import annotations
 
 import dataclasses
-import io as _io
 import json
 import math
 import os
@@ -39,6 +38,7 @@ from redsim import io, provenance
 from redsim.detection.checkpoint import FORMAT, FORMAT_VERSION
 from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, to_tensors
 from redsim.errors import InvalidValueError, RedsimError
+from redsim.training.checkpoint import save
 
 MODELS = ("deeplabv3", "pointnet-seg")
 """``deeplabv3``: semantic segmentation of the image (:mod:`redsim.detection.segnet`);
@@ -306,9 +306,7 @@ def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
         "provenance": {"git_commit": provenance.git_commit(), **provenance.versions()},
         **extra,
     }
-    buf = _io.BytesIO()
-    torch.save(payload, buf)
-    return io.atomic_write_bytes(Path(path), buf.getvalue())
+    return save(path, payload)
 
 
 # --------------------------------------------------------------------------- point clouds
@@ -503,8 +501,8 @@ def train_detector(
                 save_weights(
                     out / "best.pt", net, {"train": config.to_dict(), "step": step, "val": m}
                 )
-            buf = _io.BytesIO()
-            torch.save(
+            save(
+                ckpt_path,
                 {
                     "format": FORMAT + "-train",
                     "config": config.to_dict(),
@@ -516,9 +514,7 @@ def train_detector(
                     "best": best,
                     "log": json.dumps(log),
                 },
-                buf,
             )
-            io.atomic_write_bytes(ckpt_path, buf.getvalue())
             io.atomic_write_text(out / "log.jsonl", "".join(json.dumps(e) + "\n" for e in log))
     if bar is not None:
         bar.close()
