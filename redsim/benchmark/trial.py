@@ -23,7 +23,8 @@ Rules worth knowing:
   policy to choose the grasp).
 * The grasp (:func:`redsim.episode.grasp.plan_and_execute`): the turntable turns so
   that the chosen viewpoint's azimuth faces the robot, and the arm executes the
-  planner's grasps in rank order until one is reachable.
+  planner's grasps in rank order until one is reachable. The planner sees the grasp
+  view's cloud, or with the task's ``[grasp] cloud = "fused"`` every view visited.
 * Planner ``none`` (:data:`NO_PLANNER`): a viewpoint-only trial. The policy moves on
   the live views until it grasps or reaches the cap, and nothing is executed: no
   oracle feasibility check, no physics; the record's ``physical_success`` is False
@@ -46,7 +47,7 @@ from redsim.benchmark.video import TrialRecorder, grid_psi
 from redsim.benchmark.views import DatasetViewSource, LiveViewSource, ViewSource
 from redsim.detection import DetectionInput, Detector, make_detector
 from redsim.envs import rewards
-from redsim.episode.grasp import plan_and_execute
+from redsim.episode.grasp import SeenView, plan_and_execute
 from redsim.episode.rules import choose_episode
 from redsim.episode.scenes import target_feasible, trial_scene, trial_seed
 from redsim.episode.tasks import TaskSpec
@@ -261,6 +262,18 @@ def _look(
     return look
 
 
+def _seen_views(
+    task: TaskSpec, look: _Look, source: ViewSource, detections: _Detections
+) -> list[SeenView]:
+    """The views fused into the planner's cloud besides the grasp view: with the task's
+    ``[grasp] cloud = "fused"``, every other distinct view the policy visited (all are
+    renders of the scene at the turntable's home angle, one world frame)."""
+    if task.grasp.cloud != "fused":
+        return []
+    others = [i for i in dict.fromkeys(look.visited) if i != look.view]
+    return [(source.view(i), detections.mask(i)) for i in others]
+
+
 def _open_views(
     spec: TrialSpec, task: TaskSpec, rgb: bool, scene_cache: Path | None
 ) -> tuple[ViewSource, NDArray[np.float64]]:
@@ -357,6 +370,7 @@ def run_trial(
                     planner_name=spec.planner,
                     success=task.success,
                     seed=seed,
+                    seen=_seen_views(task, look, source, detections),
                 )
             finally:
                 if recorder is not None:

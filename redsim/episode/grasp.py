@@ -4,6 +4,8 @@ The benchmark's trials and the dm_control suite's ``grasp`` action both run
 :func:`plan_and_execute`: the planner gets the view's cloud (every
 ``PLAN_STRIDE``-th pixel) with the target region from the detector's mask, and
 :func:`execute_ranked` tries its grasps in rank order until one is reachable.
+With the task's ``[grasp] cloud = "fused"`` the planner's cloud is instead every
+view the policy saw, fused into the grasp view's frame (:func:`fused_cloud`).
 For each grasp the turntable angles of :func:`grasp_turntable_angles` are tried
 in turn; the first reachable plan is executed, and only that one: a grasp that
 fails physically is not followed by another.
@@ -38,6 +40,41 @@ from redsim.view import View
 
 PLAN_STRIDE = 2
 """Pixel stride of the planner's cloud."""
+SeenView = tuple[View, NDArray[np.bool_]]
+"""A view and the detector's target mask in it."""
+
+
+def view_cloud(
+    view: View, mask: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """One view's planner cloud (camera frame, every ``PLAN_STRIDE``-th pixel with a depth)
+    and which of its points are in the target mask."""
+    pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
+    return pts, mask[rc[:, 0], rc[:, 1]]
+
+
+def fused_cloud(
+    view: View, mask: NDArray[np.bool_], seen: Sequence[SeenView] = ()
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64] | None]:
+    """The grasp view's cloud with the clouds of the ``seen`` views added, all in the grasp
+    view's camera frame: ``(points_cam, roi, origins_cam)``. ``origins_cam`` holds the
+    camera centre each point was seen from (None when nothing was added); every pose must
+    be in the same world frame (the scene not moved in between). The views' own masks
+    give the target region, so a point is the target's when the view it came from says so."""
+    pts, roi = view_cloud(view, mask)
+    if not seen:
+        return pts, roi, None
+    cam_T_world = geo.invert_transform(view.world_T_cam)
+    parts, rois, origins = [pts], [roi], [np.zeros_like(pts)]
+    for other, other_mask in seen:
+        p, r = view_cloud(other, other_mask)
+        rel = cam_T_world @ other.world_T_cam
+        parts.append(geo.transform_points(rel, p))
+        rois.append(r)
+        origins.append(np.broadcast_to(rel[:3, 3], p.shape))
+    return np.concatenate(parts), np.concatenate(rois), np.concatenate(origins)
+
+
 MAX_GRASP_TRIES = 5
 """Grasps of the planner's ranking tried for reachability."""
 
@@ -176,15 +213,17 @@ def plan_and_execute(
     planner_name: str,
     success: SuccessSpec,
     seed: int,
+    seen: Sequence[SeenView] = (),
 ) -> GraspAttempt:
     """Plan on ``view``'s cloud (target region from ``mask``) and execute the ranked grasps.
 
     The grasps are in the physics' current world frame (``view.world_T_cam`` is the
     view's pose now); ``view_index`` is the grid viewpoint the grasp is made from.
+    ``seen``: other views (poses in the same frame) fused into the planner's cloud and
+    the arm's path check (:func:`fused_cloud`).
     """
     timing: dict[str, float] = {}
-    pts, rc = geo.unproject_depth(view.need("depth_m"), view.intrinsics, stride=PLAN_STRIDE)
-    roi = mask[rc[:, 0], rc[:, 1]]
+    pts, roi, origins = fused_cloud(view, mask, seen)
     t0, c0 = time.perf_counter(), time.process_time()
     planner = make_planner(planner_name)
     result = planner.plan(
@@ -196,6 +235,7 @@ def plan_and_execute(
             data=physics.data,
             target_instance=target,
             seed=seed,
+            origins_cam=origins,
         )
     )
     timing["plan"] = time.perf_counter() - t0
@@ -205,6 +245,7 @@ def plan_and_execute(
         "reason": result.reason,
         "top_score": float(result.grasps[0].score) if result.grasps else None,
         "roi_points": int(roi.sum()),
+        "cloud_views": 1 + len(seen),
     }
     t0, c0 = time.perf_counter(), time.process_time()
     privileged = bool(getattr(planner, "uses_privileged_information", False))

@@ -87,6 +87,25 @@ class SuccessSpec:
     and world contacts aborting only above 1 N like objects (for before/after rows)."""
 
 
+GRASP_CLOUDS = ("view", "fused")
+"""What the grasp planner sees (:class:`GraspSpec`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspSpec:
+    """What the grasp planner is given."""
+
+    cloud: str = "view"
+    """``view``: the grasp view's cloud alone (the paper's pipeline: GPD plans from where
+    the camera stopped); ``fused``: every distinct view the policy saw in the episode,
+    fused into the grasp view's frame (each point's target flag from its own view's
+    mask), as a next-best-view system that integrates its views would plan."""
+
+    def __post_init__(self) -> None:
+        if self.cloud not in GRASP_CLOUDS:
+            raise RedsimError(f"grasp.cloud {self.cloud!r}; valid: {', '.join(GRASP_CLOUDS)}")
+
+
 @dataclasses.dataclass(frozen=True)
 class TaskSpec:
     name: str
@@ -96,9 +115,13 @@ class TaskSpec:
     success: SuccessSpec
     source: str = ""
     """The file it was loaded from."""
+    grasp: GraspSpec = GraspSpec()
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        if self.grasp == GraspSpec():  # runs recorded before [grasp] existed still resume
+            del out["grasp"]
+        return out
 
     @property
     def object_names(self) -> tuple[str, ...]:
@@ -122,7 +145,12 @@ class TaskSpec:
         return dataclasses.replace(self, scenes=scenes)
 
 
-_SECTIONS: dict[str, type] = {"scenes": SceneSpec, "episode": EpisodeRules, "success": SuccessSpec}
+_SECTIONS: dict[str, type] = {
+    "scenes": SceneSpec,
+    "episode": EpisodeRules,
+    "success": SuccessSpec,
+    "grasp": GraspSpec,
+}
 
 
 def _convert(cls: type, raw: dict[str, Any], where: str) -> Any:
@@ -233,6 +261,7 @@ def parse_task(data: dict[str, Any], source: str) -> TaskSpec:
         episode=ep,
         success=su,
         source=source,
+        grasp=sections["grasp"],
     )
 
 
@@ -258,6 +287,8 @@ def load_task(name_or_path: str | Path) -> TaskSpec:
 
 
 __all__ = [
+    "GRASP_CLOUDS",
+    "GraspSpec",
     "SceneSpec",
     "SuccessSpec",
     "TaskSpec",

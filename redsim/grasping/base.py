@@ -67,7 +67,8 @@ class Grasp:
 
 @dataclasses.dataclass
 class PlanRequest:
-    """What a planner sees: one view's cloud, its pose and the target's points.
+    """What a planner sees: a cloud in a camera's frame, its pose and the target's points
+    (one view's cloud, or the views seen so far fused into this one's frame).
 
     ``scene_model``/``data``/``target_instance`` give privileged access to the
     simulation for reference planners such as ``oracle``; learned planners must
@@ -85,6 +86,10 @@ class PlanRequest:
     target_instance: int | None = None
     seed: int = 0
     """Seed of any randomness in the planner (candidate sampling, ...)."""
+    origins_cam: NDArray[np.float64] | None = None
+    """(N, 3) the camera centre each point was seen from, in this camera's frame, for a
+    cloud fused from several views (:func:`redsim.episode.grasp.fused_cloud`); None: every
+    point was seen from ``world_T_cam`` (one view). Planners orient normals with it."""
 
     @classmethod
     def without_view(

@@ -159,7 +159,13 @@ class BaselinePlanner:
 
     def plan(self, request: PlanRequest) -> PlanResult:
         t0 = time.perf_counter()
-        cloud = preprocess(request.points_cam, request.world_T_cam, request.roi, self.config.cloud)
+        cloud = preprocess(
+            request.points_cam,
+            request.world_T_cam,
+            request.roi,
+            self.config.cloud,
+            request.origins_cam,
+        )
         info: dict[str, Any] = {"cloud_points": len(cloud), "roi_points": int(cloud.roi.sum())}
         if int(cloud.roi.sum()) < 3:
             return PlanResult(

@@ -83,6 +83,19 @@ def check_request(
     return pts, mask
 
 
+def check_origins(origins_cam: NDArray[np.floating] | None, n: int) -> FloatArray | None:
+    """Validate the per-point camera centres of a fused cloud ((n, 3), finite) or None."""
+    if origins_cam is None:
+        return None
+    origins = np.asarray(origins_cam, dtype=np.float64)
+    if origins.shape != (n, 3) or not np.isfinite(origins).all():
+        raise InvalidValueError(
+            f"origins_cam must be a finite (N, 3) array with one camera centre per point "
+            f"({n}), got shape {origins.shape}"
+        )
+    return origins
+
+
 def finite_rows(points: FloatArray) -> NDArray[np.bool_]:
     """Rows whose three coordinates are finite."""
     return np.asarray(np.isfinite(points).all(axis=1), dtype=bool)
@@ -98,12 +111,25 @@ class VoxelGrid:
     """(n,) half or more of the voxel's points are in the ROI."""
     cells: NDArray[np.int64]
     """(n, 3) cell coordinates (from 0), in increasing order of their linear index."""
+    origins: FloatArray | None = None
+    """(n, 3) mean of the points' camera centres, when :func:`voxelize` was given them."""
 
 
-def voxelize(points: FloatArray, roi: NDArray[np.bool_], voxel_size_m: float) -> VoxelGrid:
-    """Voxel centroids of ``points``, ordered by cell, so the input order does not matter."""
+def voxelize(
+    points: FloatArray,
+    roi: NDArray[np.bool_],
+    voxel_size_m: float,
+    origins: FloatArray | None = None,
+) -> VoxelGrid:
+    """Voxel centroids of ``points``, ordered by cell, so the input order does not matter.
+
+    ``origins`` (one camera centre per point, for a cloud fused from several views) are
+    averaged per voxel too."""
     if len(points) == 0:
-        return VoxelGrid(np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros((0, 3), np.int64))
+        empty = None if origins is None else np.zeros((0, 3))
+        return VoxelGrid(
+            np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros((0, 3), np.int64), empty
+        )
     lo = points.min(axis=0)
     cells = ((points - lo) * (1.0 / voxel_size_m)).astype(np.int64)
     dims = cells.max(axis=0) + 1
@@ -123,11 +149,19 @@ def voxelize(points: FloatArray, roi: NDArray[np.bool_], voxel_size_m: float) ->
         [np.bincount(inverse, weights=points[:, k], minlength=n) for k in range(3)], axis=1
     ).astype(np.float64)
     centroids /= counts[:, None]
+    mean_origins = None
+    if origins is not None:
+        mean_origins = (
+            np.stack(
+                [np.bincount(inverse, weights=origins[:, k], minlength=n) for k in range(3)], axis=1
+            )
+            / counts[:, None]
+        )
     in_roi = np.bincount(inverse, weights=roi.astype(np.float64), minlength=n) * 2 >= counts
     cz = occupied % dims[2]
     cy = (occupied // dims[2]) % dims[1]
     cx = occupied // (dims[1] * dims[2])
-    return VoxelGrid(centroids, in_roi, np.stack([cx, cy, cz], axis=1))
+    return VoxelGrid(centroids, in_roi, np.stack([cx, cy, cz], axis=1), mean_origins)
 
 
 def smallest_eigenvectors(moments: FloatArray) -> FloatArray:
@@ -174,7 +208,9 @@ def grid_normals(grid: VoxelGrid, viewpoint: FloatArray) -> FloatArray:
     """Unit normals from the covariance of each voxel's occupied 3 x 3 x 3 neighbourhood.
 
     The neighbourhood sums are one sparse matrix product; normals point towards
-    ``viewpoint`` (same frame as the centroids).
+    ``viewpoint`` (same frame as the centroids): one point (3,), or one per voxel (n, 3).
+    A voxel seen from several cameras gets the mean of their centres: a normal on the
+    side every one of them sees is on that side of their mean too.
     """
     n = len(grid.centroids)
     if n == 0:
@@ -204,7 +240,7 @@ def grid_normals(grid: VoxelGrid, viewpoint: FloatArray) -> FloatArray:
     for col, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
         moments[:, col] -= mean[:, i] * mean[:, j]
     normals = smallest_eigenvectors(moments)
-    flip = np.einsum("ni,ni->n", normals, viewpoint[None, :] - grid.centroids) < 0
+    flip = np.einsum("ni,ni->n", normals, np.asarray(viewpoint) - grid.centroids) < 0
     normals[flip] *= -1.0
     return normals
 
@@ -214,11 +250,17 @@ def preprocess(
     world_T_cam: NDArray[np.floating],
     roi: NDArray[np.bool_] | None,
     config: CloudConfig | None = None,
+    origins_cam: NDArray[np.floating] | None = None,
 ) -> Cloud:
-    """Drop non-finite rows, crop to the ROI's reach, voxelise, move to the world, add normals."""
+    """Drop non-finite rows, crop to the ROI's reach, voxelise, move to the world, add normals.
+
+    ``origins_cam`` (N, 3): the camera centre each point was seen from, in the camera
+    frame of ``world_T_cam`` (a cloud fused from several views); None: every point was
+    seen from this camera. Normals are oriented towards them."""
     cfg = config or CloudConfig()
     pose = geo.check_transform(world_T_cam, "world_T_cam")
     pts, mask = check_request(points_cam, roi)
+    origins = check_origins(origins_cam, len(pts))
     cam_pos = pose[:3, 3].copy()
     roi_pts = pts[mask]
     roi_pts = roi_pts[finite_rows(roi_pts)]
@@ -231,9 +273,12 @@ def preprocess(
     for k in (0, 1):
         col = pts[idx, k]
         idx = idx[(col >= lo[k]) & (col <= hi[k])]
-    grid = voxelize(pts[idx], mask[idx], cfg.voxel_size_m)
+    grid = voxelize(
+        pts[idx], mask[idx], cfg.voxel_size_m, None if origins is None else origins[idx]
+    )
     coarse = voxelize(grid.centroids, grid.roi, cfg.collision_voxel_size_m)
-    normals_cam = grid_normals(grid, np.zeros(3))  # the camera is the origin
+    # a single view's camera is the origin
+    normals_cam = grid_normals(grid, np.zeros(3) if grid.origins is None else grid.origins)
     return Cloud(
         geo.transform_points(pose, grid.centroids),
         normals_cam @ pose[:3, :3].T,

@@ -82,9 +82,10 @@ def view_candidates(
     cloud_config: CloudConfig | None = None,
     candidate_config: CandidateConfig | None = None,
     hand: HandModel | None = None,
+    origins_cam: NDArray[np.floating] | None = None,
 ) -> tuple[Cloud, Candidates]:
-    """Preprocess one view's cloud and generate its candidates (planner and training share it)."""
-    cloud = preprocess(points_cam, world_T_cam, roi, cloud_config)
+    """Preprocess a view's cloud and generate its candidates (planner and training share it)."""
+    cloud = preprocess(points_cam, world_T_cam, roi, cloud_config, origins_cam)
     cands = generate_candidates(cloud, hand or hand_model(), rng, candidate_config)
     return cloud, cands
 
@@ -223,6 +224,7 @@ class GPDPlanner:
             self.config.cloud,
             self.config.candidates,
             self.hand,
+            request.origins_cam,
         )
         info: dict[str, Any] = {
             "cloud_points": len(cloud),

@@ -5,7 +5,9 @@ split), moves the wrist camera physically to a start viewpoint (turntable for th
 azimuth, arm along the 0.5 m arc for the elevation) and names a target. Actions
 are {L, R, U, D, grasp} (redsim encoding 0..4): a move sends the camera to the
 neighbouring viewpoint with the real robot; ``grasp`` runs the planner on the
-current view's cloud and executes the best reachable grasp with the arm.
+current view's cloud (or, with the task's ``[grasp] cloud = "fused"``, on every view
+of the episode, carried along with the turntable) and executes the best reachable
+grasp with the arm.
 
 Observations come from the wrist camera, rendered with the robot hidden:
 ``points`` (N, 4) — camera-frame xyz and the detector's target flag — and
@@ -35,7 +37,7 @@ from redsim import geometry as geo
 from redsim.cache import scene_cache_dir
 from redsim.detection import DetectionInput, make_detector
 from redsim.envs import rewards
-from redsim.episode.grasp import GraspAttempt, plan_and_execute
+from redsim.episode.grasp import GraspAttempt, SeenView, plan_and_execute
 from redsim.episode.rules import choose_episode
 from redsim.episode.scenes import trial_scene
 from redsim.episode.tasks import TaskSpec, load_task
@@ -181,6 +183,9 @@ class ActiveGrasp(base.Task):
         self._renderer: Any = None
         self._episode: EpisodeState | None = None
         self._observed: _Observed | None = None
+        self._seen: list[SeenView] = []
+        """With ``[grasp] cloud = "fused"``: the episode's views and masks, each pose in
+        the turntable's frame (the table turns between views)."""
         self._rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------------ episodes
@@ -231,6 +236,7 @@ class ActiveGrasp(base.Task):
         vp = geo.viewpoint_from_index(start)
         move = move_camera_to(physics.scene_physics, vp.elevation_deg, vp.azimuth_deg)
         self._rng = np.random.default_rng([seed, 2])
+        self._seen = []
         ep = EpisodeState(
             scene=scene,
             slot=slot,
@@ -262,6 +268,11 @@ class ActiveGrasp(base.Task):
             )
         )
         self._observed = _Observed(view, mask, psi)
+        if self.spec.grasp.cloud == "fused":
+            table_T_world = geo.invert_transform(ctrl.turntable_pose())
+            self._seen.append(
+                (dataclasses.replace(view, world_T_cam=table_T_world @ view.world_T_cam), mask)
+            )
         return self._observed
 
     @property
@@ -309,8 +320,18 @@ class ActiveGrasp(base.Task):
             ep, psi=after, reward=reward, camera_reached=bool(move.reached)
         )
 
+    def seen_views(self, physics: Physics) -> list[SeenView]:
+        """The episode's earlier views with their poses in the world frame of now (the
+        objects turned with the table since); empty unless the task fuses its views."""
+        table = physics.scene_physics.turntable_pose()
+        return [
+            (dataclasses.replace(v, world_T_cam=table @ v.world_T_cam), m)
+            for v, m in self._seen[:-1]  # the last one is the current view
+        ]
+
     def _grasp(self, physics: Physics, ep: EpisodeState, observed: _Observed) -> EpisodeState:
-        """Plan on the current view and execute; the episode ends."""
+        """Plan on the current view (with the task's ``[grasp] cloud = "fused"``, on every
+        view of the episode) and execute; the episode ends."""
         attempt = plan_and_execute(
             physics.scene_physics,
             observed.view,
@@ -320,6 +341,7 @@ class ActiveGrasp(base.Task):
             planner_name=self.settings.planner,
             success=self.spec.success,
             seed=ep.seed,
+            seen=self.seen_views(physics),
         )
         rules = self.spec.episode
         r = float(
