@@ -52,7 +52,7 @@ def cpu_signature() -> str:
 
 
 GOLDEN = DATA / f"golden_red_clutter_{cpu_signature()}.jsonl"
-NEW_FIELDS: set[str] = {"sampling", "detection"}
+NEW_FIELDS: set[str] = {"sampling", "detection", "cloud_views"}
 """Fields added to the records since the golden file was written (not compared)."""
 WALL_CLOCK = {"timing", "wall_seconds"}
 
