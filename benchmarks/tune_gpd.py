@@ -1,10 +1,11 @@
 """Physical success of gpd variants on validation clutter (not the reported trials).
 
 Usage: python benchmarks/tune_gpd.py [--trials 30] [--workers 2] [--seed 9001]
-           [--variants default,cone60,...]
+           [--variants default,cone60,...] [--cloud view|fused]
 
 The red_clutter task with another scene seed (``--seed``; the reported tables use 7001),
-oracle-greedy views, the oracle detector and the v2 protocol; each variant of the gpd
+oracle-greedy views, the oracle detector and the v2 protocol (``--cloud fused``: the
+planner sees every view visited, the task's ``[grasp] cloud``); each variant of the gpd
 planner's settings runs the same trials, and each is compared with ``default`` by
 McNemar's exact test. A change of gpd's defaults is chosen here, then measured on the
 reported trials.
@@ -84,6 +85,7 @@ def main() -> None:
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--cache", type=Path, default=Path("results/tune_gpd_scenes"))
     parser.add_argument("--out", type=Path, default=None, help="per-trial outcomes (JSON)")
+    parser.add_argument("--cloud", choices=("view", "fused"), default="view")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from redsim import paths
@@ -91,6 +93,7 @@ def main() -> None:
 
     text = (paths.tasks_dir() / "red_clutter.toml").read_text()
     text = re.sub(r"^seed = \d+", f"seed = {args.seed}", text, count=1, flags=re.M)
+    text += f'\n[grasp]\ncloud = "{args.cloud}"\n'
     task_path = Path(tempfile.mkdtemp()) / "red_clutter_val.toml"
     task_path.write_text(text)
     args.cache.mkdir(parents=True, exist_ok=True)
@@ -115,7 +118,9 @@ def main() -> None:
             flush=True,
         )
         if args.out is not None:
-            args.out.write_text(json.dumps({"seed": args.seed, "results": results}, indent=1))
+            args.out.write_text(
+                json.dumps({"seed": args.seed, "cloud": args.cloud, "results": results}, indent=1)
+            )
 
 
 if __name__ == "__main__":
