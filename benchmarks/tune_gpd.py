@@ -27,6 +27,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     "cone60": {"candidates": {"max_approach_up_deg": -30.0}},
     "cone45": {"candidates": {"max_approach_up_deg": -45.0}},
+    "cone30": {"candidates": {"max_approach_up_deg": -60.0}},
     "min10": {"candidates": {"min_points": 10}},
     "cone60_min10": {"candidates": {"max_approach_up_deg": -30.0, "min_points": 10}},
     "pad8": {"corridor": {"pad_m": 0.008}},

@@ -228,6 +228,11 @@ def _cmd_train_gpd(args: argparse.Namespace) -> int:
         workers=args.workers,
         threads=args.threads,
         descriptor=DescriptorConfig(occlusion=args.occlusion),
+        **{
+            k: getattr(args, k)
+            for k in ("clutter_scenes", "single_scenes", "epochs")
+            if getattr(args, k) is not None
+        },
     )
     meta = train_gpd(
         args.out,
@@ -721,6 +726,19 @@ def _add_train(sub: Any) -> None:
         action="store_true",
         help="GPD's 15-channel descriptor (with occlusion); default: the 12-channel one",
     )
+    p.add_argument(
+        "--clutter-scenes",
+        type=int,
+        default=None,
+        help="training clutters of 2-4 objects (default 36)",
+    )
+    p.add_argument(
+        "--single-scenes",
+        type=int,
+        default=None,
+        help="single-object training scenes per object (default 3)",
+    )
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (default 12)")
     p.add_argument(
         "--save-data", type=Path, default=None, help="also write the labelled images here (npz)"
     )

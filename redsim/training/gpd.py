@@ -133,6 +133,13 @@ class TrainConfig:
             raise InvalidValueError("epochs, batch_size, workers and threads must be >= 1")
         if self.seed < 0:
             raise InvalidValueError(f"seed must be >= 0, got {self.seed}")
+        if min(self.clutter_scenes, self.single_scenes) < 0 or (
+            self.clutter_scenes + self.single_scenes == 0
+        ):
+            raise InvalidValueError(
+                f"clutter_scenes ({self.clutter_scenes}) and single_scenes "
+                f"({self.single_scenes}) must be >= 0, and not both 0"
+            )
 
     @property
     def train_objects(self) -> tuple[str, ...]:
