@@ -4,7 +4,9 @@ Usage: python benchmarks/record_run.py RUN_DIR [RUN_DIR ...] [--name physical_sc
 
 Reads each ``RUN_DIR/config.json`` and ``RUN_DIR/trials.jsonl`` (the runs' own records,
 at the commits they were made with; the runs must be of the same task, and a later
-run's record replaces an earlier one of the same trial key), summarises them as
+run's record replaces an earlier one of the same trial key; a copy of the task that
+differs only in its ``[grasp] cloud`` counts as the same task, its rows' planner named
+``gpd+fused``, so they pair with the others trial by trial), summarises them as
 ``redsim bench`` does and writes
 the tables (per row, achievable targets, the psi split, collision aborts, disturbance,
 McNemar's exact tests) to the ``--name`` section. ``--goals`` adds the physical-score
@@ -108,6 +110,13 @@ def goal_lines(summary: dict[str, Any]) -> list[str]:
     return out
 
 
+def _same_task(spec: dict[str, Any]) -> str:
+    """The task spec without what may differ between runs of one task: its name and file,
+    and the grasp planner's input (rows are labelled by it instead)."""
+    rest = {k: v for k, v in spec.items() if k not in ("name", "source", "grasp")}
+    return json.dumps(rest, sort_keys=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+", help="redsim bench --out folders")
@@ -128,12 +137,16 @@ def main() -> None:
     for run in args.runs:
         cfg = json.loads((run / "config.json").read_text())
         identities.append(cfg.get("identity", {}))
+        cloud = cfg.get("identity", {}).get("task_spec", {}).get("grasp", {}).get("cloud", "view")
         for rec in read_records(run / RECORDS):
+            if cloud != "view":
+                rec["spec"] = {**rec["spec"], "planner": f"{rec['spec']['planner']}+{cloud}"}
             by_key[rec["key"]] = rec
             made_at[rec["key"]] = str(cfg.get("commit", "unknown"))[:7]
-    tasks = {i.get("task") for i in identities}
+    tasks = {_same_task(i.get("task_spec", {})) for i in identities}
     if len(tasks) != 1 or not by_key:
-        raise SystemExit(f"the runs must hold records of one task, got {sorted(map(str, tasks))}")
+        names = sorted({str(i.get("task")) for i in identities})
+        raise SystemExit(f"the runs must hold records of one task, got {names}")
     records = [by_key[k] for k in sorted(by_key)]
     delta = identities[-1].get("task_spec", {}).get("episode", {}).get("delta", 0.9)
     commits = sorted(set(made_at.values()))
@@ -150,7 +163,7 @@ def main() -> None:
         if len(commits) == 1
         else "; ".join(f"{row}: `{', '.join(sorted(c))}`" for row, c in sorted(row_commits.items()))
     )
-    c = identities[-1]
+    c = identities[0]
     lines = [
         f"## {args.title}",
         "",
