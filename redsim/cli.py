@@ -730,13 +730,13 @@ def _add_train(sub: Any) -> None:
         "--clutter-scenes",
         type=int,
         default=None,
-        help="training clutters of 2-4 objects (default 36)",
+        help="training clutters of 2-4 objects (default 144)",
     )
     p.add_argument(
         "--single-scenes",
         type=int,
         default=None,
-        help="single-object training scenes per object (default 3)",
+        help="single-object training scenes per object (default 6)",
     )
     p.add_argument("--epochs", type=int, default=None, help="training epochs (default 12)")
     p.add_argument(

@@ -6,8 +6,9 @@
         --planner gpd --trials 2 --workers 1 --resolution 120x160
 
 on one kind of CPU, rewritten by ``python tests/test_equivalence.py --regenerate``
-whenever a change is meant to alter outcomes (the commit says why; the last: scenes
-must come to rest, issue 11). Rerunning the same trials must give the same records,
+whenever a change is meant to alter outcomes (the commit says why; the last: the GPD
+classifier retrained on four times the data, issue 11; only the AMD EPYC file could be
+rewritten then, so the Intel Xeon file was removed). Rerunning the same trials must give the same records,
 wall times aside: the same scenes, start views, targets, visited viewpoints, psi,
 planner output and physical outcome.
 
@@ -52,7 +53,7 @@ def cpu_signature() -> str:
 
 
 GOLDEN = DATA / f"golden_red_clutter_{cpu_signature()}.jsonl"
-NEW_FIELDS: set[str] = {"sampling", "detection", "cloud_views"}
+NEW_FIELDS: set[str] = set()
 """Fields added to the records since the golden file was written (not compared)."""
 WALL_CLOCK = {"timing", "wall_seconds"}
 

@@ -59,10 +59,13 @@ class TrainConfig:
     """The one source of randomness (scenes, viewpoints, samples, subsets, torch)."""
     test_objects: tuple[str, ...] = DEFAULT_TEST_OBJECTS
     """Objects held out of training (one per shape family; a relative stays in training)."""
-    single_scenes: int = 3
+    single_scenes: int = 6
     """Single-object training scenes per training object."""
-    clutter_scenes: int = 36
-    """Training clutters of 2-4 training objects."""
+    clutter_scenes: int = 144
+    """Training clutters of 2-4 training objects. The shipped weights use these (6 and
+    144: 2,484 target views); the first ones used 3 and 36 (716 views), and the fourfold
+    data raised validation clutter from 43 to 45 of 60 and the single-object check from
+    75 to 77 of 85 (docs/gpd.md)."""
     clutter_size: tuple[int, int] = (2, 4)
     """Objects per clutter, inclusive range."""
     views_per_scene: int = 5
