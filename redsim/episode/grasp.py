@@ -40,6 +40,8 @@ from redsim.view import View
 
 PLAN_STRIDE = 2
 """Pixel stride of the planner's cloud."""
+MAX_GRASP_TRIES = 5
+"""Grasps of the planner's ranking tried for reachability."""
 SeenView = tuple[View, NDArray[np.bool_]]
 """A view and the detector's target mask in it."""
 
@@ -73,10 +75,6 @@ def fused_cloud(
         rois.append(r)
         origins.append(np.broadcast_to(rel[:3, 3], p.shape))
     return np.concatenate(parts), np.concatenate(rois), np.concatenate(origins)
-
-
-MAX_GRASP_TRIES = 5
-"""Grasps of the planner's ranking tried for reachability."""
 
 
 def grasp_turntable_angles(index: int, limit_rad: float) -> list[float]:
