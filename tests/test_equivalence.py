@@ -8,9 +8,9 @@
 on one kind of CPU, rewritten by ``python tests/test_equivalence.py --regenerate``
 whenever a change is meant to alter outcomes (the commit says why; the last: the GPD
 classifier retrained on four times the data, issue 11; only the AMD EPYC file could be
-rewritten then, so the Intel Xeon file was removed). Rerunning the same trials must give the same records,
-wall times aside: the same scenes, start views, targets, visited viewpoints, psi,
-planner output and physical outcome.
+rewritten then, so the Intel Xeon file was removed). Rerunning the same trials must
+give the same records, wall times aside: the same scenes, start views, targets,
+visited viewpoints, psi, planner output and physical outcome.
 
 Why per CPU: MuJoCo's and NumPy's floating point follow the vector instructions the
 CPU offers, so a settled scene differs in the last digits between, say, an Intel Xeon

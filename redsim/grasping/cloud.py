@@ -145,18 +145,13 @@ def voxelize(
     else:
         occupied, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     n = len(counts)
-    centroids = np.stack(
-        [np.bincount(inverse, weights=points[:, k], minlength=n) for k in range(3)], axis=1
-    ).astype(np.float64)
-    centroids /= counts[:, None]
-    mean_origins = None
-    if origins is not None:
-        mean_origins = (
-            np.stack(
-                [np.bincount(inverse, weights=origins[:, k], minlength=n) for k in range(3)], axis=1
-            )
-            / counts[:, None]
-        )
+
+    def mean_per_voxel(values: FloatArray) -> FloatArray:
+        sums = [np.bincount(inverse, weights=values[:, k], minlength=n) for k in range(3)]
+        return np.stack(sums, axis=1) / counts[:, None]
+
+    centroids = mean_per_voxel(points)
+    mean_origins = None if origins is None else mean_per_voxel(origins)
     in_roi = np.bincount(inverse, weights=roi.astype(np.float64), minlength=n) * 2 >= counts
     cz = occupied % dims[2]
     cy = (occupied // dims[2]) % dims[1]
