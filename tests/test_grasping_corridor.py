@@ -156,3 +156,70 @@ def test_the_support_just_under_the_fingertips_does_not_block() -> None:
     assert not corridor_collides(pose, table, hand, CorridorConfig(), support_z=0.75)[0]
     lower = _top_down(0.0, 0.0, 0.75 - 0.002 + hand.fingertip_z_m)
     assert corridor_collides(lower, table, hand, CorridorConfig(), support_z=0.75)[0]
+
+
+def _side_camera() -> np.ndarray:
+    """A camera 1 m in front of the origin (at -x), 0.8 m up, looking along world +x."""
+    rot = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # columns x, y, z
+    return geo.make_transform(rot, np.array([-1.0, 0.0, 0.8]))
+
+
+def test_the_unseen_space_behind_a_neighbour_is_a_shadow() -> None:
+    """A camera sees a neighbour's front face; a top-down grasp whose fingers go down just
+    behind that face meets no seen point but crosses the neighbour's shadow: ``prefer``
+    ranks it after a grasp in the open, ``block`` drops it, 0 depth leaves it alone."""
+    from redsim.grasping.candidates import prefer_seen_free
+    from redsim.grasping.corridor import Corridor, shadow_points
+
+    ys, zs = np.meshgrid(np.arange(0.0, 0.12, 0.004), np.arange(0.70, 0.86, 0.004))
+    face = np.stack([np.full(ys.size, 0.05), ys.ravel(), zs.ravel()], axis=1)
+    target = _slab(-0.02, 0.02, -0.10, -0.08, 0.72)
+    world = np.concatenate([face, target])
+    roi = np.r_[np.zeros(len(face), bool), np.ones(len(target), bool)]
+    cam = _side_camera()
+    points_cam = geo.transform_points(geo.invert_transform(cam), world)
+    request = PlanRequest(points_cam, cam, roi)
+    hand = hand_model()
+    behind = _top_down(0.09, 0.06, 0.78)  # fingers 2-6 cm behind the face
+    open_ = _top_down(-0.06, 0.06, 0.78)  # in front of it, in the camera's view
+    poses = np.stack([behind, open_])
+
+    seen_only = Corridor.from_request(request, hand, CorridorConfig(support=False))
+    assert not seen_only.blocked(poses).any() and not seen_only.shadowed(poses).any()
+    prefer = Corridor.from_request(request, hand, CorridorConfig(support=False, shadow_m=0.06))
+    assert prefer.shadowed(poses).tolist() == [True, False]
+    assert not prefer.blocked(poses).any()
+    order, ranked, flip, shadowed = prefer_seen_free(poses, np.array([False, False]), prefer)
+    assert order.tolist() == [1, 0] and shadowed.tolist() == [False, True]
+    assert not flip.any()
+    np.testing.assert_array_equal(ranked[0], open_)
+    block = Corridor.from_request(
+        request, hand, CorridorConfig(support=False, shadow_m=0.06, shadow="block")
+    )
+    assert block.blocked(poses).tolist() == [True, False]
+    # the shadow runs along the camera ray, to the depth asked, one point per voxel
+    sh = shadow_points(np.array([[0.0, 0.0, 1.0]]), np.zeros((1, 3)), 0.03, 0.008)
+    assert np.allclose(sh[:, :2], 0.0) and 1.0 < sh[:, 2].min() and sh[:, 2].max() <= 1.031
+    with pytest.raises(InvalidValueError, match=r"shadow 'maybe': allowed prefer, block"):
+        CorridorConfig(shadow="maybe")
+
+
+def test_a_grasp_free_both_ways_keeps_the_turn_out_of_the_shadow() -> None:
+    """Of a grasp the planner checked both ways, only the turn whose way in is out of the
+    shadow is kept, and the executor may no longer turn it."""
+    from types import SimpleNamespace
+
+    from redsim.grasping.base import TURN_ABOUT_APPROACH
+    from redsim.grasping.candidates import prefer_seen_free
+
+    pose = _top_down(0.0, 0.0, 0.8)
+    turned = pose @ TURN_ABOUT_APPROACH
+
+    def shadowed(poses: np.ndarray) -> np.ndarray:  # only the turned hand is in a shadow
+        return np.array([np.allclose(p, turned) for p in poses])
+
+    corridor = SimpleNamespace(config=CorridorConfig(shadow_m=0.03), shadowed=shadowed)
+    for start in (pose, turned):
+        _, ranked, flip, shade = prefer_seen_free(start[None], np.array([True]), corridor)
+        np.testing.assert_allclose(ranked[0], pose, atol=1e-12)
+        assert flip.tolist() == [False] and shade.tolist() == [False]

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PLANNERS, Grasp, PlanRequest, PlanResult
-from redsim.grasping.candidates import grasp_filter, hands_collide, orient
+from redsim.grasping.candidates import grasp_filter, hands_collide, orient, prefer_seen_free
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import CorridorConfig, corridor_check
 from redsim.grasping.hand import HandModel, hand_model
@@ -192,9 +192,16 @@ class BaselinePlanner:
                 time.perf_counter() - t0,
                 info,
             )
+        kept = np.flatnonzero(free)
+        order, poses, both, shadowed = prefer_seen_free(poses[kept], both[kept], corridor)
         grasps = [
-            Grasp(p, self.hand.max_aperture_m, float(s), i, flip_checked=bool(b))
-            for p, s, i, f, b in zip(poses, scores, infos, free, both, strict=True)
-            if f
+            Grasp(
+                p,
+                self.hand.max_aperture_m,
+                float(scores[k]),
+                {**infos[k], "shadowed": bool(sh)},
+                flip_checked=bool(b),
+            )
+            for p, k, b, sh in zip(poses, kept[order], both, shadowed, strict=True)
         ]
         return PlanResult(grasps, None, time.perf_counter() - t0, info)

@@ -481,6 +481,33 @@ def orient(
     return out, ~(b0 & b1), ~b0 & ~b1
 
 
+def prefer_seen_free(
+    poses: NDArray[np.float64], flip_checked: NDArray[np.bool_], corridor: Corridor | None
+) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Rank the grasps whose way in is seen to be free before those that cross a shadow
+    (:meth:`Corridor.shadowed`, ``shadow = "prefer"``), each group in its given order.
+
+    A grasp free both ways (``flip_checked``) whose one turn crosses a shadow is kept
+    turned the other way, and the executor may no longer turn it. Returns ``(order,
+    poses, flip_checked, shadowed)``, the last three already in the new order."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    flip = np.asarray(flip_checked, dtype=bool).copy()
+    n = len(poses)
+    if corridor is None or corridor.config.shadow != "prefer" or n == 0:
+        return np.arange(n), poses, flip, np.zeros(n, dtype=bool)
+    s0 = corridor.shadowed(poses)
+    s1 = np.ones(n, dtype=bool)
+    if flip.any():
+        s1[flip] = corridor.shadowed(poses[flip] @ TURN_ABOUT_APPROACH)
+    poses = poses.copy()
+    turn = flip & s0 & ~s1
+    poses[turn] = poses[turn] @ TURN_ABOUT_APPROACH
+    flip &= ~(s0 ^ s1)
+    shadowed = s0 & s1
+    order = np.argsort(shadowed, kind="stable")
+    return order, poses[order], flip[order], shadowed[order]
+
+
 def grasp_filter(
     cloud: Cloud, hand: HandModel, corridor: Corridor | None, max_other_points: int | None
 ) -> Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None:

@@ -25,8 +25,14 @@ not model, can hit one at the grasp itself. Those were most of the
    also covers what the camera did not see: a finger placed in the shadow of a
    neighbour, where the cloud has no point of the table to collide with.
 
-Only what the camera saw can be checked (and the support below it); the rest of
-the arm is left to the executor's IK and contact monitor.
+4. optionally the **shadows** (``shadow_m`` > 0): the space just behind another
+   object's seen surface, along the camera ray, is taken as solid; ``shadow =
+   "prefer"`` ranks grasps whose way in crosses it after the others, ``"block"``
+   drops them. Off by default: on validation clutter it did not pay (benchmarks/
+   RESULTS.md, ``gpd_shadow``).
+
+Only what the camera saw can be checked (and the support below it, and the shadows
+when asked); the rest of the arm is left to the executor's IK and contact monitor.
 """
 
 from __future__ import annotations
@@ -41,10 +47,11 @@ from scipy.spatial import cKDTree
 from redsim import geometry as geo
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import PlanRequest
-from redsim.grasping.cloud import check_request, finite_rows, voxelize
+from redsim.grasping.cloud import check_origins, check_request, finite_rows, voxelize
 from redsim.grasping.hand import Box, HandModel
 
 FloatArray = NDArray[np.float64]
+SHADOW_MODES = ("prefer", "block")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,11 +86,24 @@ class CorridorConfig:
     support_radius_m: float = 0.06
     """The support is looked for within this distance of the target's footprint (box in
     world x, y) [m]."""
+    shadow_m: float = 0.0
+    """What the camera could not see just behind another object's surface is taken as
+    solid to this depth along the camera ray [m] (0: only seen points are solid). A
+    neighbour's seen face is the front of a body that goes on behind it, and a hand that
+    sweeps through the unseen part hits that body."""
+    shadow: str = "prefer"
+    """What a way in through such a shadow costs: ``prefer`` ranks those grasps after the
+    ones whose way in is seen to be free (:meth:`Corridor.shadowed`), ``block`` drops
+    them like a seen collision."""
 
     def __post_init__(self) -> None:
+        if self.shadow not in SHADOW_MODES:
+            raise InvalidValueError(
+                f"CorridorConfig.shadow {self.shadow!r}: allowed {', '.join(SHADOW_MODES)}"
+            )
         if self.support_bin_m <= 0 or self.support_min_points < 1:
             raise InvalidValueError("CorridorConfig: support_bin_m > 0, support_min_points >= 1")
-        if min(self.approach_m, self.rise_m, self.margin_m, self.pad_m) < 0:
+        if min(self.approach_m, self.rise_m, self.margin_m, self.pad_m, self.shadow_m) < 0:
             raise InvalidValueError("CorridorConfig: lengths and margin must be >= 0")
         if self.step_m <= 0 or self.voxel_size_m <= 0:
             raise InvalidValueError("CorridorConfig: step_m and voxel_size_m must be > 0")
@@ -98,21 +118,50 @@ def corridor_cloud(
     world_T_cam: NDArray[np.floating],
     roi: NDArray[np.bool_] | None,
     config: CorridorConfig,
-) -> tuple[FloatArray, NDArray[np.bool_]]:
+    origins_cam: NDArray[np.floating] | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """World voxel centroids (n, 3) of the view within ``margin_m`` of the ROI's box (in
-    the camera frame), and which of them are the target's."""
+    the camera frame), which of them are the target's, and the world camera centre each
+    was seen from (``origins_cam``, in the camera frame; None: the camera's own)."""
     pts, mask = check_request(points_cam, roi)
+    origins = check_origins(origins_cam, len(pts))
     finite = finite_rows(pts)
     pts, mask = pts[finite], mask[finite]
+    origins = None if origins is None else origins[finite]
     roi_pts = pts[mask]
     if len(roi_pts) == 0:
-        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros((0, 3))
     lo = roi_pts.min(axis=0) - config.margin_m
     hi = roi_pts.max(axis=0) + config.margin_m
     keep = np.all((pts >= lo) & (pts <= hi), axis=1)
-    grid = voxelize(pts[keep], mask[keep], config.voxel_size_m)
-    world = geo.transform_points(np.asarray(world_T_cam, dtype=np.float64), grid.centroids)
-    return world, grid.roi
+    grid = voxelize(
+        pts[keep], mask[keep], config.voxel_size_m, None if origins is None else origins[keep]
+    )
+    pose = np.asarray(world_T_cam, dtype=np.float64)
+    world = geo.transform_points(pose, grid.centroids)
+    if grid.origins is None:
+        eyes = np.broadcast_to(pose[:3, 3], world.shape).copy()
+    else:
+        eyes = geo.transform_points(pose, grid.origins)
+    return world, grid.roi, eyes
+
+
+def shadow_points(
+    points: FloatArray, eyes: FloatArray, depth_m: float, step_m: float
+) -> FloatArray:
+    """Points that fill the space up to ``depth_m`` behind each of ``points`` as seen from
+    its camera centre ``eyes`` (same frame): sampled every half ``step_m`` along the ray,
+    then one per ``step_m`` voxel. Each seen surface point is the front of a solid: the
+    hand must not pass just behind it, where the camera could not tell whether it was
+    free."""
+    steps = math.floor(2.0 * depth_m / step_m + 1e-9)
+    if steps < 1 or len(points) == 0:
+        return np.zeros((0, 3))
+    ray = points - eyes
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+    offsets = 0.5 * step_m * np.arange(1, steps + 1)
+    behind = (points[None] + offsets[:, None, None] * ray[None]).reshape(-1, 3)
+    return voxelize(behind, np.zeros(len(behind), dtype=bool), step_m).centroids
 
 
 def support_height(
@@ -170,24 +219,30 @@ def below_support(
     return np.asarray(lowest_point(world_T_tcp, boxes) < support_z, dtype=bool)
 
 
-def _hits(
-    poses: FloatArray, points: FloatArray, boxes: tuple[Box, ...], tree: cKDTree
-) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
-    """Candidate (pose, point) pairs near each pose and whether the point is in a box."""
-    lo = np.min([b.lo for b in boxes], axis=0)
-    hi = np.max([b.hi for b in boxes], axis=0)
-    centre = (lo + hi) / 2.0
+def _box_hits(
+    poses: FloatArray, points: FloatArray, box: Box, tree: cKDTree
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(pose, point) index pairs with the point inside the tcp-frame ``box`` at the pose.
+
+    Only the points within the box's circumscribed ball are transformed and tested."""
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
     rot = poses[:, :3, :3]
-    centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
+    centres = np.einsum("mij,j->mi", rot, (lo + hi) / 2.0) + poses[:, :3, 3]
     pairs = cKDTree(centres).sparse_distance_matrix(
         tree, float(np.linalg.norm(hi - lo) / 2.0), output_type="ndarray"
     )
     h = pairs["i"].astype(np.intp)
-    local = np.einsum("nji,nj->ni", rot[h], points[pairs["j"]] - poses[h, :3, 3])
-    inside = np.zeros(len(h), dtype=bool)
-    for b in boxes:
-        inside |= b.contains(local)
-    return h, inside
+    j = pairs["j"].astype(np.intp)
+    local = np.einsum("nji,nj->ni", rot[h], points[j] - poses[h, :3, 3])
+    inside = (
+        (local[:, 0] >= lo[0])
+        & (local[:, 0] <= hi[0])
+        & (local[:, 1] >= lo[1])
+        & (local[:, 1] <= hi[1])
+        & (local[:, 2] >= lo[2])
+        & (local[:, 2] <= hi[2])
+    )
+    return h[inside], j[inside]
 
 
 def poses_hit_boxes(
@@ -202,8 +257,13 @@ def poses_hit_boxes(
     out = np.zeros(len(poses), dtype=bool)
     if len(poses) == 0 or len(points) == 0:
         return out
-    h, inside = _hits(poses, points, boxes, tree if tree is not None else cKDTree(points))
-    out[h[inside]] = True
+    tree = tree if tree is not None else cKDTree(points)
+    for box in boxes:
+        todo = np.flatnonzero(~out)
+        if len(todo) == 0:
+            break
+        h, _ = _box_hits(poses[todo], points, box, tree)
+        out[todo[h]] = True
     return out
 
 
@@ -214,8 +274,8 @@ def points_in_box(
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
     if len(poses) == 0 or len(points) == 0:
         return np.zeros(len(poses), dtype=np.int64)
-    h, inside = _hits(poses, points, (box,), tree if tree is not None else cKDTree(points))
-    return np.bincount(h[inside], minlength=len(poses)).astype(np.int64)
+    h, _ = _box_hits(poses, points, box, tree if tree is not None else cKDTree(points))
+    return np.bincount(h, minlength=len(poses)).astype(np.int64)
 
 
 def lift_above_support(
@@ -312,7 +372,10 @@ def corridor_collides(
 
 @dataclasses.dataclass
 class Corridor:
-    """The corridor test of one request: its cloud, support height and settings."""
+    """The corridor test of one request: its cloud, support height and settings.
+
+    ``points`` are the seen voxels (``roi``: the target's), ``shadow`` the points assumed
+    solid behind the other objects' seen surfaces (``shadow_m``; empty when off)."""
 
     points: FloatArray
     roi: NDArray[np.bool_]
@@ -320,21 +383,57 @@ class Corridor:
     hand: HandModel
     config: CorridorConfig
     trees: tuple[cKDTree | None, cKDTree | None] = (None, None)
+    shadow: FloatArray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
 
     @classmethod
     def from_request(
         cls, request: PlanRequest, hand: HandModel, config: CorridorConfig
     ) -> Corridor:
-        points, roi = corridor_cloud(request.points_cam, request.world_T_cam, request.roi, config)
+        points, roi, eyes = corridor_cloud(
+            request.points_cam, request.world_T_cam, request.roi, config, request.origins_cam
+        )
         support_z = support_height(points, roi, config) if config.support else None
         trees = tuple(cKDTree(points[m]) if m.any() else None for m in (~roi, roi))
-        return cls(points, roi, support_z, hand, config, trees)  # type: ignore[arg-type]
+        shadow = np.zeros((0, 3))
+        if config.shadow_m > 0:
+            # The support's own shadow is under it, where the support test already keeps
+            # the hand out.
+            casts = ~roi
+            if support_z is not None:
+                casts &= points[:, 2] > support_z + config.support_bin_m
+            shadow = shadow_points(points[casts], eyes[casts], config.shadow_m, config.voxel_size_m)
+        return cls(points, roi, support_z, hand, config, trees, shadow)  # type: ignore[arg-type]
+
+    def _collides(self, poses: FloatArray, points: FloatArray) -> NDArray[np.bool_]:
+        """:func:`corridor_collides` against ``points`` (not the target's) alone."""
+        return corridor_collides(
+            poses,
+            points,
+            self.hand,
+            self.config,
+            None,
+            self.support_z,
+            (cKDTree(points) if len(points) else None, None),
+        )
 
     def blocked(self, poses: FloatArray) -> NDArray[np.bool_]:
-        """(M,) grasps whose way in is not free (see :func:`corridor_collides`)."""
-        return corridor_collides(
+        """(M,) grasps whose way in is not free (see :func:`corridor_collides`); with
+        ``shadow = "block"``, also those whose way in crosses a shadow."""
+        out = corridor_collides(
             poses, self.points, self.hand, self.config, self.roi, self.support_z, self.trees
         )
+        if self.config.shadow == "block" and len(self.shadow) and not out.all():
+            todo = np.flatnonzero(~out)
+            out[todo] = self._collides(np.asarray(poses).reshape(-1, 4, 4)[todo], self.shadow)
+        return out
+
+    def shadowed(self, poses: FloatArray) -> NDArray[np.bool_]:
+        """(M,) grasps whose way in crosses the unseen space behind another object (all
+        False when ``shadow_m`` is 0)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        if len(self.shadow) == 0 or len(poses) == 0:
+            return np.zeros(len(poses), dtype=bool)
+        return self._collides(poses, self.shadow)
 
     def lift(self, poses: FloatArray, clearance_m: float) -> tuple[FloatArray, NDArray[np.bool_]]:
         """:func:`lift_above_support` (unchanged poses when no support was found)."""

@@ -32,6 +32,7 @@ from redsim.grasping.candidates import (
     grasp_filter,
     hands_collide,
     orient,
+    prefer_seen_free,
 )
 from redsim.grasping.classifier import PRECISIONS, GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
@@ -280,5 +281,10 @@ class GPDPlanner:
                 time.perf_counter() - t0,
                 info,
             )
+        order, poses, flip, shadowed = prefer_seen_free(ranked.poses, ranked.flip_checked, corridor)
+        ranked = Ranked(ranked.order[order], poses, flip)
         grasps = to_grasps(cands, scores, self.hand, ranked, self.name)
+        for g, sh in zip(grasps, shadowed, strict=True):
+            g.info["shadowed"] = bool(sh)
+        info["shadowed_grasps"] = int(shadowed.sum())
         return PlanResult(grasps, None, time.perf_counter() - t0, info)
