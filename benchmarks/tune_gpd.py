@@ -37,6 +37,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "shadow30_block": {"corridor": {"shadow_m": 0.03, "shadow": "block"}},
     "shadow60_block": {"corridor": {"shadow_m": 0.06, "shadow": "block"}},
     "samples1000": {"candidates": {"num_samples": 1000}},
+    "samples250": {"candidates": {"num_samples": 250}},
     "samples200": {"candidates": {"num_samples": 200}},
     "samples100": {"candidates": {"num_samples": 100}},
     "bite0": {"candidates": {"min_bite_m": 0.0}},

@@ -223,3 +223,35 @@ def test_a_grasp_free_both_ways_keeps_the_turn_out_of_the_shadow() -> None:
         _, ranked, flip, shade = prefer_seen_free(start[None], np.array([True]), corridor)
         np.testing.assert_allclose(ranked[0], pose, atol=1e-12)
         assert flip.tolist() == [False] and shade.tolist() == [False]
+
+
+def test_the_descent_test_matches_raising_the_hand_step_by_step() -> None:
+    """The interval form of the descent check gives what raising every hand by each
+    sampled offset and testing its boxes gives, on random hands and points."""
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from redsim.grasping.corridor import _descent_hits, poses_hit_boxes
+
+    rng = np.random.default_rng(3)
+    hand = hand_model()
+    box = hand.body_boxes[0]
+    n = 300
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    poses[:, :3, 3] = rng.uniform([-0.1, -0.1, 0.0], [0.1, 0.1, 0.1], (n, 3))
+    rise = rng.uniform(0.0, 0.25, n)
+    rise[:10] = 0.0
+    rise[10:20] = 0.2  # an exact multiple of the step
+    points = rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.4], (400, 3))
+    step = 0.01
+    got = _descent_hits(poses, rise, step, points, box, cKDTree(points[:, :2]))
+    want = np.zeros(n, dtype=bool)
+    tree = cKDTree(points)
+    for k in range(1, int(np.ceil(rise.max() / step - 1e-9)) + 1):
+        todo = np.flatnonzero(rise > (k - 1) * step)
+        up = poses[todo].copy()
+        up[:, 2, 3] += np.minimum(k * step, rise[todo])
+        want[todo] |= poses_hit_boxes(up, points, (box,), tree)
+    assert 20 < want.sum() < n - 20  # both outcomes occur
+    np.testing.assert_array_equal(got, want)

@@ -397,9 +397,10 @@ def _deepen(
         left = (yc >= ap / 2.0) & (yc <= ap / 2.0 + fw)
         right = (yc <= -ap / 2.0) & (yc >= -ap / 2.0 - fw)
         ahead_f = sl.in_fingers_x & (left | right) & (z > d0)
-        np.minimum.at(limit, h[ahead_f], z[ahead_f])
+        # (same dtype on both sides: numpy's fast path for ufunc.at)
+        np.minimum.at(limit, h[ahead_f], z[ahead_f].astype(np.float64))
         ahead_p = sl.in_palm_x & (yc >= palm_y0) & (yc <= palm_y1) & (z + hd > d0)
-        np.minimum.at(limit, h[ahead_p], z[ahead_p] + hd)
+        np.minimum.at(limit, h[ahead_p], (z[ahead_p] + hd).astype(np.float64))
     return np.maximum(limit - cfg.deepen_clearance_m, d0)
 
 

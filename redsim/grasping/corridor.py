@@ -360,13 +360,70 @@ def corridor_collides(
             rise = np.maximum(support_z + config.hover_height_m - pre[:, 2, 3], 0.0)
         else:
             rise = np.full(len(poses), config.rise_m)
-        for k in range(1, math.ceil(float(rise.max(initial=0.0)) / config.step_m - 1e-9) + 1):
-            todo = np.flatnonzero(~out & (rise > (k - 1) * config.step_m))
+        todo = np.flatnonzero(~out & (rise > 0))
+        for pts, _, pad in groups:
             if len(todo) == 0:
                 break
-            up = pre[todo].copy()
-            up[:, 2, 3] += np.minimum(k * config.step_m, rise[todo])
-            out[todo[hit(up, solid, 0.0)]] = True
+            flat = cKDTree(pts[:, :2])
+            for box in solid:
+                hit_now = _descent_hits(
+                    pre[todo], rise[todo], config.step_m, pts, _grow(box, pad), flat
+                )
+                out[todo[hit_now]] = True
+                todo = todo[~hit_now]
+                if len(todo) == 0:
+                    break
+    return out
+
+
+def _descent_hits(
+    pre: FloatArray,
+    rise: FloatArray,
+    step_m: float,
+    points: FloatArray,
+    box: Box,
+    flat_tree: cKDTree,
+) -> NDArray[np.bool_]:
+    """(M,) whether a point lies in the tcp-frame ``box`` of a hand raised from each
+    pre-grasp ``pre`` along world +z by ``step_m``, ``2 step_m``, ... and last by the
+    pose's ``rise`` (the executor's descent, sampled as in :func:`corridor_collides`).
+
+    The points near each vertical column are found at once (``flat_tree``: a KD-tree of
+    the points' world x, y); for each, the offsets at which it is in the box form one
+    interval (the box moves along a fixed direction in its own frame), which is then
+    checked for a sampled offset."""
+    n = len(pre)
+    out = np.zeros(n, dtype=bool)
+    if n == 0 or len(points) == 0:
+        return out
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    rot = pre[:, :3, :3]
+    centres = np.einsum("mij,j->mi", rot, (lo + hi) / 2.0) + pre[:, :3, 3]
+    radius = float(np.linalg.norm(hi - lo) / 2.0)
+    pairs = cKDTree(centres[:, :2]).sparse_distance_matrix(flat_tree, radius, output_type="ndarray")
+    h = pairs["i"].astype(np.intp)
+    j = pairs["j"].astype(np.intp)
+    z = points[j, 2]
+    near = (z >= centres[h, 2] - radius) & (z <= centres[h, 2] + rise[h] + radius)
+    h, j = h[near], j[near]
+    local = np.einsum("nji,nj->ni", rot[h], points[j] - pre[h, :3, 3])
+    up = rot[h, 2, :]  # world +z in the hand frame: local(offset) = local - offset * up
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (local - hi) / up
+        tb = (local - lo) / up
+    inside_now = (local >= lo) & (local <= hi)
+    moving = up != 0
+    o_min = np.max(np.where(moving, np.minimum(ta, tb), np.where(inside_now, -np.inf, np.inf)), 1)
+    o_max = np.min(np.where(moving, np.maximum(ta, tb), np.where(inside_now, np.inf, -np.inf)), 1)
+    # the offsets sampled for pose m: k step_m for k = 1 .. K_m - 1, then rise_m
+    k_max = math.ceil(float(rise.max(initial=0.0)) / step_m - 1e-9)
+    ks = np.arange(1, k_max + 1)
+    count = ((ks[None, :] - 1) * step_m < rise[:, None]).sum(axis=1)
+    last = np.minimum(count * step_m, rise)
+    k_lo = np.maximum(np.ceil(o_min / step_m), 1.0)
+    k_hi = np.minimum(np.floor(o_max / step_m), count[h] - 1.0)
+    hit = (k_lo <= k_hi) | ((o_min <= last[h]) & (last[h] <= o_max))
+    out[h[hit & (count[h] > 0)]] = True
     return out
 
 
