@@ -270,6 +270,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         val_stride=args.val_stride,
         class_weights=args.class_weights,
+        point_pos_weight=args.point_pos_weight,
+        point_dice=not args.no_point_dice,
         threads=args.threads,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
@@ -840,6 +842,13 @@ def _add_train(sub: Any) -> None:
         choices=("none", "sqrt"),
         help="cross-entropy class weights (sqrt: 1/sqrt(pixel frequency))",
     )
+    p.add_argument(
+        "--point-pos-weight",
+        type=float,
+        default=4.0,
+        help="pointnet-seg: weight of the target's points in the cross-entropy",
+    )
+    p.add_argument("--no-point-dice", action="store_true", help="pointnet-seg: cross-entropy only")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_detector)

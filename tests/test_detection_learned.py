@@ -291,6 +291,27 @@ def test_pointnet_seg_trains_and_detects(dataset_dir, tmp_path) -> None:  # type
         make_detector("deeplab-none", weights=out / "best.pt")
 
 
+def test_point_loss_weights_the_target_and_rewards_overlap() -> None:
+    """Missing the target's points costs ``pos_weight`` times more than a false flag, and
+    the Dice term is 0 for a confident, correct cloud and near 1 for one that flags
+    nothing."""
+    import torch
+
+    labels = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    miss = torch.tensor([[-5.0, -5.0, -5.0, -5.0]])
+    false_flag = torch.tensor([[5.0, 5.0, -5.0, -5.0]])
+    right = torch.tensor([[9.0, -9.0, -9.0, -9.0]])
+    one = dt.point_loss(miss, labels, 1.0, dice=False)
+    four = dt.point_loss(miss, labels, 4.0, dice=False)
+    assert float(four) > 3.5 * float(one)
+    assert float(dt.point_loss(false_flag, labels, 4.0, False)) < float(four)
+    assert float(dt.point_loss(right, labels, 4.0, True)) < 1e-3
+    dice_only = dt.point_loss(miss, labels, 4.0, True) - dt.point_loss(miss, labels, 4.0, False)
+    assert 0.9 < float(dice_only) <= 1.0
+    with pytest.raises(InvalidValueError, match="point_pos_weight"):
+        dt.DetectorTrainConfig(point_pos_weight=0.0)
+
+
 def open_dataset_split(root, split):  # type: ignore[no-untyped-def]
     from redsim.dataset.readers import open_dataset
 

@@ -70,10 +70,19 @@ class DetectorTrainConfig:
     training pixels, normalised to mean 1: thin objects count more, but the background
     counts so little that a first run painted the textured turntable as objects: val
     pixel acc 0.72 after 1,000 steps)."""
+    point_pos_weight: float = 4.0
+    """``pointnet-seg``: weight of the target's points in the binary cross-entropy. About
+    5 % of a view's points are the target; unweighted, a first run learned to flag
+    nothing (validation target IoU 0.04 after 500 steps)."""
+    point_dice: bool = True
+    """``pointnet-seg``: add a soft Dice loss per cloud (the IoU-like overlap of the
+    predicted and true target points) to the cross-entropy."""
     threads: int = 0
     """Torch threads (0: torch's default)."""
 
     def __post_init__(self) -> None:
+        if not self.point_pos_weight > 0:
+            raise InvalidValueError(f"point_pos_weight must be > 0, got {self.point_pos_weight}")
         if self.model not in MODELS:
             raise InvalidValueError(
                 f"unknown detector model {self.model!r}; valid: {', '.join(MODELS)}"
@@ -342,6 +351,24 @@ def _point_batch(
     return torch.from_numpy(pts), torch.from_numpy(tgt), torch.from_numpy(lab)
 
 
+def point_loss(
+    logits: torch.Tensor, labels: torch.Tensor, pos_weight: float, dice: bool
+) -> torch.Tensor:
+    """``pointnet-seg``'s loss on (B, N) logits and 0/1 labels: the cross-entropy with the
+    target's points weighted ``pos_weight``, plus (``dice``) one minus the soft Dice
+    overlap of each cloud, averaged over the clouds that hold target points."""
+    weight = torch.tensor(pos_weight, dtype=logits.dtype)
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels, pos_weight=weight)
+    if dice:
+        prob = torch.sigmoid(logits)
+        has = labels.sum(dim=1) > 0
+        if bool(has.any()):
+            inter = (prob * labels).sum(dim=1)
+            total = prob.sum(dim=1) + labels.sum(dim=1)
+            loss = loss + (1.0 - 2.0 * inter[has] / total[has].clamp_min(1e-6)).mean()
+    return loss
+
+
 def target_ious(
     masks_of: Callable[[int, list[int]], list[NDArray[np.bool_]]],
     data: SegmentationData,
@@ -472,7 +499,7 @@ def train_detector(
             pts, tgt, lab = _point_batch(
                 train, rng, config.batch, pc.classes, pc.num_points, pc.stride
             )
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(net(pts, tgt), lab)
+            loss = point_loss(net(pts, tgt), lab, config.point_pos_weight, config.point_dice)
         else:
             x, d, y = _batch(train, rng, config.batch, config.crop)
             loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
