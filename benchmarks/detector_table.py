@@ -3,11 +3,12 @@ the paper's Table I, on the test split of a randomised dataset.
 
 Usage:
   python benchmarks/detector_table.py --data data/red_dr240 --runs runs/det \\
-      [--view-stride 3] [--fresh-scenes 6]
+      [--view-stride 3] [--fresh-scenes 6] [--models pointnet-seg --section detectors_pointseg]
 
 ``--runs`` holds one ``redsim train detector`` run folder per model: ``dl-none``,
 ``dl-pixel``, ``dl-feature`` (``--model deeplabv3 --depth ...``) and ``pointnet-seg``;
-missing ones are skipped. Each best-validation checkpoint is scored on every
+missing ones are skipped (``--models`` picks some; ``--section`` names the RESULTS.md
+section, so a model trained later gets its own without redoing the others). Each best-validation checkpoint is scored on every
 ``--view-stride``-th view of the test scenes (semantic metrics with 95 % bootstrap
 intervals over views, and the target-mask IoU every detector gets), and on fresh
 randomised scenes the dataset never held (``--fresh-scenes``, seed 9000). Inference
@@ -78,10 +79,18 @@ def main() -> None:
     ap.add_argument("--view-stride", type=int, default=3)
     ap.add_argument("--fresh-scenes", type=int, default=6)
     ap.add_argument("--out", type=Path, default=Path("runs/det/eval"))
+    ap.add_argument("--models", default=",".join(n for n, _ in MODELS))
+    ap.add_argument("--section", default="detectors")
     args = ap.parse_args()
+    wanted = args.models.split(",")
+    unknown = sorted(set(wanted) - {n for n, _ in MODELS})
+    if unknown:
+        ap.error(f"unknown --models {unknown}; allowed: {', '.join(n for n, _ in MODELS)}")
     torch.set_num_threads(1)
     rows: list[dict[str, Any]] = []
     for name, folder in MODELS:
+        if name not in wanted:
+            continue
         run = args.runs / folder
         weights = run / "best.pt"
         if not weights.is_file():
@@ -123,7 +132,7 @@ def main() -> None:
         print(f"{name}: done", flush=True)
     md = _markdown(rows, args)
     payload = {"rows": rows, "git_commit": git_commit(), "machine": machine(), "args": vars(args)}
-    write_section("detectors", md, json.loads(json.dumps(payload, default=str)))
+    write_section(args.section, md, json.loads(json.dumps(payload, default=str)))
     print(md)
 
 
