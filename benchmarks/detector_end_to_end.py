@@ -58,13 +58,21 @@ def cmd_report(args: argparse.Namespace) -> None:
         else {}
     )
     summary = report.summarize(paired, config, git_commit())
+    asked = int(config.get("config", {}).get("trials") or len(common))
+    scope = (
+        f"all {len(common)} trials, paired"
+        if len(common) >= asked
+        else f"the {len(common)} trial indices both detectors finished (the run was stopped "
+        "there; the rows are paired)"
+    )
     m = machine()
     lines = [
         "## A learned detector end to end (`benchmarks/detector_end_to_end.py`)",
         "",
-        f"Commit {git_commit()}, {m['cpu']}, {m['date']}. red_clutter, oracle-greedy "
-        f"viewpoints, gpd grasps, physical execution; the {len(common)} trial indices both "
-        "detectors finished (the run was stopped there; the rows are paired). Live renders "
+        f"Trials run at commit {str(config.get('commit', '?'))[:7]}, reported at "
+        f"{git_commit()}, {m['cpu']}, {m['date']}. red_clutter, oracle-greedy "
+        f"viewpoints, gpd grasps, physical execution; {scope}. The learned detector is "
+        "`learned` (the shipped best, `deeplab-feature`). Live renders "
         "are plain (the task does not randomise); the learned detector was trained on "
         "randomised 240 x 320 renders and sees the 480 x 640 views resized.",
         "",
