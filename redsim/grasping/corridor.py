@@ -344,15 +344,11 @@ def corridor_collides(
             tree = trees[k] if trees is not None and trees[k] is not None else cKDTree(pts)
             groups.append((pts, tree, pad))
 
-    def hit(p: FloatArray, boxes: tuple[Box, ...], back_m: float) -> NDArray[np.bool_]:
-        res = np.zeros(len(p), dtype=bool)
-        for pts, tree, pad in groups:
-            res |= poses_hit_boxes(p, pts, tuple(_grow(b, pad, back_m) for b in boxes), tree)
-        return res
-
     if config.approach_m > 0:
         todo = np.flatnonzero(~out)
-        out[todo[hit(poses[todo], solid, config.approach_m)]] = True
+        for pts, tree, pad in groups:
+            grown = tuple(_grow(b, pad, config.approach_m) for b in solid)
+            out[todo[poses_hit_boxes(poses[todo], pts, grown, tree)]] = True
     if config.rise_m > 0:
         pre = poses.copy()
         pre[:, :3, 3] -= config.approach_m * poses[:, :3, 2]
