@@ -419,3 +419,24 @@ def test_shipped_learned_detector_finds_objects_in_a_randomised_render(
         mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
         ious.append((mask & truth).sum() / (mask | truth).sum())
     assert ious and float(np.mean(ious)) > 0.5
+
+
+def test_shipped_pointnet_seg_flags_the_target_points(sampled_scene: scene.Scene) -> None:
+    """The shipped point-cloud segmenter loads and flags most of each object's pixels in
+    a randomised render it never saw."""
+    det = make_detector("pointnet-seg")
+    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
+        r.randomize_scene(scene_rng(78, 0))
+        view = r.render_viewpoint(
+            data, geo.viewpoint_from_index(120), amodal=False, rng=view_rng(78, 0, 120)
+        )
+    ious = []
+    for obj in sampled_scene.objects:
+        truth = view.modal == obj.instance_id
+        if truth.sum() < 200:
+            continue
+        mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
+        ious.append((mask & truth).sum() / (mask | truth).sum())
+    assert ious and float(np.mean(ious)) > 0.4
