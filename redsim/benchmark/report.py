@@ -405,21 +405,18 @@ def success_chart(summary: dict[str, Any], width: int = 900, row_h: int = 56) ->
             p = r[f"{kind}_success"]
             yy = y + 8 + j * 22
             cv2.rectangle(img, (left, yy), (x(p), yy + 16), colours[kind], -1)
-            end = p
+            end, start = p, p
             if f"{kind}_success_ci95" in r:
                 lo, hi = r[f"{kind}_success_ci95"]
                 cv2.line(img, (x(lo), yy + 8), (x(hi), yy + 8), (0, 0, 0), 1)
                 cv2.line(img, (x(lo), yy + 3), (x(lo), yy + 13), (0, 0, 0), 1)
                 cv2.line(img, (x(hi), yy + 3), (x(hi), yy + 13), (0, 0, 0), 1)
-                end = max(p, hi)
-            cv2.putText(
-                img,
-                f"{kind} {100 * p:.0f}%",
-                (min(x(end) + 6, width - 92), yy + 13),  # past the whisker, on the canvas
-                font,
-                0.4,
-                (40, 40, 40),
-                1,
-                cv2.LINE_AA,
-            )
+                end, start = max(p, hi), min(p, lo)
+            text = f"{kind} {100 * p:.0f}%"
+            tw = cv2.getTextSize(text, font, 0.4, 1)[0][0]
+            at, colour = x(end) + 6, (40, 40, 40)  # past the whisker
+            if at + tw > width - 4 and x(start) - 6 - tw >= left + 2:
+                at, colour = x(start) - 6 - tw, (255, 255, 255)  # inside the bar, before it
+            at = min(at, width - 4 - tw)
+            cv2.putText(img, text, (at, yy + 13), font, 0.4, colour, 1, cv2.LINE_AA)
     return img
