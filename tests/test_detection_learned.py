@@ -398,45 +398,40 @@ def test_folded_batch_norms_give_the_same_logits() -> None:
         fold_batch_norms(DeepLabV3Plus().train())
 
 
+def _mean_object_iou(det, sampled_scene: scene.Scene, seed: int, view_index: int) -> float:  # type: ignore[no-untyped-def]
+    """Mean IoU of ``det``'s masks of the objects (200+ pixels) in one randomised 240 x 320
+    render of the scene (look ``seed``, grid view ``view_index``)."""
+    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
+        r.randomize_scene(scene_rng(seed, 0))
+        view = r.render_viewpoint(
+            data,
+            geo.viewpoint_from_index(view_index),
+            amodal=False,
+            rng=view_rng(seed, 0, view_index),
+        )
+    ious = []
+    for obj in sampled_scene.objects:
+        truth = view.modal == obj.instance_id
+        if truth.sum() < 200:
+            continue
+        mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
+        ious.append((mask & truth).sum() / (mask | truth).sum())
+    assert ious
+    return float(np.mean(ious))
+
+
 def test_shipped_learned_detector_finds_objects_in_a_randomised_render(
     sampled_scene: scene.Scene,
 ) -> None:
     """The shipped weights load and find the objects of a scene they never saw."""
     det = make_detector("learned")
     assert det.fusion == "feature"  # type: ignore[attr-defined]
-    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
-    data = sm.make_data()
-    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
-        r.randomize_scene(scene_rng(77, 0))
-        view = r.render_viewpoint(
-            data, geo.viewpoint_from_index(150), amodal=False, rng=view_rng(77, 0, 150)
-        )
-    ious = []
-    for obj in sampled_scene.objects:
-        truth = view.modal == obj.instance_id
-        if truth.sum() < 200:
-            continue
-        mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
-        ious.append((mask & truth).sum() / (mask | truth).sum())
-    assert ious and float(np.mean(ious)) > 0.5
+    assert _mean_object_iou(det, sampled_scene, 77, 150) > 0.5
 
 
 def test_shipped_pointnet_seg_flags_the_target_points(sampled_scene: scene.Scene) -> None:
     """The shipped point-cloud segmenter loads and flags most of each object's pixels in
     a randomised render it never saw."""
-    det = make_detector("pointnet-seg")
-    sm = scene.build_model(sampled_scene, with_robot=False, textured=True)
-    data = sm.make_data()
-    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
-        r.randomize_scene(scene_rng(78, 0))
-        view = r.render_viewpoint(
-            data, geo.viewpoint_from_index(120), amodal=False, rng=view_rng(78, 0, 120)
-        )
-    ious = []
-    for obj in sampled_scene.objects:
-        truth = view.modal == obj.instance_id
-        if truth.sum() < 200:
-            continue
-        mask = det.detect(DetectionInput(view.rgb, view.depth_m, obj.name))
-        ious.append((mask & truth).sum() / (mask | truth).sum())
-    assert ious and float(np.mean(ious)) > 0.4
+    assert _mean_object_iou(make_detector("pointnet-seg"), sampled_scene, 78, 120) > 0.4

@@ -437,6 +437,7 @@ class Corridor:
     config: CorridorConfig
     trees: tuple[cKDTree | None, cKDTree | None] = (None, None)
     shadow: FloatArray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))
+    shadow_tree: cKDTree | None = None
 
     @classmethod
     def from_request(
@@ -455,18 +456,19 @@ class Corridor:
             if support_z is not None:
                 casts &= points[:, 2] > support_z + config.support_bin_m
             shadow = shadow_points(points[casts], eyes[casts], config.shadow_m, config.voxel_size_m)
-        return cls(points, roi, support_z, hand, config, trees, shadow)  # type: ignore[arg-type]
+        shadow_tree = cKDTree(shadow) if len(shadow) else None
+        return cls(points, roi, support_z, hand, config, trees, shadow, shadow_tree)  # type: ignore[arg-type]
 
-    def _collides(self, poses: FloatArray, points: FloatArray) -> NDArray[np.bool_]:
-        """:func:`corridor_collides` against ``points`` (not the target's) alone."""
+    def _crosses_shadow(self, poses: FloatArray) -> NDArray[np.bool_]:
+        """:func:`corridor_collides` against the shadow points alone."""
         return corridor_collides(
             poses,
-            points,
+            self.shadow,
             self.hand,
             self.config,
             None,
             self.support_z,
-            (cKDTree(points) if len(points) else None, None),
+            (self.shadow_tree, None),
         )
 
     def blocked(self, poses: FloatArray) -> NDArray[np.bool_]:
@@ -477,7 +479,7 @@ class Corridor:
         )
         if self.config.shadow == "block" and len(self.shadow) and not out.all():
             todo = np.flatnonzero(~out)
-            out[todo] = self._collides(np.asarray(poses).reshape(-1, 4, 4)[todo], self.shadow)
+            out[todo] = self._crosses_shadow(np.asarray(poses).reshape(-1, 4, 4)[todo])
         return out
 
     def shadowed(self, poses: FloatArray) -> NDArray[np.bool_]:
@@ -486,7 +488,7 @@ class Corridor:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(self.shadow) == 0 or len(poses) == 0:
             return np.zeros(len(poses), dtype=bool)
-        return self._collides(poses, self.shadow)
+        return self._crosses_shadow(poses)
 
     def lift(self, poses: FloatArray, clearance_m: float) -> tuple[FloatArray, NDArray[np.bool_]]:
         """:func:`lift_above_support` (unchanged poses when no support was found)."""
