@@ -338,6 +338,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         protocol=args.protocol,
         achievable_only=not args.all_targets,
         sampling=args.sampling,
+        teacher=args.teacher,
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
     best, last = result.summary["best_val"], result.summary["final_val"]
@@ -803,6 +804,13 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--eval-episodes", type=int, default=None, help="validation episodes")
     p.add_argument("--expert", type=Path, default=None, help="IL: the RL checkpoint to imitate")
     p.add_argument("--trajectories", type=int, default=None, help="IL: successful demos (1000)")
+    p.add_argument(
+        "--teacher",
+        default=None,
+        choices=("oracle-greedy", "oracle-path"),
+        help="DAgger: the privileged teacher (default oracle-greedy; oracle-path walks the "
+        "shortest path to a view with psi > delta)",
+    )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_viewpoint)

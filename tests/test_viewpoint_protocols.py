@@ -16,7 +16,7 @@ from redsim.episode.rules import EpisodeRules, choose_episodes, protocol_rules
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 from redsim.policies import make_policy
-from redsim.policies.baselines import greedy_actions
+from redsim.policies.baselines import UNREACHABLE, goal_distances, greedy_actions, path_actions
 from redsim.training import checkpoint as ckpt
 from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
 from redsim.training.run import make_config, train
@@ -207,6 +207,61 @@ def test_oracle_greedy_policy_and_the_batched_teacher_agree(sim: EmbodiedSimulat
     single = evaluate_policy(lambda i: make_policy("oracle-greedy", seed=i), sim, ev)
     assert batched.success_rate == pytest.approx(single.success_rate, abs=0.02)
     assert single.success_rate > 0.8
+
+
+def test_goal_distances_are_shortest_paths_on_the_move_graph() -> None:
+    """Distances to the nearest view with psi > delta: 0 there, one per move, the
+    azimuth wrapping around; absent views (NaN) are not entered; none: UNREACHABLE.
+    The path teacher walks down them and grasps only where psi > delta."""
+    psi = np.zeros(geo.NUM_VIEWPOINTS)
+    goal = geo.viewpoint_index(50.0, 0.0)
+    psi[goal] = 0.95
+    d = goal_distances(np.stack([psi, np.zeros_like(psi)]), 0.9)
+    assert d[0, goal] == 0 and (d[1] == UNREACHABLE).all()
+    for view in range(geo.NUM_VIEWPOINTS):  # brute-force breadth-first check
+        vp = geo.viewpoint_from_index(view)
+        rings = abs(geo.ELEVATIONS_DEG.index(vp.elevation_deg) - geo.ELEVATIONS_DEG.index(50.0))
+        steps_az = round(min(vp.azimuth_deg, 360 - vp.azimuth_deg) / 10)
+        assert d[0, view] == rings + steps_az
+    blocked = psi.copy()
+    blocked[geo.viewpoint_index(50.0, 10.0)] = np.nan  # wall on one side of the goal
+    db = goal_distances(blocked, 0.9)
+    assert db[geo.viewpoint_index(50.0, 20.0)] == 4  # around: up (or down), 2 left, back
+    assert db[geo.viewpoint_index(50.0, 10.0)] == UNREACHABLE
+    # the teacher, walked from every view, reaches the goal in d moves and grasps there
+    rng = np.random.default_rng(0)
+    for start in range(0, geo.NUM_VIEWPOINTS, 7):
+        view, moves = start, 0
+        while True:
+            new, valid = rewards.move(np.full(5, view), np.arange(5))
+            nb_psi = np.where(valid, psi[new], np.nan)[None]
+            nb_d = np.where(valid, d[0, new], UNREACHABLE)[None]
+            a = int(path_actions(psi[view : view + 1], nb_psi, nb_d, 0.9, rng)[0])
+            if a == int(Action.GRASP):
+                break
+            view, moves = int(new[a]), moves + 1
+        assert view == goal and moves == d[0, start]
+
+
+def test_oracle_path_beats_oracle_greedy_and_teaches(
+    dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
+) -> None:
+    """oracle-path (the per-episode policy) succeeds whenever a reachable view has psi >
+    delta, so never less often than oracle-greedy, and reaches every achievable target;
+    its batched form teaches a DAgger student."""
+    ev = EvalConfig(split="all", episodes=150, seed=8)
+    path = evaluate_policy(lambda i: make_policy("oracle-path", seed=i), sim, ev)
+    greedy = evaluate_policy(lambda i: make_policy("oracle-greedy", seed=i), sim, ev)
+    assert path.success_rate >= greedy.success_rate and path.success_rate > 0.97
+    cfg = make_config(
+        "pointnet-dagger", data=str(dataset_dir), num_points=NUM_POINTS, steps=40,
+        eval_every=40, eval_episodes=10, threads=1, num_envs=8, teacher="oracle-path",
+    )  # fmt: skip
+    assert cfg.dagger.teacher == "oracle-path"
+    run = train(cfg, tmp_path / "path", progress=False, simulator=sim)
+    assert run.summary["complete"]
+    with pytest.raises(InvalidValueError, match="--teacher"):
+        make_config("pointnet-a2c", data=str(dataset_dir), teacher="oracle-path")
 
 
 def test_dagger_learns_the_teacher_and_resumes_exactly(

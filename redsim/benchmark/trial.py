@@ -155,8 +155,11 @@ class TrialRecord:
 class _Context:
     """PolicyContext over a view source (privileged baselines read the true psi)."""
 
-    def __init__(self, source: ViewSource, target: int) -> None:
+    def __init__(
+        self, source: ViewSource, target: int, psi_map: NDArray[np.float64] | None = None
+    ) -> None:
         self.source, self.target, self.view = source, target, 0
+        self._psi_map = psi_map
 
     @property
     def viewpoint(self) -> geo.Viewpoint:
@@ -168,6 +171,13 @@ class _Context:
 
     def neighbour_psi(self) -> dict[int, float]:
         return rewards.neighbour_psi(self.view, lambda v: self.source.psi(v, self.target))
+
+    def psi_map(self) -> NDArray[np.float64]:
+        """The target's column of the scene's visibility table (for live views computed
+        at the table's lower resolution, so it can differ slightly from :attr:`psi`)."""
+        if self._psi_map is None:
+            raise RedsimError("this trial's context has no visibility table")
+        return self._psi_map
 
 
 DETECTOR_MISS_IOU = 0.5
@@ -233,9 +243,11 @@ def _look(
     max_steps: int,
     rng: np.random.Generator,
     on_view: Callable[[int, Any, NDArray[np.bool_], list[int]], None] | None = None,
+    psi_map: NDArray[np.float64] | None = None,
 ) -> _Look:
-    """Run the policy from ``start`` until it grasps or ``max_steps`` actions are spent."""
-    ctx = _Context(source, detections.target)
+    """Run the policy from ``start`` until it grasps or ``max_steps`` actions are spent
+    (``psi_map``: the target's psi at every view, for privileged baselines)."""
+    ctx = _Context(source, detections.target, psi_map)
     look = _Look([start], False, 0, 0.0)
     for step in range(max_steps):
         view = look.view
@@ -330,8 +342,8 @@ def run_trial(
         )
         detections = _Detections(detector, source, target_name, target)
         on_view = None
+        psi_map = grid_psi(table, col)
         if recorder is not None:
-            psi_map = grid_psi(table, col)
 
             def on_view(step: int, v: Any, mask: NDArray[np.bool_], visited: list[int]) -> None:
                 vp = geo.viewpoint_from_index(visited[-1])
@@ -350,6 +362,7 @@ def run_trial(
             task.episode.max_steps,
             np.random.default_rng([seed, 1]),
             on_view,
+            psi_map,
         )
         psi_start, psi_grasp = source.psi(start, target), source.psi(look.view, target)
         timing.update(views=source.seconds, detect=detections.seconds, policy=look.policy_seconds)

@@ -102,6 +102,7 @@ class BatchedViewpointEnv:
         self.rng = np.random.default_rng(seed)
         self._present = simulator.present
         self._vis = simulator.visibility  # (S, 180, I)
+        self._goal_dist: NDArray[np.int32] | None = None  # built on first use
         self._inst = simulator.instance_ids  # (S, I)
         self._candidates = cfg.episode.candidates(self._vis, self._inst > 0)
         b = batch_size
@@ -179,6 +180,33 @@ class BatchedViewpointEnv:
         valid = valid & self._present[scene, new]
         psi = self._vis[scene, new, self.target_col[rows][:, None]].astype(np.float64)
         return np.where(valid, psi, np.nan)
+
+    def psi_map(self, idx: NDArray[np.integer] | None = None) -> NDArray[np.float64]:
+        """(n, 180) the target's true psi at every grid view of environments ``idx`` (all
+        by default), NaN at views the scene does not have. Privileged, like
+        :meth:`neighbour_psi`."""
+        rows = self._all if idx is None else np.asarray(idx, dtype=np.int64)
+        scene = self.scene[rows]
+        psi = self._vis[scene, :, self.target_col[rows]].astype(np.float64)
+        return np.where(self._present[scene], psi, np.nan)
+
+    def neighbour_goal_distance(self, idx: NDArray[np.integer] | None = None) -> NDArray[np.int64]:
+        """(n, 5) moves to the nearest view with true psi > delta after each action
+        (:func:`redsim.policies.baselines.goal_distances`; UNREACHABLE for an invalid
+        move or no such view, the current view's for the grasp). Privileged: for the
+        ``oracle-path`` teacher. The distances of every (scene, target) are computed once."""
+        from redsim.policies.baselines import UNREACHABLE, goal_distances
+
+        if self._goal_dist is None:  # (S, 180, I)
+            psi = np.where(self._present[:, :, None], self._vis, np.nan)
+            self._goal_dist = np.moveaxis(
+                goal_distances(np.moveaxis(psi, 1, 2), self.config.delta), 2, 1
+            )
+        rows = self._all if idx is None else np.asarray(idx, dtype=np.int64)
+        scene = self.scene[rows][:, None]
+        new, valid = rewards.move(self.view[rows][:, None], np.arange(rewards.NUM_ACTIONS)[None, :])
+        dist = self._goal_dist[scene, new, self.target_col[rows][:, None]]
+        return np.where(valid, dist, UNREACHABLE).astype(np.int64)
 
     def decode_actions(self, actions: NDArray[np.integer]) -> NDArray[np.int64]:
         """Checked actions in the redsim encoding (see :func:`rewards.validate_actions`)."""
@@ -437,3 +465,10 @@ class ViewpointEnv(dm_env.Environment):
         col = self._env.sim.instance_column(scene, target)
         vis = self._env.sim.visibility
         return rewards.neighbour_psi(view, lambda v: float(vis[scene, v, col]))
+
+    def psi_map(self) -> NDArray[np.float64]:
+        """The target's true psi at every grid view (privileged: for baselines)."""
+        scene, _, target, _ = self._current()
+        col = self._env.sim.instance_column(scene, target)
+        psi = self._env.sim.visibility[scene, :, col].astype(np.float64)
+        return np.where(self._env.sim.present[scene], psi, np.nan)

@@ -37,6 +37,11 @@ class PolicyContext(Protocol):
         """True psi after each redsim action from the current viewpoint (NaN: invalid move)."""
         ...
 
+    def psi_map(self) -> NDArray[np.float64]:
+        """The target's true psi at every grid viewpoint, (180,) (NaN: a view the scene
+        does not have); read by ``oracle-path``."""
+        ...
+
 
 class ViewpointPolicy(abc.ABC):
     """A viewpoint policy: ``reset(obs, context)`` then ``act(obs)`` until it returns GRASP."""

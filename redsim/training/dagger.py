@@ -15,9 +15,12 @@ would have done:
 3. a gradient step of cross-entropy on ``batch_size`` states drawn from the buffer,
    each re-observed from the simulator (fresh point samples, as in imitation).
 
-The teacher is :func:`redsim.policies.baselines.greedy_actions`, the batched form of
-``oracle-greedy``: it reads the true visibility of the neighbouring views, which the
-student never sees. Students are feed-forward (no LSTM): a state's label does not
+The teacher (``teacher``) is privileged: it reads the true visibility, which the
+student never sees. ``oracle-greedy`` (:func:`redsim.policies.baselines.greedy_actions`)
+moves to the best neighbour and grasps at a local maximum of psi; ``oracle-path``
+(:func:`redsim.policies.baselines.path_actions`) walks the shortest path to the
+nearest view with psi > delta, so its grasp label means "psi > delta here" and its
+moves are not stopped by local maxima. Students are feed-forward (no LSTM): a state's label does not
 depend on the path that led there.
 """
 
@@ -34,10 +37,10 @@ from torch.nn import functional as F
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError
-from redsim.policies.baselines import greedy_actions
+from redsim.policies.baselines import greedy_actions, path_actions
 from redsim.policies.networks import ActorCritic, obs_to_tensors
 
-TEACHERS = ("oracle-greedy",)
+TEACHERS = ("oracle-greedy", "oracle-path")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +122,12 @@ class DAggerLearner:
 
     def teacher_actions(self) -> NDArray[np.int64]:
         """The teacher's action in every collection environment's current state."""
-        return greedy_actions(self.env.psi, self.env.neighbour_psi(), self.delta, self.rng)
+        env = self.env
+        if self.config.teacher == "oracle-path":
+            return path_actions(
+                env.psi, env.neighbour_psi(), env.neighbour_goal_distance(), self.delta, self.rng
+            )
+        return greedy_actions(env.psi, env.neighbour_psi(), self.delta, self.rng)
 
     def collect(self) -> None:
         """``rollout_steps`` steps of every environment, each state stored with its label."""

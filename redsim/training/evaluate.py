@@ -183,6 +183,9 @@ class BatchSlotContext:
         row = self._env.neighbour_psi(np.array([self._i]))[0]
         return {a: float(p) for a, p in enumerate(row)}
 
+    def psi_map(self) -> NDArray[np.float64]:
+        return self._env.psi_map(np.array([self._i]))[0]
+
 
 def _one(obs: dict[str, NDArray[Any]], j: int) -> dict[str, NDArray[Any]]:
     """Row j of a batched observation, keyed as :class:`~redsim.envs.ViewpointEnv` keys it."""

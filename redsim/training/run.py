@@ -16,8 +16,9 @@ A run folder holds:
 Methods: ``pointnet-a2c`` and ``cnn-a2c`` (A2C, ``steps`` = environment steps),
 ``pointnet-il`` and ``cnn-il`` (behaviour cloning on successful trajectories of an
 ``expert`` checkpoint, ``steps`` = gradient steps; see :mod:`redsim.training.imitation`),
-``pointnet-dagger`` and ``cnn-dagger`` (DAgger with the privileged oracle-greedy
-teacher, ``steps`` = gradient steps; see :mod:`redsim.training.dagger`).
+``pointnet-dagger`` and ``cnn-dagger`` (DAgger with a privileged teacher,
+``oracle-greedy`` or ``oracle-path``, ``steps`` = gradient steps; see
+:mod:`redsim.training.dagger`).
 """
 
 from __future__ import annotations
@@ -177,6 +178,7 @@ def make_config(
     protocol: str = "paper",
     achievable_only: bool = True,
     sampling: str = "window",
+    teacher: str | None = None,
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
 
@@ -208,10 +210,12 @@ def make_config(
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
     a2c, il, dagger = HPARAMS[hparams], base.il, base.dagger
+    if algo != "dagger" and teacher is not None:
+        raise InvalidValueError("--teacher is for the DAgger methods (*-dagger)")
     if algo != "il" and (expert or trajectories is not None):
         raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
     if algo == "dagger":
-        dagger_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr}
+        dagger_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr, "teacher": teacher}
         dagger = dataclasses.replace(
             dagger, **{k: v for k, v in dagger_over.items() if v is not None}
         )
