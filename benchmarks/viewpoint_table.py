@@ -36,7 +36,15 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-BASELINES = ("initial", "random", "top-down", "oracle-greedy", "info-gain", "info-gain-blind")
+BASELINES = (
+    "initial",
+    "random",
+    "top-down",
+    "oracle-greedy",
+    "oracle-path",
+    "info-gain",
+    "info-gain-blind",
+)
 SETTINGS = (("paper", True), ("paper", False), ("released", True), ("released", False))
 
 
@@ -44,8 +52,17 @@ def _tag(protocol: str, achievable: bool) -> str:
     return f"{protocol}{'' if achievable else '-all'}"
 
 
+def _variant(args: argparse.Namespace) -> str:
+    """The run-name suffix of the non-default student settings."""
+    out = "-path" if args.teacher == "oracle-path" else ""
+    out += "-set" if args.labels == "set" else ""
+    out += f"-b{args.beta_steps}" if args.beta_steps else ""
+    return out + (f"-n{args.num_points}" if args.num_points else "")
+
+
 def run_dir(args: argparse.Namespace, seed: int) -> Path:
-    return args.runs / f"{args.method}-{_tag(args.protocol, not args.all_targets)}-s{seed}"
+    tag = _tag(args.protocol, not args.all_targets)
+    return args.runs / f"{args.method}{_variant(args)}-{tag}-s{seed}"
 
 
 def cmd_run(args: argparse.Namespace) -> None:
@@ -71,6 +88,14 @@ def cmd_run(args: argparse.Namespace) -> None:
             ]  # fmt: skip
             if args.steps:
                 cmd += ["--steps", str(args.steps)]
+            if args.teacher:
+                cmd += ["--teacher", args.teacher]
+            if args.num_points:
+                cmd += ["--num-points", str(args.num_points)]
+            if args.labels:
+                cmd += ["--labels", args.labels]
+            if args.beta_steps:
+                cmd += ["--beta-steps", str(args.beta_steps)]
             if args.all_targets:
                 cmd.append("--all-targets")
             print(f"{time.strftime('%H:%M:%S')} start seed {s}: {' '.join(cmd[2:])}", flush=True)
@@ -185,7 +210,8 @@ def cmd_report(args: argparse.Namespace) -> None:
                 continue  # ~7 min per 1,000 episodes: the run's own setting only
             pols: list[Any] = []
 
-            kw = {"delta": cfg.episode.delta} if b in ("oracle-greedy", "info-gain") else {}
+            privileged = ("oracle-greedy", "oracle-path", "info-gain")
+            kw = {"delta": cfg.episode.delta} if b in privileged else {}
 
             def make(i: int, b: str = b, kw: dict[str, Any] = kw, pols: list[Any] = pols) -> Any:
                 p = make_policy(b, seed=i, **kw)
@@ -267,7 +293,7 @@ def cmd_report(args: argparse.Namespace) -> None:
             per = ", ".join(f"{v:.3f}" for v in d["per_seed"].values())
             wall = np.mean([r["wall_s"] for r in learned]) / 60
             lines.append(
-                f"| {args.method} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
+                f"| {args.method}{_variant(args)} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
                 f"**{d['mean']:.3f}** +- {d['ci95_half']:.3f} (95 % t; seeds {per}) | {d['mean_steps']:.2f} | - |"
             )
         for b, v in row["baselines"].items():
@@ -307,13 +333,22 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"python benchmarks/viewpoint_table.py run --data {args.data} --runs {args.runs} "
         f"--seeds {' '.join(map(str, args.seeds))} --protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
+        + (f" --teacher {args.teacher}" if args.teacher else "")
+        + (f" --num-points {args.num_points}" if args.num_points else "")
+        + (f" --labels {args.labels}" if args.labels else "")
+        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else "")
         + (
             f" --steps {steps}"
             if (steps := args.steps or (learned[0]["steps"] if learned else 0))
             else ""
         ),
         f"python benchmarks/viewpoint_table.py report --data {args.data} --runs {args.runs} "
-        f"--protocol {args.protocol}" + (" --all-targets" if args.all_targets else ""),
+        f"--protocol {args.protocol}"
+        + (" --all-targets" if args.all_targets else "")
+        + (f" --teacher {args.teacher}" if args.teacher else "")
+        + (f" --num-points {args.num_points}" if args.num_points else "")
+        + (f" --labels {args.labels}" if args.labels else "")
+        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else ""),
         "```",
     ]
     payload = {
@@ -326,7 +361,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         "info_gain_ms_per_step": ig_ms,
         "runs": [{k: v for k, v in r.items() if k != "dir"} for r in learned],
     }
-    write_section(f"viewpoint_{_tag(*own)}", "\n".join(lines), payload)
+    write_section(f"viewpoint_{_tag(*own)}{_variant(args)}", "\n".join(lines), payload)
     print("\n".join(lines))
 
 
@@ -344,6 +379,13 @@ def main() -> None:
         p.add_argument("--protocol", default="paper", choices=("paper", "released"))
         p.add_argument("--all-targets", action="store_true")
         p.add_argument("--sampling", default="window", choices=("window", "fresh"))
+        p.add_argument(
+            "--teacher", default=None, choices=("oracle-greedy", "oracle-path"),
+            help="DAgger teacher (default: the trainer's, oracle-greedy)",
+        )  # fmt: skip
+        p.add_argument("--num-points", type=int, default=None, help="student points per view")
+        p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
+        p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
         p.add_argument("--episodes", type=int, default=1000)
         p.add_argument("--eval-seed", type=int, default=2020)
         p.add_argument("--own-only", action="store_true", help="report: the run's protocol only")

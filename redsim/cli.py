@@ -339,6 +339,8 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         achievable_only=not args.all_targets,
         sampling=args.sampling,
         teacher=args.teacher,
+        labels=args.labels,
+        beta_steps=args.beta_steps,
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
     best, last = result.summary["best_val"], result.summary["final_val"]
@@ -810,6 +812,20 @@ def _add_train(sub: Any) -> None:
         choices=("oracle-greedy", "oracle-path"),
         help="DAgger: the privileged teacher (default oracle-greedy; oracle-path walks the "
         "shortest path to a view with psi > delta)",
+    )
+    p.add_argument(
+        "--labels",
+        default=None,
+        choices=("one", "set"),
+        help="DAgger: learn the teacher's action (one, the default) or the set of all the "
+        "actions it counts as optimal (set)",
+    )
+    p.add_argument(
+        "--beta-steps",
+        type=int,
+        default=None,
+        help="DAgger: gradient steps over which the teacher's share of the actions falls "
+        "from 1 to 0 (1000)",
     )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

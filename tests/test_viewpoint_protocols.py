@@ -16,7 +16,13 @@ from redsim.episode.rules import EpisodeRules, choose_episodes, protocol_rules
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
 from redsim.policies import make_policy
-from redsim.policies.baselines import UNREACHABLE, goal_distances, greedy_actions, path_actions
+from redsim.policies.baselines import (
+    UNREACHABLE,
+    goal_distances,
+    greedy_actions,
+    path_actions,
+    path_optimal,
+)
 from redsim.training import checkpoint as ckpt
 from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
 from redsim.training.run import make_config, train
@@ -256,10 +262,21 @@ def test_oracle_path_beats_oracle_greedy_and_teaches(
     cfg = make_config(
         "pointnet-dagger", data=str(dataset_dir), num_points=NUM_POINTS, steps=40,
         eval_every=40, eval_episodes=10, threads=1, num_envs=8, teacher="oracle-path",
+        labels="set",
     )  # fmt: skip
-    assert cfg.dagger.teacher == "oracle-path"
+    assert (cfg.dagger.teacher, cfg.dagger.labels) == ("oracle-path", "set")
     run = train(cfg, tmp_path / "path", progress=False, simulator=sim)
     assert run.summary["complete"]
+    rows = (tmp_path / "path" / "train.csv").read_text().splitlines()
+    loss = [float(r.split(",")[rows[0].split(",").index("loss")]) for r in rows[1:]]
+    assert loss[-1] < loss[0]
+    optimal = path_optimal(np.array([0.95, 0.2, 0.2]), np.array(
+        [[3, 3, 3, 3, 0], [2, 1, 1, UNREACHABLE, 2], [5, 5, 5, 5, 4]]), 0.9)  # fmt: skip
+    assert optimal.tolist() == [
+        [False, False, False, False, True],  # psi > delta: the grasp alone
+        [False, True, True, False, False],  # both closer moves
+        [False, False, False, False, False],  # no closer neighbour: what greedy does
+    ]
     with pytest.raises(InvalidValueError, match="--teacher"):
         make_config("pointnet-a2c", data=str(dataset_dir), teacher="oracle-path")
 

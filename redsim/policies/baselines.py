@@ -157,6 +157,23 @@ def path_actions(
     return out
 
 
+def path_optimal(
+    psi: NDArray[np.floating], neighbour_distance: NDArray[np.integer], delta: float
+) -> NDArray[np.bool_]:
+    """(n, 5) every action :func:`path_actions` would count as optimal: the grasp alone
+    where psi > delta, else every move with the smallest goal distance (before the
+    psi tie-break); rows with no closer neighbour hold only the action taken there."""
+    psi = np.asarray(psi, dtype=np.float64)
+    all_dist = np.asarray(neighbour_distance, dtype=np.int64)
+    moves = all_dist[:, : int(Action.GRASP)]
+    best = moves.min(axis=1)
+    out = np.zeros((len(psi), NUM_ACTIONS), dtype=bool)
+    walking = (psi <= delta) & (best < all_dist[:, int(Action.GRASP)])
+    out[:, : int(Action.GRASP)] = walking[:, None] & (moves == best[:, None])
+    out[:, int(Action.GRASP)] = psi > delta
+    return out
+
+
 @POLICIES.register
 class OraclePathPolicy(ViewpointPolicy):
     """Walk the shortest path to the nearest view with true psi > delta (privileged)."""

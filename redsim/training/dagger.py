@@ -15,6 +15,13 @@ would have done:
 3. a gradient step of cross-entropy on ``batch_size`` states drawn from the buffer,
    each re-observed from the simulator (fresh point samples, as in imitation).
 
+With ``labels = "set"`` a state is stored with every action the teacher counts as
+optimal (for ``oracle-path``, all the moves on some shortest path; ties are common
+on the grid), and the loss is the negative log of the probability the student puts
+on that set: the student is free to prefer whichever optimal move its observation
+predicts best, instead of fitting the teacher's random tie-break. ``one`` (the
+default) is the plain cross-entropy on the action the teacher took.
+
 The teacher (``teacher``) is privileged: it reads the true visibility, which the
 student never sees. ``oracle-greedy`` (:func:`redsim.policies.baselines.greedy_actions`)
 moves to the best neighbour and grasps at a local maximum of psi; ``oracle-path``
@@ -37,10 +44,11 @@ from torch.nn import functional as F
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError
-from redsim.policies.baselines import greedy_actions, path_actions
+from redsim.policies.baselines import greedy_actions, path_actions, path_optimal
 from redsim.policies.networks import ActorCritic, obs_to_tensors
 
 TEACHERS = ("oracle-greedy", "oracle-path")
+LABELS = ("one", "set")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +56,8 @@ class DAggerConfig:
     """DAgger settings (module docstring)."""
 
     teacher: str = "oracle-greedy"
+    labels: str = "one"
+    """``one`` (the teacher's action) or ``set`` (every action it counts as optimal)."""
     num_envs: int = 64
     rollout_steps: int = 4
     collect_every: int = 1
@@ -67,6 +77,10 @@ class DAggerConfig:
             from redsim.errors import UnknownNameError
 
             raise UnknownNameError("DAgger teacher", self.teacher, TEACHERS)
+        if self.labels not in LABELS:
+            from redsim.errors import UnknownNameError
+
+            raise UnknownNameError("DAgger labels", self.labels, LABELS)
         for name in (
             "num_envs",
             "rollout_steps",
@@ -109,7 +123,9 @@ class DAggerLearner:
         self.generator = torch.Generator().manual_seed(seed)
         self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
         n = config.buffer_size
-        self.buffer = np.zeros((n, 4), dtype=np.int64)  # scene, view, target, label
+        # scene, view, target, label: the teacher's action, or with labels = "set" the
+        # bit mask of its optimal actions (bit a for action a)
+        self.buffer = np.zeros((n, 4), dtype=np.int64)
         self.stored = 0  # rows written so far (the ring's write position is stored % n)
         self.steps = 0
         self.env_steps = 0
@@ -122,20 +138,33 @@ class DAggerLearner:
 
     def teacher_actions(self) -> NDArray[np.int64]:
         """The teacher's action in every collection environment's current state."""
+        return self._teacher()[0]
+
+    def _teacher(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The teacher's actions and the labels to store (actions, or optimal-set masks)."""
         env = self.env
+        nb_psi = env.neighbour_psi()
         if self.config.teacher == "oracle-path":
-            return path_actions(
-                env.psi, env.neighbour_psi(), env.neighbour_goal_distance(), self.delta, self.rng
-            )
-        return greedy_actions(env.psi, env.neighbour_psi(), self.delta, self.rng)
+            dist = env.neighbour_goal_distance()
+            actions = path_actions(env.psi, nb_psi, dist, self.delta, self.rng)
+            optimal = path_optimal(env.psi, dist, self.delta)
+        else:
+            actions = greedy_actions(env.psi, nb_psi, self.delta, self.rng)
+            moves = np.where(np.isnan(nb_psi[:, :4]), -np.inf, nb_psi[:, :4])
+            optimal = np.zeros_like(nb_psi, dtype=bool)
+            optimal[:, :4] = (actions[:, None] < 4) & (moves == moves.max(axis=1, keepdims=True))
+        if self.config.labels == "one":
+            return actions, actions
+        optimal[np.arange(len(actions)), actions] = True  # the taken action is always in it
+        return actions, (optimal * (1 << np.arange(optimal.shape[1]))).sum(axis=1)
 
     def collect(self) -> None:
         """``rollout_steps`` steps of every environment, each state stored with its label."""
         c, env, net = self.config, self.env, self.net
         net.eval()
         for _ in range(c.rollout_steps):
-            label = self.teacher_actions()
-            self._store(np.stack([env.scene, env.view, env.target, label], axis=1))
+            label, stored = self._teacher()
+            self._store(np.stack([env.scene, env.view, env.target, stored], axis=1))
             with torch.no_grad():
                 logits, _, _ = net(obs_to_tensors(self.obs, self.uses_images))
             if c.sample_student:
@@ -170,8 +199,17 @@ class DAggerLearner:
         )
         net.train()
         logits, _, _ = net(obs_to_tensors(obs, self.uses_images))
-        target = torch.from_numpy(rows[:, 3])
-        loss = F.cross_entropy(logits, target)
+        if c.labels == "set":
+            bits = torch.from_numpy(rows[:, 3])[:, None] >> torch.arange(logits.shape[1])
+            optimal = (bits & 1).bool()
+            in_set = torch.logsumexp(logits.masked_fill(~optimal, -torch.inf), dim=-1)
+            loss = (torch.logsumexp(logits, dim=-1) - in_set).mean()
+            hit = optimal.gather(1, logits.argmax(-1, keepdim=True)).squeeze(1)
+            accuracy = float(hit.float().mean())
+        else:
+            target = torch.from_numpy(rows[:, 3])
+            loss = F.cross_entropy(logits, target)
+            accuracy = float((logits.argmax(-1) == target).float().mean())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), c.max_grad_norm)
@@ -180,7 +218,7 @@ class DAggerLearner:
         ep, self._episodes = self._episodes, {"n": 0, "success": 0, "length": 0}
         return {
             "loss": float(loss.detach()),
-            "accuracy": float((logits.argmax(-1) == target).float().mean()),
+            "accuracy": accuracy,
             "grad_norm": float(grad_norm),
             "beta": self.beta,
             "episodes": ep["n"],

@@ -179,6 +179,8 @@ def make_config(
     achievable_only: bool = True,
     sampling: str = "window",
     teacher: str | None = None,
+    labels: str | None = None,
+    beta_steps: int | None = None,
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
 
@@ -210,12 +212,20 @@ def make_config(
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
     a2c, il, dagger = HPARAMS[hparams], base.il, base.dagger
-    if algo != "dagger" and teacher is not None:
-        raise InvalidValueError("--teacher is for the DAgger methods (*-dagger)")
+    if algo != "dagger" and (teacher, labels, beta_steps) != (None, None, None):
+        raise InvalidValueError(
+            "--teacher, --labels and --beta-steps are for the DAgger methods (*-dagger)"
+        )
     if algo != "il" and (expert or trajectories is not None):
         raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
     if algo == "dagger":
-        dagger_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr, "teacher": teacher}
+        dagger_over: dict[str, Any] = {
+            "num_envs": num_envs,
+            "lr": lr,
+            "teacher": teacher,
+            "labels": labels,
+            "beta_steps": beta_steps,
+        }
         dagger = dataclasses.replace(
             dagger, **{k: v for k, v in dagger_over.items() if v is not None}
         )
