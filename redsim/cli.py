@@ -341,6 +341,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         teacher=args.teacher,
         labels=args.labels,
         beta_steps=args.beta_steps,
+        init=str(args.init) if args.init else "",
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
     best, last = result.summary["best_val"], result.summary["final_val"]
@@ -786,7 +787,8 @@ def _add_train(sub: Any) -> None:
     p.add_argument(
         "--hparams",
         default="default",
-        help="A2C settings: default (CPU recipe) or paper (released)",
+        help="A2C settings: default (CPU recipe), paper (released) or finetune (with --init: "
+        "lr 1e-4, entropy 0.01, a 50k-step critic warm-up)",
     )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
@@ -819,6 +821,13 @@ def _add_train(sub: Any) -> None:
         choices=("one", "set"),
         help="DAgger: learn the teacher's action (one, the default) or the set of all the "
         "actions it counts as optimal (set)",
+    )
+    p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from this checkpoint's network weights (e.g. a *-dagger run's best.pt, "
+        "fine-tuned by --policy pointnet-a2c --hparams finetune)",
     )
     p.add_argument(
         "--beta-steps",

@@ -3,6 +3,7 @@ and DAgger, and viewpoint-only benchmark trials (planner ``none``)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -279,6 +280,22 @@ def test_oracle_path_beats_oracle_greedy_and_teaches(
     ]
     with pytest.raises(InvalidValueError, match="--teacher"):
         make_config("pointnet-a2c", data=str(dataset_dir), teacher="oracle-path")
+    # RL fine-tuning starts from the student's weights: its first validation is the student's
+    best = tmp_path / "path" / "best.pt"
+    tune = make_config(
+        "pointnet-a2c", data=str(dataset_dir), num_points=NUM_POINTS, steps=640, hparams="finetune",
+        init=str(best), eval_every=640, eval_episodes=10, threads=1,
+    )  # fmt: skip
+    tuned = train(tune, tmp_path / "tune", progress=False, simulator=sim)
+    assert tuned.summary["complete"]
+    first = (tmp_path / "tune" / "eval.csv").read_text().splitlines()
+    col = first[0].split(",").index("val_success")
+    student = ckpt.network_from_payload(ckpt.load(best))
+    expect = evaluate_network(student, sim, tune.eval_config()).success_rate
+    assert float(first[1].split(",")[col]) == pytest.approx(expect)
+    wrong = dataclasses.replace(tune, num_points=NUM_POINTS * 2)
+    with pytest.raises(ckpt.CheckpointError, match="--num-points"):
+        train(wrong, tmp_path / "wrong", progress=False)
 
 
 def test_dagger_learns_the_teacher_and_resumes_exactly(

@@ -83,7 +83,20 @@ CPU_RECIPE = A2CConfig(
 a larger learning rate, GAE 0.9, more entropy, a timeout scored as a failed grasp,
 and the auxiliary visibility loss. ``A2CConfig()`` is the released code's."""
 
-HPARAMS = {"default": CPU_RECIPE, "paper": A2CConfig()}
+FINETUNE = A2CConfig(
+    lr=1e-4,
+    gae_lambda=0.9,
+    entropy_coef=0.01,
+    timeout_as_failed_grasp=True,
+    aux_visibility_coef=10.0,
+    policy_warmup_steps=50_000,
+)
+"""RL fine-tuning of a trained policy (``redsim train viewpoint --init CHECKPOINT``): the
+CPU recipe with a smaller learning rate and the released entropy bonus, so the start
+policy is refined rather than pushed back toward uniform, and 50,000 steps in which
+only the critic (untrained by imitation) learns while the start policy acts."""
+
+HPARAMS = {"default": CPU_RECIPE, "paper": A2CConfig(), "finetune": FINETUNE}
 
 
 def gae(

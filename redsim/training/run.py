@@ -101,6 +101,9 @@ class TrainConfig:
     """Also checkpoint when this much wall time passed since the last one [s]."""
     threads: int = 0
     """torch threads (0: leave torch's default)."""
+    init: str = ""
+    """A checkpoint whose network weights start the run (same network and observation
+    settings; e.g. a DAgger student fine-tuned by A2C); empty: a fresh network."""
 
     def __post_init__(self) -> None:
         method_kind(self.method)
@@ -181,6 +184,7 @@ def make_config(
     teacher: str | None = None,
     labels: str | None = None,
     beta_steps: int | None = None,
+    init: str = "",
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
 
@@ -197,6 +201,7 @@ def make_config(
         threads=threads,
         episode=protocol_rules(protocol, achievable_only=achievable_only),
         sampling=sampling,
+        init=init,
     )
     over: dict[str, Any] = dict(_ALGO_DEFAULTS[algo])
     for key, value in (
@@ -325,6 +330,9 @@ def train(
     )
     torch.manual_seed(config.seed)
     net = build_network(network_config(config.kind, config.size, config.lstm))
+    if config.init and saved is None:
+        _load_init(net, config)
+        say(f"started from the weights of {config.init}")
     trainer: _Trainer
     if config.algorithm == "a2c":
         trainer = _A2CTrainer(config, net, sim)
@@ -350,6 +358,30 @@ def train(
     return _loop(
         config, out, net, sim, trainer, logs, progress, stop_after_s, say, saved is not None
     )
+
+
+def _load_init(net: ActorCritic, config: TrainConfig) -> None:
+    """Load the network weights of ``config.init`` into ``net`` (settings must match)."""
+    payload = ckpt.load(config.init)
+    source = f"--init {config.init}"
+    other = ckpt.network_from_payload(payload, source=source)
+    if other.config != net.config:
+        raise ckpt.CheckpointError(
+            f"{source} holds the network {other.config.to_dict()}, the run builds "
+            f"{net.config.to_dict()}: pass the same --size and --lstm (and method kind)"
+        )
+    obs = payload.get("observation") or {}
+    mine = config.observation()
+    if (int(obs.get("num_points", mine.num_points)), obs.get("sampling", "window")) != (
+        mine.num_points,
+        mine.sampling,
+    ):
+        raise ckpt.CheckpointError(
+            f"{source} was trained on {obs.get('num_points')} points "
+            f"({obs.get('sampling', 'window')}), the run asks {mine.num_points} "
+            f"({mine.sampling}): pass the same --num-points and --sampling"
+        )
+    net.load_state_dict(other.state_dict())
 
 
 class _Trainer:
