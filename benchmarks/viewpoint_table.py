@@ -65,12 +65,69 @@ def run_dir(args: argparse.Namespace, seed: int) -> Path:
     return args.runs / f"{args.method}{_variant(args)}-{tag}-s{seed}"
 
 
+def ft_dir(args: argparse.Namespace, seed: int) -> Path:
+    """The run of seed ``seed``'s student fine-tuned by A2C (``--finetune``)."""
+    d = run_dir(args, seed)
+    return d.with_name(f"{d.name}-ft{args.finetune}")
+
+
+def student_dir(args: argparse.Namespace, seed: int) -> Path:
+    """The run the report scores as the student: the fine-tuned one with ``--finetune``."""
+    return ft_dir(args, seed) if args.finetune else run_dir(args, seed)
+
+
+def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
+    """The runs of seed ``s`` still to do, in order: the DAgger student, then its
+    fine-tuning (``--finetune`` A2C steps from the student's best checkpoint)."""
+    common = [
+        sys.executable, "-m", "redsim.cli", "train", "viewpoint", "--data", str(args.data),
+        "--seed", str(s), "--threads", "1", "--quiet", "--protocol", args.protocol,
+        "--sampling", args.sampling,
+    ]  # fmt: skip
+    if args.num_points:
+        common += ["--num-points", str(args.num_points)]
+    if args.all_targets:
+        common.append("--all-targets")
+    student = [*common, "--policy", args.method, "--out", str(run_dir(args, s))]
+    if args.steps:
+        student += ["--steps", str(args.steps)]
+    for flag, value in (
+        ("--teacher", args.teacher),
+        ("--labels", args.labels),
+        ("--beta-steps", args.beta_steps),
+    ):
+        if value:
+            student += [flag, str(value)]
+    todo = []
+    if not (run_dir(args, s) / "summary.json").is_file():
+        todo.append((run_dir(args, s), student))
+    if args.finetune and not (ft_dir(args, s) / "summary.json").is_file():
+        kind = args.method.split("-")[0]
+        tune = [
+            *common, "--policy", f"{kind}-a2c", "--hparams", "finetune",
+            "--init", str(run_dir(args, s) / "best.pt"), "--steps", str(args.finetune),
+            "--out", str(ft_dir(args, s)),
+        ]  # fmt: skip
+        todo.append((ft_dir(args, s), tune))
+    return todo
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     args.runs.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    todo = [s for s in args.seeds if not (run_dir(args, s) / "summary.json").is_file()]
+    queue = {s: _commands(args, s) for s in args.seeds}
+    todo = [s for s in args.seeds if queue[s]]
     running: dict[int, subprocess.Popen[bytes]] = {}
     failed = []
+
+    def start(s: int) -> None:
+        out, cmd = queue[s].pop(0)
+        print(f"{time.strftime('%H:%M:%S')} start seed {s}: {' '.join(cmd[2:])}", flush=True)
+        with open(args.runs / f"{out.name}.log", "ab") as log:
+            running[s] = subprocess.Popen(
+                cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
+            )
+
     while todo or running:
         for s, proc in list(running.items()):
             if proc.poll() is not None:
@@ -78,31 +135,10 @@ def cmd_run(args: argparse.Namespace) -> None:
                 print(f"{time.strftime('%H:%M:%S')} seed {s}: rc {proc.returncode}", flush=True)
                 if proc.returncode:
                     failed.append(s)
+                elif queue[s]:  # the seed's next run (its fine-tuning)
+                    start(s)
         while todo and len(running) < args.parallel:
-            s = todo.pop(0)
-            cmd = [
-                sys.executable, "-m", "redsim.cli", "train", "viewpoint", "--policy", args.method,
-                "--data", str(args.data), "--seed", str(s), "--out", str(run_dir(args, s)),
-                "--threads", "1", "--quiet", "--protocol", args.protocol,
-                "--sampling", args.sampling,
-            ]  # fmt: skip
-            if args.steps:
-                cmd += ["--steps", str(args.steps)]
-            if args.teacher:
-                cmd += ["--teacher", args.teacher]
-            if args.num_points:
-                cmd += ["--num-points", str(args.num_points)]
-            if args.labels:
-                cmd += ["--labels", args.labels]
-            if args.beta_steps:
-                cmd += ["--beta-steps", str(args.beta_steps)]
-            if args.all_targets:
-                cmd.append("--all-targets")
-            print(f"{time.strftime('%H:%M:%S')} start seed {s}: {' '.join(cmd[2:])}", flush=True)
-            with open(args.runs / f"{run_dir(args, s).name}.log", "ab") as log:
-                running[s] = subprocess.Popen(
-                    cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
-                )
+            start(todo.pop(0))
         time.sleep(2.0)
     if failed:
         sys.exit(f"failed seeds: {failed}")
@@ -167,9 +203,13 @@ def cmd_report(args: argparse.Namespace) -> None:
     results: dict[str, dict[str, Any]] = {}  # setting tag -> method -> per-episode outcome
     learned: list[dict[str, Any]] = []
     for s in args.seeds:
-        d = run_dir(args, s)
+        d = student_dir(args, s)
         if (d / "summary.json").is_file():
-            learned.append({"seed": s, "dir": d, **json.loads((d / "summary.json").read_text())})
+            run = {"seed": s, "dir": d, **json.loads((d / "summary.json").read_text())}
+            if args.finetune:  # the student before fine-tuning, and the time of both runs
+                pre = json.loads((run_dir(args, s) / "summary.json").read_text())
+                run["pre_dir"], run["pre_wall_s"] = run_dir(args, s), pre["wall_s"]
+            learned.append(run)
     ig_ms: dict[str, float] = {}
     for protocol, achievable in SETTINGS:
         tag = _tag(protocol, achievable)
@@ -194,6 +234,15 @@ def cmd_report(args: argparse.Namespace) -> None:
 
             key = f"seed{run['seed']}"
             out[key] = cached(tag, f"{run['dir'].name}", learned_eval, best.stat().st_mtime)
+            if "pre_dir" in run:
+                pre_best = run["pre_dir"] / "best.pt"
+
+                def pre_eval(best: Path = pre_best, cfg: Any = cfg) -> EvalResult:
+                    return learned_eval(best, cfg)
+
+                out[f"pre{run['seed']}"] = cached(
+                    tag, run["pre_dir"].name, pre_eval, pre_best.stat().st_mtime
+                )
         if not args.only:
             shipped = make_policy("pointnet-a2c")
             out["pointnet-a2c (shipped)"] = cached(
@@ -276,10 +325,24 @@ def cmd_report(args: argparse.Namespace) -> None:
                     ps.append(mcnemar_exact(int((a & ~c).sum()), int((c & ~a).sum())))
                     wins.append((int((a & ~c).sum()), int((c & ~a).sum())))
                 row["paired"][b] = {"max_p": max(ps), "p": ps, "only_student_only_baseline": wins}
+            pre = [f"pre{k[4:]}" for k in seeds if f"pre{k[4:]}" in out]
+            if pre:
+                pm, ph = _t_interval([out[k].success_rate for k in pre])
+                ps, wins = [], []
+                for k in seeds:
+                    a, c = out[k].success, out[f"pre{k[4:]}"].success
+                    wins.append((int((a & ~c).sum()), int((c & ~a).sum())))
+                    ps.append(mcnemar_exact(*wins[-1]))
+                row["before_finetune"] = {
+                    "mean": pm, "ci95_half": ph,
+                    "per_seed": {k: out[k].success_rate for k in pre},
+                    "mean_steps": float(np.mean([out[k].steps.mean() for k in pre])),
+                    "paired": {"max_p": max(ps), "p": ps, "only_student_only_baseline": wins},
+                }  # fmt: skip
         row["baselines"] = {
             b: {"success": out[b].success_rate, "ci95_half": out[b].summary()["success_ci95"],
                 "mean_steps": float(out[b].steps.mean())}
-            for b in out if not b.startswith("seed")
+            for b in out if not b.startswith(("seed", "pre"))
         }  # fmt: skip
         summary[tag] = row
     if _tag(*own) in summary:
@@ -291,10 +354,22 @@ def cmd_report(args: argparse.Namespace) -> None:
         if "dagger" in row:
             d = row["dagger"]
             per = ", ".join(f"{v:.3f}" for v in d["per_seed"].values())
-            wall = np.mean([r["wall_s"] for r in learned]) / 60
+            wall = np.mean([r["wall_s"] + r.get("pre_wall_s", 0.0) for r in learned]) / 60
+            name = f"{args.method}{_variant(args)}" + (
+                f" + A2C fine-tuning ({args.finetune} steps)" if args.finetune else ""
+            )
             lines.append(
-                f"| {args.method}{_variant(args)} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
+                f"| {name} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
                 f"**{d['mean']:.3f}** +- {d['ci95_half']:.3f} (95 % t; seeds {per}) | {d['mean_steps']:.2f} | - |"
+            )
+        if "before_finetune" in row:
+            b = row["before_finetune"]
+            per = ", ".join(f"{v:.3f}" for v in b["per_seed"].values())
+            w = b["paired"]["only_student_only_baseline"]
+            lines.append(
+                f"| {args.method}{_variant(args)}, before fine-tuning (the same seeds) | "
+                f"{b['mean']:.3f} +- {b['ci95_half']:.3f} (95 % t; seeds {per}) | {b['mean_steps']:.2f} | "
+                f"p <= {b['paired']['max_p']:.2g} ({sum(x[0] for x in w)} / {sum(x[1] for x in w)}; seed with seed) |"
             )
         for b, v in row["baselines"].items():
             pair = row.get("paired", {}).get(b)
@@ -337,6 +412,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         + (f" --num-points {args.num_points}" if args.num_points else "")
         + (f" --labels {args.labels}" if args.labels else "")
         + (f" --beta-steps {args.beta_steps}" if args.beta_steps else "")
+        + (f" --finetune {args.finetune}" if args.finetune else "")
         + (
             f" --steps {steps}"
             if (steps := args.steps or (learned[0]["steps"] if learned else 0))
@@ -348,7 +424,8 @@ def cmd_report(args: argparse.Namespace) -> None:
         + (f" --teacher {args.teacher}" if args.teacher else "")
         + (f" --num-points {args.num_points}" if args.num_points else "")
         + (f" --labels {args.labels}" if args.labels else "")
-        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else ""),
+        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else "")
+        + (f" --finetune {args.finetune}" if args.finetune else ""),
         "```",
     ]
     payload = {
@@ -359,9 +436,10 @@ def cmd_report(args: argparse.Namespace) -> None:
         "eval_seed": args.eval_seed,
         "summary": summary,
         "info_gain_ms_per_step": ig_ms,
-        "runs": [{k: v for k, v in r.items() if k != "dir"} for r in learned],
+        "runs": [{k: v for k, v in r.items() if k not in ("dir", "pre_dir")} for r in learned],
     }
-    write_section(f"viewpoint_{_tag(*own)}{_variant(args)}", "\n".join(lines), payload)
+    ft = f"-ft{args.finetune}" if args.finetune else ""
+    write_section(f"viewpoint_{_tag(*own)}{_variant(args)}{ft}", "\n".join(lines), payload)
     print("\n".join(lines))
 
 
@@ -386,6 +464,11 @@ def main() -> None:
         p.add_argument("--num-points", type=int, default=None, help="student points per view")
         p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
+        p.add_argument(
+            "--finetune", type=int, default=0,
+            help="A2C steps of RL fine-tuning after each student (0: none); the report "
+            "scores the fine-tuned runs",
+        )  # fmt: skip
         p.add_argument("--episodes", type=int, default=1000)
         p.add_argument("--eval-seed", type=int, default=2020)
         p.add_argument("--own-only", action="store_true", help="report: the run's protocol only")
