@@ -45,6 +45,11 @@ BASELINES = (
     "info-gain",
     "info-gain-blind",
 )
+VARIANTS = {
+    "pre": "before fine-tuning (the same seeds)",
+    "nocap": "without grasping at the cap (the same checkpoints)",
+}
+"""Other evaluations of the student, each paired seed with seed against it."""
 SETTINGS = (("paper", True), ("paper", False), ("released", True), ("released", False))
 
 
@@ -222,36 +227,42 @@ def cmd_report(args: argparse.Namespace) -> None:
             episode=protocol_rules(protocol, achievable_only=achievable),
         )
         out: dict[str, Any] = {}
+        gac = args.grasp_at_cap
+        sfx = "-gac" if gac else ""
         for run in learned if not args.only else []:
-            best = run["dir"] / "best.pt"
 
-            def learned_eval(best: Path = best, cfg: Any = cfg) -> EvalResult:
+            def learned_eval(best: Path, cfg: Any = cfg, rule: bool = gac) -> EvalResult:
                 payload = ckpt.load(best)
                 net = ckpt.network_from_payload(payload)
                 obs = payload["observation"]
                 sim = sim_for(int(obs["num_points"]), obs.get("sampling", "window"))
-                return evaluate_network(net, sim, cfg)
+                return evaluate_network(net, sim, cfg, grasp_at_cap=rule)
 
-            key = f"seed{run['seed']}"
-            out[key] = cached(tag, f"{run['dir'].name}", learned_eval, best.stat().st_mtime)
-            if "pre_dir" in run:
-                pre_best = run["pre_dir"] / "best.pt"
-
-                def pre_eval(best: Path = pre_best, cfg: Any = cfg) -> EvalResult:
-                    return learned_eval(best, cfg)
-
-                out[f"pre{run['seed']}"] = cached(
-                    tag, run["pre_dir"].name, pre_eval, pre_best.stat().st_mtime
+            seed, best = run["seed"], run["dir"] / "best.pt"
+            stamp = best.stat().st_mtime
+            out[f"seed{seed}"] = cached(
+                tag, f"{run['dir'].name}{sfx}", lambda b=best: learned_eval(b), stamp
+            )
+            if "pre_dir" in run:  # the student before fine-tuning
+                pre = run["pre_dir"] / "best.pt"
+                out[f"pre{seed}"] = cached(
+                    tag, f"{run['pre_dir'].name}{sfx}", lambda b=pre: learned_eval(b),
+                    pre.stat().st_mtime,
+                )  # fmt: skip
+            if gac:  # the same checkpoint without the rule
+                out[f"nocap{seed}"] = cached(
+                    tag, run["dir"].name, lambda b=best: learned_eval(b, rule=False), stamp
                 )
         if not args.only:
             shipped = make_policy("pointnet-a2c")
             out["pointnet-a2c (shipped)"] = cached(
                 tag,
-                "pointnet-a2c-shipped",
-                lambda cfg=cfg, shipped=shipped: evaluate_network(
-                    shipped.net, sim_for(shipped.observation_config.num_points), cfg
+                f"pointnet-a2c-shipped{sfx}",
+                lambda cfg=cfg, shipped=shipped, gac=gac: evaluate_network(
+                    shipped.net, sim_for(shipped.observation_config.num_points), cfg,
+                    grasp_at_cap=gac,
                 ),
-            )
+            )  # fmt: skip
         for b in BASELINES:
             if args.only and b not in args.only:
                 continue
@@ -325,24 +336,27 @@ def cmd_report(args: argparse.Namespace) -> None:
                     ps.append(mcnemar_exact(int((a & ~c).sum()), int((c & ~a).sum())))
                     wins.append((int((a & ~c).sum()), int((c & ~a).sum())))
                 row["paired"][b] = {"max_p": max(ps), "p": ps, "only_student_only_baseline": wins}
-            pre = [f"pre{k[4:]}" for k in seeds if f"pre{k[4:]}" in out]
-            if pre:
-                pm, ph = _t_interval([out[k].success_rate for k in pre])
+            row["variants"] = {}
+            for prefix in VARIANTS:
+                keys = [f"{prefix}{k[4:]}" for k in seeds if f"{prefix}{k[4:]}" in out]
+                if not keys:
+                    continue
+                vm, vh = _t_interval([out[k].success_rate for k in keys])
                 ps, wins = [], []
                 for k in seeds:
-                    a, c = out[k].success, out[f"pre{k[4:]}"].success
+                    a, c = out[k].success, out[f"{prefix}{k[4:]}"].success
                     wins.append((int((a & ~c).sum()), int((c & ~a).sum())))
                     ps.append(mcnemar_exact(*wins[-1]))
-                row["before_finetune"] = {
-                    "mean": pm, "ci95_half": ph,
-                    "per_seed": {k: out[k].success_rate for k in pre},
-                    "mean_steps": float(np.mean([out[k].steps.mean() for k in pre])),
+                row["variants"][prefix] = {
+                    "mean": vm, "ci95_half": vh,
+                    "per_seed": {k: out[k].success_rate for k in keys},
+                    "mean_steps": float(np.mean([out[k].steps.mean() for k in keys])),
                     "paired": {"max_p": max(ps), "p": ps, "only_student_only_baseline": wins},
                 }  # fmt: skip
         row["baselines"] = {
             b: {"success": out[b].success_rate, "ci95_half": out[b].summary()["success_ci95"],
                 "mean_steps": float(out[b].steps.mean())}
-            for b in out if not b.startswith(("seed", "pre"))
+            for b in out if not b.startswith(("seed", *VARIANTS))
         }  # fmt: skip
         summary[tag] = row
     if _tag(*own) in summary:
@@ -355,19 +369,20 @@ def cmd_report(args: argparse.Namespace) -> None:
             d = row["dagger"]
             per = ", ".join(f"{v:.3f}" for v in d["per_seed"].values())
             wall = np.mean([r["wall_s"] + r.get("pre_wall_s", 0.0) for r in learned]) / 60
-            name = f"{args.method}{_variant(args)}" + (
-                f" + A2C fine-tuning ({args.finetune} steps)" if args.finetune else ""
+            name = (
+                f"{args.method}{_variant(args)}"
+                + (f" + A2C fine-tuning ({args.finetune} steps)" if args.finetune else "")
+                + (", grasping at the cap" if args.grasp_at_cap else "")
             )
             lines.append(
                 f"| {name} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
                 f"**{d['mean']:.3f}** +- {d['ci95_half']:.3f} (95 % t; seeds {per}) | {d['mean_steps']:.2f} | - |"
             )
-        if "before_finetune" in row:
-            b = row["before_finetune"]
+        for prefix, b in row.get("variants", {}).items():
             per = ", ".join(f"{v:.3f}" for v in b["per_seed"].values())
             w = b["paired"]["only_student_only_baseline"]
             lines.append(
-                f"| {args.method}{_variant(args)}, before fine-tuning (the same seeds) | "
+                f"| {args.method}{_variant(args)}, {VARIANTS[prefix]} | "
                 f"{b['mean']:.3f} +- {b['ci95_half']:.3f} (95 % t; seeds {per}) | {b['mean_steps']:.2f} | "
                 f"p <= {b['paired']['max_p']:.2g} ({sum(x[0] for x in w)} / {sum(x[1] for x in w)}; seed with seed) |"
             )
@@ -421,6 +436,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"python benchmarks/viewpoint_table.py report --data {args.data} --runs {args.runs} "
         f"--protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
+        + (" --grasp-at-cap" if args.grasp_at_cap else "")
         + (f" --teacher {args.teacher}" if args.teacher else "")
         + (f" --num-points {args.num_points}" if args.num_points else "")
         + (f" --labels {args.labels}" if args.labels else "")
@@ -439,6 +455,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         "runs": [{k: v for k, v in r.items() if k not in ("dir", "pre_dir")} for r in learned],
     }
     ft = f"-ft{args.finetune}" if args.finetune else ""
+    ft += "-gac" if args.grasp_at_cap else ""
     write_section(f"viewpoint_{_tag(*own)}{_variant(args)}{ft}", "\n".join(lines), payload)
     print("\n".join(lines))
 
@@ -464,6 +481,10 @@ def main() -> None:
         p.add_argument("--num-points", type=int, default=None, help="student points per view")
         p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
+        p.add_argument(
+            "--grasp-at-cap", action="store_true",
+            help="report: the learned policies grasp with their last allowed action",
+        )  # fmt: skip
         p.add_argument(
             "--finetune", type=int, default=0,
             help="A2C steps of RL fine-tuning after each student (0: none); the report "

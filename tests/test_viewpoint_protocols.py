@@ -293,6 +293,17 @@ def test_oracle_path_beats_oracle_greedy_and_teaches(
     student = ckpt.network_from_payload(ckpt.load(best))
     expect = evaluate_network(student, sim, tune.eval_config()).success_rate
     assert float(first[1].split(",")[col]) == pytest.approx(expect)
+    # grasping with the last allowed action: the same episodes up to the cap, none truncated
+    ev = EvalConfig(split="all", episodes=60, seed=5)
+    plain = evaluate_network(student, sim, ev)
+    capped = evaluate_network(student, sim, ev, grasp_at_cap=True)
+    assert capped.grasped.all() and (capped.success >= plain.success).all()
+    assert (capped.steps == plain.steps).all()
+    policy = make_policy("pointnet-dagger", checkpoint=best, grasp_at_cap=True, max_steps=3)
+    obs = {"points": np.zeros((NUM_POINTS, 4), dtype=np.float32)}
+    policy.reset(obs)
+    assert [policy.act(obs) for _ in range(3)][-1] == int(Action.GRASP)
+    assert not make_policy("pointnet-dagger", checkpoint=best).grasp_at_cap
     wrong = dataclasses.replace(tune, num_points=NUM_POINTS * 2)
     with pytest.raises(ckpt.CheckpointError, match="--num-points"):
         train(wrong, tmp_path / "wrong", progress=False)

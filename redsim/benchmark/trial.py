@@ -54,6 +54,7 @@ from redsim.episode.tasks import TaskSpec
 from redsim.errors import RedsimError
 from redsim.observation import ObservationConfig, cloud_observation, grid_images
 from redsim.policies import ViewpointPolicy, make_policy
+from redsim.policies.learned import LearnedPolicy
 
 NO_PLANNER = "none"
 """The planner name of viewpoint-only trials (no grasp is planned or executed)."""
@@ -337,6 +338,8 @@ def run_trial(
         timing["feasibility"] = time.perf_counter() - t0
         timing["feasibility_cpu"] = time.process_time() - c0
         policy = make_policy(spec.policy, seed=seed)
+        if isinstance(policy, LearnedPolicy):  # it may grasp with its last allowed action
+            policy.max_steps = task.episode.max_steps
         obs_cfg = getattr(policy, "observation_config", None) or ObservationConfig(
             num_points=spec.num_points
         )

@@ -10,7 +10,11 @@ a checkpoint written by ``redsim train viewpoint`` (``checkpoint=PATH``);
 In evaluation mode (the default, ``deterministic=True``) ``act`` returns the most
 probable action, so the same observations give the same actions; with
 ``deterministic=False`` it samples from the policy with the policy's seeded
-generator. Observations are those of :class:`~redsim.envs.ViewpointEnv`:
+generator. With ``grasp_at_cap`` the policy knows its step budget (``max_steps``
+actions, the episode's cap) and grasps with its last action instead of moving: an
+episode that reaches the cap fails, a grasp there may not. A checkpoint may set it
+(``"act": {"grasp_at_cap": true}`` in its payload, as the shipped ``pointnet-dagger``
+does); the argument overrides it. Observations are those of :class:`~redsim.envs.ViewpointEnv`:
 ``points`` (N, 4) camera-frame xyz [m] and the target flag (+1 / -1), and for the
 CNN policies ``depth`` and ``mask`` (build the env with ``images=True``). PointNet
 takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
@@ -26,6 +30,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from redsim.envs.rewards import DEFAULT_MAX_STEPS, GRASP
 from redsim.observation import ObservationConfig
 from redsim.policies import checkpoint as ckpt
 from redsim.policies.base import POLICIES, Observation, PolicyContext, ViewpointPolicy
@@ -50,6 +55,8 @@ class LearnedPolicy(ViewpointPolicy):
         checkpoint: str | os.PathLike[str] | None = None,
         seed: int = 0,
         deterministic: bool = True,
+        grasp_at_cap: bool | None = None,
+        max_steps: int = DEFAULT_MAX_STEPS,
     ) -> None:
         from redsim.errors import InvalidValueError
 
@@ -89,8 +96,15 @@ class LearnedPolicy(ViewpointPolicy):
             }
         )
         self.deterministic = deterministic
+        act = dict(payload.get("act") or {})
+        self.grasp_at_cap = bool(
+            act.get("grasp_at_cap", False) if grasp_at_cap is None else grasp_at_cap
+        )
+        self.max_steps = int(max_steps)
+        """The episode's step cap (the live benchmark sets its task's)."""
         self._gen = torch.Generator().manual_seed(int(seed))
         self._state: Hidden | None = self.net.initial_state(1)
+        self._t = 0
 
     @property
     def uses_images(self) -> bool:
@@ -99,10 +113,15 @@ class LearnedPolicy(ViewpointPolicy):
     def reset(self, observation: Observation, context: PolicyContext | None = None) -> None:
         super().reset(observation, context)
         self._state = self.net.initial_state(1)
+        self._t = 0
 
     def act(self, observation: Observation) -> int:
         batch = {k: np.asarray(v)[None] for k, v in observation.items()}
-        return int(self.act_batch(batch)[0])
+        action = int(self.act_batch(batch)[0])
+        self._t += 1
+        if self.grasp_at_cap and self._t >= self.max_steps:
+            return GRASP
+        return action
 
     def act_batch(self, observations: Observation) -> NDArray[np.int64]:
         """Actions for a batch of observations (a recurrent policy: a batch of one)."""

@@ -134,8 +134,13 @@ def evaluate_network(
     config: EvalConfig,
     deterministic: bool = True,
     generator: torch.Generator | None = None,
+    grasp_at_cap: bool = False,
 ) -> EvalResult:
-    """Evaluate an actor-critic batched: greedy actions (or sampled with ``generator``)."""
+    """Evaluate an actor-critic batched: greedy actions (or sampled with ``generator``).
+
+    ``grasp_at_cap``: the policy grasps with its last allowed action (the one that would
+    reach the step cap) instead of moving, as :class:`~redsim.policies.learned.LearnedPolicy`
+    does with ``grasp_at_cap``."""
     from redsim.policies.networks import ActorCritic, obs_to_tensors
 
     if not isinstance(net, ActorCritic):
@@ -155,9 +160,14 @@ def evaluate_network(
         if state is not None and new is not None:
             state[0][idx], state[1][idx] = new
         if deterministic:
-            return logits.argmax(dim=-1).numpy()
-        probs = torch.softmax(logits, dim=-1)
-        return torch.multinomial(probs, 1, generator=generator).squeeze(-1).numpy()
+            actions = logits.argmax(dim=-1).numpy()
+        else:
+            probs = torch.softmax(logits, dim=-1)
+            actions = torch.multinomial(probs, 1, generator=generator).squeeze(-1).numpy()
+        if grasp_at_cap:
+            last = env.steps[idx] >= config.episode.max_steps - 1
+            actions = np.where(last, rewards.GRASP, actions)
+        return actions
 
     try:
         return run_episodes(sim, config, actor, images=uses_images)
