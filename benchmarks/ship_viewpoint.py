@@ -1,6 +1,12 @@
-"""Ship a trained run (PointNet-A2C or PointNet-DAgger) as package weights, with a model card.
+"""Ship a trained run (PointNet-A2C, -DAgger or -DAgger-A2C) as package weights, with a model card.
 
 Usage: python benchmarks/ship_viewpoint.py --run runs/ship/pointnet-a2c-s0 --data data/red
+       [--name pointnet-dagger-a2c] [--grasp-at-cap]
+
+``--name`` ships under another registered policy than the run's method (a DAgger
+student fine-tuned by A2C is a ``pointnet-a2c`` run with ``--init``: ship it as
+``pointnet-dagger-a2c``); ``--grasp-at-cap`` stores that the policy grasps with its
+last allowed action, and the metrics are measured so.
 
 Evaluates the run's best-validation checkpoint on the validation and test splits
 (the same seeded episodes as benchmarks/train_viewpoint.py), strips the training
@@ -29,6 +35,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--eval-seed", type=int, default=2020)
     parser.add_argument("--command", default="", help="the training command, for the card")
+    parser.add_argument("--name", default=None, help="the shipped policy (default: the method)")
+    parser.add_argument("--grasp-at-cap", action="store_true", help="grasp at the last step")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from _common import git_commit
@@ -45,8 +53,9 @@ def main() -> None:
     summary = json.loads((args.run / "summary.json").read_text())
     config = summary["config"]
     method = config["method"]
-    if method not in SHIPPED:
-        sys.exit(f"{args.run} is a {method} run; shipped methods: {', '.join(SHIPPED)}")
+    name = args.name or method
+    if name not in SHIPPED:
+        sys.exit(f"{args.run}: {name} is not shipped; shipped policies: {', '.join(SHIPPED)}")
     rules = EpisodeRules(**config["episode"])
     payload = ckpt.load(args.run / "best.pt")
     net = ckpt.network_from_payload(payload, source=str(args.run / "best.pt"))
@@ -59,10 +68,11 @@ def main() -> None:
     metrics = {}
     for split in ("val", "test"):
         cfg = EvalConfig(split=split, episodes=args.episodes, seed=args.eval_seed, episode=rules)
-        metrics[split] = evaluate_network(net, sim, cfg).summary()
+        metrics[split] = evaluate_network(net, sim, cfg, grasp_at_cap=args.grasp_at_cap).summary()
         print(split, metrics[split])
-    dst = SHIPPED[method]
+    dst = SHIPPED[name]
     payload["train_state"] = None
+    payload["act"] = {"grasp_at_cap": bool(args.grasp_at_cap)}
     payload["metrics"] = {
         **metrics,
         "selected_at_step": summary["best_val"]["step"],
@@ -72,21 +82,40 @@ def main() -> None:
     command = args.command or (
         f"redsim train viewpoint --policy {method} --data {config['data']} "
         f"--seed {config['seed']} --steps {config['steps']} --out {args.run}"
+        + (f" --hparams finetune --init {config['init']}" if config.get("init") else "")
     )
     payload["run"] = {**payload.get("run", {}), "command": command, "shipped_commit": git_commit()}
     ckpt.save(dst, payload)
     size = dst.stat().st_size
     te, va = metrics["test"], metrics["val"]
+    teacher = config["dagger"]["teacher"]
     how = {
         "pointnet-a2c": "PointNet actor-critic trained by A2C with GAE (redsim.training.a2c)",
-        "pointnet-dagger": "PointNet policy trained by DAgger with the privileged oracle-greedy "
+        "pointnet-dagger": f"PointNet policy trained by DAgger with the privileged {teacher} "
         "teacher (redsim.training.dagger)",
-    }[method]
+        "pointnet-dagger-a2c": "PointNet policy trained by DAgger (redsim.training.dagger), then "
+        "fine-tuned by A2C from the student's best checkpoint (redsim.training.a2c)",
+    }[name]
+    init = config.get("init") or ""
+    stages = ""
+    if init:  # the run started from another run's weights: describe that run too
+        first = json.loads((Path(init).parent / "summary.json").read_text())
+        fc = first["config"]
+        stages = (
+            f"| first stage | `{fc['method']}`, {first['steps']:,} steps in "
+            f"{first['wall_s'] / 60:.1f} min on one core, selected at step "
+            f"{first['best_val']['step']:,}; settings {json.dumps(fc[fc['method'].split('-')[1]])} |\n"
+        )
     unit = "environment steps" if method.endswith("a2c") else "gradient steps"
     algo = "a2c" if method.endswith("a2c") else "dagger"
-    card = f"""# Model card: `{method}` (shipped weights)
+    act = (
+        "greedy (argmax) in evaluation mode; grasps with its last allowed action (step cap)"
+        if args.grasp_at_cap
+        else "greedy (argmax) in evaluation mode"
+    )
+    card = f"""# Model card: `{name}` (shipped weights)
 
-`make_policy("{method}")` loads `{dst.name}` from this folder; no training step.
+`make_policy("{name}")` loads `{dst.name}` from this folder; no training step.
 
 | | |
 |---|---|
@@ -94,11 +123,11 @@ def main() -> None:
 | network | {json.dumps(payload["network"])} |
 | parameters | {num_parameters(net):,} ({size / 2**20:.2f} MB file) |
 | observation | {config["num_points"]} points of the stride-3 view cloud: camera-frame xyz [m] + target flag (+1 / -1), as the Real Embodied Simulator gives them |
-| actions | redsim encoding L R U D GRASP = 0..4; greedy (argmax) in evaluation mode |
+| actions | redsim encoding L R U D GRASP = 0..4; {act} |
 | data | generated RED-format dataset `{config["data"]}` ({len(sim.scene_ids)} scenes, 480 x 640), train split for training, val split for model selection |
 | task | {json.dumps(config["episode"])} (delta {rules.delta}, step cap {rules.max_steps}, start view uniform) |
 | seed | {config["seed"]} |
-| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min on one core; selected at step {summary["best_val"]["step"]:,} (best validation success) |
+{stages}| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min on one core; selected at step {summary["best_val"]["step"]:,} (best validation success) |
 | {algo} settings | {json.dumps(config[algo])} |
 | command | `{command}` |
 | training commit | `{payload["provenance"]["git_commit"]}` |
@@ -115,7 +144,7 @@ masks); the baselines and the 5-seed comparison are in benchmarks/RESULTS.md
 (section `train_viewpoint`) and docs/viewpoint.md.
 """
     card_path = dst.parent / (
-        "MODEL_CARD.md" if method == "pointnet-a2c" else f"MODEL_CARD_{method.replace('-', '_')}.md"
+        "MODEL_CARD.md" if name == "pointnet-a2c" else f"MODEL_CARD_{name.replace('-', '_')}.md"
     )
     io.atomic_write_text(card_path, card)
     for path in (dst, card_path):

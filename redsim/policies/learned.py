@@ -1,7 +1,9 @@
 """Learned viewpoint policies: PointNet / CNN actor-critics trained by A2C or imitation.
 
 Registered names: ``pointnet-a2c``, ``cnn-a2c``, ``pointnet-il``, ``cnn-il``,
-``pointnet-dagger``, ``cnn-dagger``. Each loads
+``pointnet-dagger``, ``cnn-dagger`` and ``pointnet-dagger-a2c`` (a DAgger student
+fine-tuned by A2C: ``redsim train viewpoint --policy pointnet-a2c --init
+STUDENT/best.pt --hparams finetune``). Each loads
 a checkpoint written by ``redsim train viewpoint`` (``checkpoint=PATH``);
 ``pointnet-a2c`` without one loads the weights shipped in the package
 (``redsim/policies/weights/pointnet_a2c.pt``, model card beside it), so
@@ -41,6 +43,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED = {
     "pointnet-a2c": WEIGHTS_DIR / "pointnet_a2c.pt",
     "pointnet-dagger": WEIGHTS_DIR / "pointnet_dagger.pt",
+    "pointnet-dagger-a2c": WEIGHTS_DIR / "pointnet_dagger_a2c.pt",
 }
 
 
@@ -49,6 +52,8 @@ class LearnedPolicy(ViewpointPolicy):
 
     name: ClassVar[str] = "learned"
     kind: ClassVar[str] = ""
+    methods: ClassVar[tuple[str, ...]] = ()
+    """The training methods whose checkpoints it loads (empty: its own name)."""
 
     def __init__(
         self,
@@ -78,7 +83,8 @@ class LearnedPolicy(ViewpointPolicy):
         self.net: ActorCritic = ckpt.network_from_payload(
             payload, source=source, expect_kind=self.kind
         )
-        if method != self.name:
+        accepted = self.methods or (self.name,)
+        if method not in accepted:
             raise ckpt.CheckpointError(
                 f"{source} holds a {method!r} policy, not {self.name!r}; load it as {method!r}"
             )
@@ -143,15 +149,16 @@ class LearnedPolicy(ViewpointPolicy):
         return torch.softmax(logits, -1)[0].double().numpy()
 
 
-def _learned(name: str, kind: str, doc: str) -> type[LearnedPolicy]:
+def _learned(name: str, kind: str, doc: str, methods: tuple[str, ...] = ()) -> type[LearnedPolicy]:
     """A registered :class:`LearnedPolicy` subclass for checkpoints of one method."""
-    cls = type(name, (LearnedPolicy,), {"name": name, "kind": kind, "__doc__": doc})
+    attrs = {"name": name, "kind": kind, "__doc__": doc, "methods": methods}
+    cls = type(name, (LearnedPolicy,), attrs)
     return POLICIES.register(cls)
 
 
 LEARNED_POLICIES: dict[str, type[LearnedPolicy]] = {
-    name: _learned(name, kind, doc)
-    for name, kind, doc in (
+    name: _learned(name, kind, doc, *methods)
+    for name, kind, doc, *methods in (
         ("pointnet-a2c", "pointnet", "PointNet actor-critic trained by A2C (shipped weights)."),
         ("cnn-a2c", "cnn", "CNN actor-critic on depth + target mask, trained by A2C."),
         (
@@ -163,12 +170,18 @@ LEARNED_POLICIES: dict[str, type[LearnedPolicy]] = {
         (
             "pointnet-dagger",
             "pointnet",
-            "PointNet policy trained by DAgger with the privileged oracle-greedy teacher.",
+            "PointNet policy trained by DAgger with a privileged teacher.",
+        ),
+        (
+            "pointnet-dagger-a2c",
+            "pointnet",
+            "PointNet policy trained by DAgger, then fine-tuned by A2C (shipped weights).",
+            ("pointnet-a2c",),
         ),
         (
             "cnn-dagger",
             "cnn",
-            "CNN policy trained by DAgger with the privileged oracle-greedy teacher.",
+            "CNN policy trained by DAgger with a privileged teacher.",
         ),
     )
 }
