@@ -21,6 +21,7 @@ from redsim.policies.baselines import (
     UNREACHABLE,
     goal_distances,
     greedy_actions,
+    greedy_optimal,
     path_actions,
     path_optimal,
 )
@@ -196,6 +197,10 @@ def test_greedy_actions_follow_oracle_greedy() -> None:
         int(greedy_actions(psi[3:4], nb[3:4], 0.9, np.random.default_rng(s))[0]) for s in range(20)
     }
     assert ties == {int(Action.LEFT), int(Action.RIGHT)}
+    optimal = greedy_optimal(a, nb)  # the set labels: a tie holds both moves
+    assert optimal[3].tolist() == [True, True, False, False, False]
+    assert optimal[1].tolist() == [False, True, False, False, False]
+    assert optimal[[0, 2, 4], 4].all() and not optimal[[0, 2, 4], :4].any()
 
 
 def test_oracle_greedy_policy_and_the_batched_teacher_agree(sim: EmbodiedSimulator) -> None:

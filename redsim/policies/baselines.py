@@ -90,6 +90,21 @@ def greedy_actions(
     return out
 
 
+def greedy_optimal(
+    actions: NDArray[np.integer], neighbour_psi: NDArray[np.floating]
+) -> NDArray[np.bool_]:
+    """(n, 5) every action oracle-greedy counts as optimal where it took ``actions``: the
+    grasp alone where it grasps, else every move tied for the best neighbour psi."""
+    actions = np.asarray(actions, dtype=np.int64)
+    nb = np.asarray(neighbour_psi, dtype=np.float64)[:, : int(Action.GRASP)]
+    moves = np.where(np.isnan(nb), -np.inf, nb)
+    out = np.zeros((len(actions), NUM_ACTIONS), dtype=bool)
+    moving = actions != int(Action.GRASP)
+    out[:, : int(Action.GRASP)] = moving[:, None] & (moves == moves.max(axis=1, keepdims=True))
+    out[:, int(Action.GRASP)] = ~moving
+    return out
+
+
 UNREACHABLE = np.iinfo(np.int32).max
 """The goal distance of a view from which no view with psi > delta can be reached."""
 

@@ -27,8 +27,8 @@ student never sees. ``oracle-greedy`` (:func:`redsim.policies.baselines.greedy_a
 moves to the best neighbour and grasps at a local maximum of psi; ``oracle-path``
 (:func:`redsim.policies.baselines.path_actions`) walks the shortest path to the
 nearest view with psi > delta, so its grasp label means "psi > delta here" and its
-moves are not stopped by local maxima. Students are feed-forward (no LSTM): a state's label does not
-depend on the path that led there.
+moves are not stopped by local maxima. Students are feed-forward (no LSTM): a state's
+label does not depend on the path that led there.
 """
 
 from __future__ import annotations
@@ -43,8 +43,13 @@ from torch.nn import functional as F
 
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
-from redsim.errors import InvalidValueError
-from redsim.policies.baselines import greedy_actions, path_actions, path_optimal
+from redsim.errors import InvalidValueError, UnknownNameError
+from redsim.policies.baselines import (
+    greedy_actions,
+    greedy_optimal,
+    path_actions,
+    path_optimal,
+)
 from redsim.policies.networks import ActorCritic, obs_to_tensors
 
 TEACHERS = ("oracle-greedy", "oracle-path")
@@ -74,12 +79,8 @@ class DAggerConfig:
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
-            from redsim.errors import UnknownNameError
-
             raise UnknownNameError("DAgger teacher", self.teacher, TEACHERS)
         if self.labels not in LABELS:
-            from redsim.errors import UnknownNameError
-
             raise UnknownNameError("DAgger labels", self.labels, LABELS)
         for name in (
             "num_envs",
@@ -150,9 +151,7 @@ class DAggerLearner:
             optimal = path_optimal(env.psi, dist, self.delta)
         else:
             actions = greedy_actions(env.psi, nb_psi, self.delta, self.rng)
-            moves = np.where(np.isnan(nb_psi[:, :4]), -np.inf, nb_psi[:, :4])
-            optimal = np.zeros_like(nb_psi, dtype=bool)
-            optimal[:, :4] = (actions[:, None] < 4) & (moves == moves.max(axis=1, keepdims=True))
+            optimal = greedy_optimal(actions, nb_psi)
         if self.config.labels == "one":
             return actions, actions
         optimal[np.arange(len(actions)), actions] = True  # the taken action is always in it
