@@ -187,13 +187,14 @@ def cmd_report(args: argparse.Namespace) -> None:
     cache_dir = args.runs / "eval"
     cache_dir.mkdir(parents=True, exist_ok=True)
 
+    def cache_path(tag: str, name: str) -> Path:
+        clean = name.replace(" ", "_").replace("(", "").replace(")", "")
+        return cache_dir / f"{tag}_{clean}_{args.episodes}_{args.eval_seed}.npz"
+
     def cached(tag: str, name: str, fn: Any, stamp: float = 0.0) -> EvalResult:
         """Per-episode outcomes, kept in ``runs/eval`` (deterministic: same episodes, same
         weights; a newer checkpoint than the file makes it stale)."""
-        path = (
-            cache_dir
-            / f"{tag}_{name.replace(' ', '_').replace('(', '').replace(')', '')}_{args.episodes}_{args.eval_seed}.npz"
-        )
+        path = cache_path(tag, name)
         if path.is_file() and path.stat().st_mtime >= stamp:
             with np.load(path) as z:
                 return EvalResult(**{k: z[k] for k in z.files})
@@ -214,6 +215,7 @@ def cmd_report(args: argparse.Namespace) -> None:
             if args.finetune:  # the student before fine-tuning, and the time of both runs
                 pre = json.loads((run_dir(args, s) / "summary.json").read_text())
                 run["pre_dir"], run["pre_wall_s"] = run_dir(args, s), pre["wall_s"]
+                run["pre_steps"] = pre["steps"]  # the student's (--steps), not the tuning's
             learned.append(run)
     ig_ms: dict[str, float] = {}
     for protocol, achievable in SETTINGS:
@@ -266,8 +268,13 @@ def cmd_report(args: argparse.Namespace) -> None:
         for b in BASELINES:
             if args.only and b not in args.only:
                 continue
-            if b.startswith("info-gain") and (protocol, achievable) != own and not args.only:
-                continue  # ~7 min per 1,000 episodes: the run's own setting only
+            if (
+                b.startswith("info-gain")
+                and (protocol, achievable) != own
+                and not args.only
+                and not cache_path(tag, b).is_file()
+            ):
+                continue  # ~7 min per 1,000 episodes: the run's own setting (or --only) only
             pols: list[Any] = []
 
             privileged = ("oracle-greedy", "oracle-path", "info-gain")
@@ -430,7 +437,10 @@ def cmd_report(args: argparse.Namespace) -> None:
         + (f" --finetune {args.finetune}" if args.finetune else "")
         + (
             f" --steps {steps}"
-            if (steps := args.steps or (learned[0]["steps"] if learned else 0))
+            if (
+                steps := args.steps
+                or (learned[0].get("pre_steps", learned[0]["steps"]) if learned else 0)
+            )
             else ""
         ),
         f"python benchmarks/viewpoint_table.py report --data {args.data} --runs {args.runs} "
