@@ -36,6 +36,10 @@ def main() -> None:
     parser.add_argument("--eval-seed", type=int, default=2020)
     parser.add_argument("--command", default="", help="the training command, for the card")
     parser.add_argument("--name", default=None, help="the shipped policy (default: the method)")
+    parser.add_argument(
+        "--section", default="train_viewpoint", help="the RESULTS.md section of the comparison"
+    )
+    parser.add_argument("--seed-choice", default="", help="why this seed, for the model card")
     parser.add_argument("--grasp-at-cap", action="store_true", help="grasp at the last step")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
@@ -103,7 +107,7 @@ def main() -> None:
         fc = first["config"]
         stages = (
             f"| first stage | `{fc['method']}`, {first['steps']:,} steps in "
-            f"{first['wall_s'] / 60:.1f} min on one core, selected at step "
+            f"{first['wall_s'] / 60:.1f} min wall with one torch thread, selected at step "
             f"{first['best_val']['step']:,}; settings {json.dumps(fc[fc['method'].split('-')[1]])} |\n"
         )
     unit = "environment steps" if method.endswith("a2c") else "gradient steps"
@@ -126,8 +130,8 @@ def main() -> None:
 | actions | redsim encoding L R U D GRASP = 0..4; {act} |
 | data | generated RED-format dataset `{config["data"]}` ({len(sim.scene_ids)} scenes, 480 x 640), train split for training, val split for model selection |
 | task | {json.dumps(config["episode"])} (delta {rules.delta}, step cap {rules.max_steps}, start view uniform) |
-| seed | {config["seed"]} |
-{stages}| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min on one core; selected at step {summary["best_val"]["step"]:,} (best validation success) |
+| seed | {config["seed"]}{f" ({args.seed_choice})" if args.seed_choice else ""} |
+{stages}| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min wall with one torch thread; selected at step {summary["best_val"]["step"]:,} (best validation success) |
 | {algo} settings | {json.dumps(config[algo])} |
 | command | `{command}` |
 | training commit | `{payload["provenance"]["git_commit"]}` |
@@ -141,7 +145,7 @@ def main() -> None:
 
 Limits: trained and evaluated on generated data only (no sensor noise, oracle target
 masks); the baselines and the 5-seed comparison are in benchmarks/RESULTS.md
-(section `train_viewpoint`) and docs/viewpoint.md.
+(section `{args.section}`) and docs/viewpoint.md.
 """
     card_path = dst.parent / (
         "MODEL_CARD.md" if name == "pointnet-a2c" else f"MODEL_CARD_{name.replace('-', '_')}.md"

@@ -236,7 +236,11 @@ def test_wrong_architecture_fails_clearly(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("name", "card"),
-    [("pointnet-a2c", "MODEL_CARD.md"), ("pointnet-dagger", "MODEL_CARD_pointnet_dagger.md")],
+    [
+        ("pointnet-a2c", "MODEL_CARD.md"),
+        ("pointnet-dagger", "MODEL_CARD_pointnet_dagger.md"),
+        ("pointnet-dagger-a2c", "MODEL_CARD_pointnet_dagger_a2c.md"),
+    ],
 )
 def test_shipped_policies_load_without_training(
     sim: EmbodiedSimulator, name: str, card: str
@@ -250,7 +254,8 @@ def test_shipped_policies_load_without_training(
     policy = make_policy(name)
     assert isinstance(policy, LearnedPolicy) and policy.checkpoint == path
     meta = policy.metadata
-    assert meta["method"] == name and meta["metrics"]["test"]["success_rate"] > 0
+    assert meta["method"] in (policy.methods or (name,))
+    assert meta["metrics"]["test"]["success_rate"] > 0
     ts = ViewpointEnv(sim, ViewpointTaskConfig(split="all"), seed=0).reset()
     policy.reset(ts.observation)
     assert 0 <= policy.act(ts.observation) < NUM_ACTIONS
