@@ -29,12 +29,16 @@ def colorize_depth(depth_m: NDArray[np.floating], max_m: float | None = None) ->
         return np.zeros((*depth_m.shape, 3), dtype=np.uint8)
     lo = float(depth_m[valid].min())
     # the far table would otherwise take the whole range: show 0.5 m beyond the nearest point
-    hi = float(max_m if max_m is not None else min(np.percentile(depth_m[valid], 99), lo + 0.5))
+    hi = (
+        float(max_m)
+        if max_m is not None
+        else min(float(np.percentile(depth_m[valid], 99)), lo + 0.5)
+    )
     scaled = np.clip((depth_m - lo) / max(hi - lo, 1e-6), 0, 1)
     img = cv2.applyColorMap((255 - scaled * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     img[~valid] = 0
-    return img
+    return np.asarray(img, dtype=np.uint8)
 
 
 def view_panels(view: View, labels: dict[int, str] | None = None) -> NDArray[np.uint8]:
