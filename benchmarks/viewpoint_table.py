@@ -382,7 +382,7 @@ def cmd_report(args: argparse.Namespace) -> None:
                 + (", grasping at the cap" if args.grasp_at_cap else "")
             )
             lines.append(
-                f"| {name} ({len(d['per_seed'])} seeds; {wall:.1f} min of training each) | "
+                f"| {name} ({len(d['per_seed'])} seeds; {wall:.1f} min wall of training each, one torch thread) | "
                 f"**{d['mean']:.3f}** +- {d['ci95_half']:.3f} (95 % t; seeds {per}) | {d['mean_steps']:.2f} | - |"
             )
         for prefix, b in row.get("variants", {}).items():
