@@ -273,6 +273,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         point_pos_weight=args.point_pos_weight,
         point_dice=not args.no_point_dice,
         threads=args.threads,
+        fine=args.fine,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
     name = "pointnet-seg" if args.model == "pointnet-seg" else f"deeplab-{args.depth}"
@@ -882,6 +883,12 @@ def _add_train(sub: Any) -> None:
         help="pointnet-seg: weight of the target's points in the cross-entropy",
     )
     p.add_argument("--no-point-dice", action="store_true", help="pointnet-seg: cross-entropy only")
+    p.add_argument(
+        "--fine",
+        type=int,
+        default=0,
+        help="deeplabv3: channels of a stride-2 decoder skip for thin objects (0: none)",
+    )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_detector)

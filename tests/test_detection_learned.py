@@ -138,17 +138,33 @@ def test_generate_randomized_dataset(tmp_path) -> None:  # type: ignore[no-untyp
 # --------------------------------------------------------------------------- the network
 
 
+@pytest.mark.parametrize("fine", [0, 8])
 @pytest.mark.parametrize("fusion", FUSIONS)
-def test_network_shapes(fusion: str) -> None:
-    net = DeepLabV3Plus(SegNetConfig(fusion=fusion)).eval()
+def test_network_shapes(fusion: str, fine: int) -> None:
+    net = DeepLabV3Plus(SegNetConfig(fusion=fusion, fine=fine)).eval()
     with torch.inference_mode():
         out = net(torch.rand(2, 3, 120, 160), torch.rand(2, 1, 120, 160))
     assert out.shape == (2, 18, 120, 160)
+    assert (net.refine is not None) == (fine > 0)
     if fusion != "none":
         with pytest.raises(InvalidValueError, match="depth"):
             net(torch.rand(1, 3, 64, 64))
     with pytest.raises(InvalidValueError, match="fusion"):
         SegNetConfig(fusion="late")
+    with pytest.raises(InvalidValueError, match="fine"):
+        SegNetConfig(fine=-1)
+
+
+def test_the_fine_skip_keeps_the_layout_of_older_weights() -> None:
+    """Weights saved before the stride-2 skip existed (no ``fine`` in their network
+    config) load into the same layout: the skip adds modules, it renames none."""
+    old = DeepLabV3Plus(SegNetConfig(fusion="feature"))
+    cfg = SegNetConfig.from_dict({k: v for k, v in old.config.to_dict().items() if k != "fine"})
+    assert cfg.fine == 0
+    DeepLabV3Plus(cfg).load_state_dict(old.state_dict())  # strict
+    new = DeepLabV3Plus(SegNetConfig(fusion="feature", fine=8)).state_dict()
+    assert set(old.state_dict()) < set(new)
+    assert all(k.startswith(("fine_proj.", "refine.")) for k in set(new) - set(old.state_dict()))
 
 
 def test_metrics_from_a_confusion_matrix() -> None:
@@ -214,6 +230,19 @@ def test_stopped_run_resumes_to_the_same_weights(trained, dataset_dir, tmp_path)
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
     with pytest.raises(RedsimError, match="config"):
         dt.train_detector(dataset_dir, out, _cfg(lr=1e-3), progress=False)
+
+
+def test_fine_skip_trains_and_is_stored_with_the_weights(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "fine"
+    dt.train_detector(
+        dataset_dir, out, _cfg(fusion="feature", fine=8, steps=8, eval_every=8), progress=False
+    )
+    net, meta = load_weights(out / "best.pt")
+    assert isinstance(net, DeepLabV3Plus) and net.config.fine == 8 and net.refine is not None
+    assert meta["train"]["fine"] == 8
+    det = make_detector("deeplab-feature", weights=out / "best.pt")
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    assert det.segment(rgb, np.full((120, 160), 0.5)).shape == (120, 160)
 
 
 def test_learned_detector_interface(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
@@ -382,7 +411,7 @@ def test_folded_batch_norms_give_the_same_logits() -> None:
     from redsim.detection.segnet import fold_batch_norms
 
     torch.manual_seed(2)
-    net = DeepLabV3Plus(SegNetConfig(fusion="feature"))
+    net = DeepLabV3Plus(SegNetConfig(fusion="feature", fine=8))
     net.train()
     with torch.no_grad():  # move the running statistics off their defaults
         for _ in range(3):

@@ -61,6 +61,11 @@ class SegNetConfig:
     """ASPP and decoder channels."""
     rates: tuple[int, int, int] = (3, 6, 9)
     """ASPP dilation rates at output stride 8 (a 30 x 40 map at 240 x 320)."""
+    fine: int = 0
+    """Channels of a second skip from the stem's stride-2 features (0: none, the
+    DeepLabV3+ layout). With it, the stride-4 logits are upsampled to stride 2, joined
+    with these features, and a separable convolution adds a correction to them: a 3 mm
+    knife is 2-4 pixels wide at 240 x 320, narrower than one cell of the stride-4 map."""
 
     def __post_init__(self) -> None:
         if self.fusion not in FUSIONS:
@@ -69,6 +74,8 @@ class SegNetConfig:
             )
         if self.classes < 2:
             raise InvalidValueError(f"classes must be >= 2, got {self.classes}")
+        if self.fine < 0:
+            raise InvalidValueError(f"fine (skip channels) must be >= 0, got {self.fine}")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -128,6 +135,13 @@ class Encoder(nn.Module):
         high = self.stage4(self.stage3(self.stage2(low)))
         return low, high
 
+    def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The stride-2 (the stem's first convolution), stride-4 and stride-8 features."""
+        fine = self.stem[0](x)
+        low = self.stage1(self.stem[2](self.stem[1](fine)))
+        high = self.stage4(self.stage3(self.stage2(low)))
+        return fine, low, high
+
 
 def _separable(cin: int, cout: int, dilation: int = 1) -> nn.Sequential:
     """Atrous separable convolution (DeepLabV3+): depthwise 3x3, then pointwise 1x1."""
@@ -163,32 +177,46 @@ class DeepLabV3Plus(nn.Module):
         self.config = cfg = config or SegNetConfig()
         w = cfg.widths
         self.encoder = Encoder(4 if cfg.fusion == "pixel" else 3, w)
-        low_c, high_c = w[0], w[3]
+        fine_c, low_c, high_c = w[0] // 2, w[0], w[3]
         self.depth_encoder: Encoder | None = None
         if cfg.fusion == "feature":
             half = (w[0] // 2, w[1] // 2, w[2] // 2, w[3] // 2)
             self.depth_encoder = Encoder(1, half)  # type: ignore[arg-type]
-            low_c, high_c = low_c + half[0], high_c + half[3]
+            fine_c, low_c, high_c = fine_c + half[0] // 2, low_c + half[0], high_c + half[3]
         self.aspp = ASPP(high_c, cfg.aspp, cfg.rates)
         self.low_proj = _conv_bn(low_c, 24, 1)
         self.decoder = nn.Sequential(
             _separable(cfg.aspp + 24, cfg.aspp), _separable(cfg.aspp, cfg.aspp)
         )
         self.classifier = nn.Conv2d(cfg.aspp, cfg.classes, 1)
+        self.fine_proj: nn.Module | None = None
+        self.refine: nn.Module | None = None
+        if cfg.fine:
+            k = cfg.classes + cfg.fine
+            self.fine_proj = _conv_bn(fine_c, cfg.fine, 1)
+            self.refine = nn.Sequential(
+                nn.Conv2d(k, k, 3, 1, 1, groups=k, bias=False),
+                nn.BatchNorm2d(k),
+                nn.ReLU(inplace=True),
+                nn.Conv2d(k, cfg.classes, 1),
+            )
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
         fusion = self.config.fusion
         if fusion != "none" and depth is None:
             raise InvalidValueError(f"the {fusion!r} fusion needs a depth input")
         x = torch.cat([rgb, depth], dim=1) if fusion == "pixel" and depth is not None else rgb
-        low, high = self.encoder(x)
+        fine, low, high = self.encoder.features(x)
         if self.depth_encoder is not None and depth is not None:
-            d_low, d_high = self.depth_encoder(depth)
+            d_fine, d_low, d_high = self.depth_encoder.features(depth)
             low, high = torch.cat([low, d_low], 1), torch.cat([high, d_high], 1)
+            fine = torch.cat([fine, d_fine], 1)
         y = self.aspp(high)
         y = F.interpolate(y, size=low.shape[2:], mode="bilinear", align_corners=False)
-        y = self.decoder(torch.cat([y, self.low_proj(low)], dim=1))
-        y = self.classifier(y)
+        y = self.classifier(self.decoder(torch.cat([y, self.low_proj(low)], dim=1)))
+        if self.fine_proj is not None and self.refine is not None:
+            y = F.interpolate(y, size=fine.shape[2:], mode="bilinear", align_corners=False)
+            y = y + self.refine(torch.cat([y, self.fine_proj(fine)], dim=1))
         return F.interpolate(y, size=rgb.shape[2:], mode="bilinear", align_corners=False)
 
 

@@ -79,6 +79,9 @@ class DetectorTrainConfig:
     predicted and true target points) to the cross-entropy."""
     threads: int = 0
     """Torch threads (0: torch's default)."""
+    fine: int = 0
+    """``deeplabv3``: channels of the stride-2 decoder skip (:class:`SegNetConfig`'s
+    ``fine``; 0: none)."""
 
     def __post_init__(self) -> None:
         if not self.point_pos_weight > 0:
@@ -87,7 +90,7 @@ class DetectorTrainConfig:
             raise InvalidValueError(
                 f"unknown detector model {self.model!r}; valid: {', '.join(MODELS)}"
             )
-        SegNetConfig(fusion=self.fusion)  # checks the fusion name
+        SegNetConfig(fusion=self.fusion, fine=self.fine)  # checks the fusion and the skip
         if self.model == "pointnet-seg" and self.fusion != "none":
             raise InvalidValueError(
                 "pointnet-seg reads depth as its point cloud: it takes no --depth fusion"
@@ -302,7 +305,7 @@ def build_net(config: DetectorTrainConfig) -> Any:
 
     if config.model == "pointnet-seg":
         return PointSegNet()
-    return DeepLabV3Plus(SegNetConfig(fusion=config.fusion))
+    return DeepLabV3Plus(SegNetConfig(fusion=config.fusion, fine=config.fine))
 
 
 def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
