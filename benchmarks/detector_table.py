@@ -8,7 +8,10 @@ Usage:
 ``--runs`` holds one ``redsim train detector`` run folder per model: ``dl-none``,
 ``dl-pixel``, ``dl-feature`` (``--model deeplabv3 --depth ...``) and ``pointnet-seg``;
 missing ones are skipped (``--models`` picks some; ``--section`` names the RESULTS.md
-section, so a model trained later gets its own without redoing the others). Each best-validation checkpoint is scored on every
+section, so a model trained later gets its own without redoing the others).
+``--variant LABEL=DETECTOR:FOLDER`` (repeatable) adds a row for another run of a
+registered detector's network (another recipe, say), labelled ``LABEL``; ``--models ''``
+scores the variants alone. Every row also gets its per-class IU. Each best-validation checkpoint is scored on every
 ``--view-stride``-th view of the test scenes (semantic metrics with 95 % bootstrap
 intervals over views, and the target-mask IoU every detector gets), and on fresh
 randomised scenes the dataset never held (``--fresh-scenes``, seed 9000). Inference
@@ -81,16 +84,31 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/det/eval"))
     ap.add_argument("--models", default=",".join(n for n, _ in MODELS))
     ap.add_argument("--section", default="detectors")
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="LABEL=DETECTOR:FOLDER",
+        help="another run folder (under --runs) of a registered detector, as its own row",
+    )
     args = ap.parse_args()
-    wanted = args.models.split(",")
+    wanted = [w for w in args.models.split(",") if w]
     unknown = sorted(set(wanted) - {n for n, _ in MODELS})
     if unknown:
         ap.error(f"unknown --models {unknown}; allowed: {', '.join(n for n, _ in MODELS)}")
+    jobs = [(name, name, folder) for name, folder in MODELS if name in wanted]
+    for v in args.variant:
+        label, sep, rest = v.partition("=")
+        det, sep2, folder = rest.partition(":")
+        if not (sep and sep2 and label and folder) or det not in {n for n, _ in MODELS}:
+            ap.error(
+                f"--variant {v!r}: expected LABEL=DETECTOR:FOLDER with DETECTOR one of "
+                f"{', '.join(n for n, _ in MODELS)}"
+            )
+        jobs.append((label, det, folder))
     torch.set_num_threads(1)
     rows: list[dict[str, Any]] = []
-    for name, folder in MODELS:
-        if name not in wanted:
-            continue
+    for label, name, folder in jobs:
         run = args.runs / folder
         weights = run / "best.pt"
         if not weights.is_file():
@@ -99,7 +117,7 @@ def main() -> None:
         log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
         test = evaluate_detector(
             name,
-            args.out / name / "test",
+            args.out / label / "test",
             data=args.data,
             weights=weights,
             view_stride=args.view_stride,
@@ -107,7 +125,7 @@ def main() -> None:
         )
         fresh = evaluate_detector(
             name,
-            args.out / name / "fresh",
+            args.out / label / "fresh",
             scenes=args.fresh_scenes,
             seed=9000,
             weights=weights,
@@ -117,7 +135,8 @@ def main() -> None:
         ckpt = torch.load(weights, weights_only=True, map_location="cpu")
         rows.append(
             {
-                "detector": name,
+                "detector": label,
+                "network": name,
                 "run": str(run),
                 "config": ckpt["train"],
                 "best_step": ckpt["step"],
@@ -129,7 +148,7 @@ def main() -> None:
                 "ms_per_view_1thread": _time_inference(name, weights, args.data),
             }
         )
-        print(f"{name}: done", flush=True)
+        print(f"{label}: done", flush=True)
     md = _markdown(rows, args)
     payload = {"rows": rows, "git_commit": git_commit(), "machine": machine(), "args": vars(args)}
     write_section(args.section, md, json.loads(json.dumps(payload, default=str)))
@@ -159,7 +178,7 @@ def _markdown(rows: list[dict[str, Any]], args: argparse.Namespace) -> str:
     for r in rows:
         t, f = r["test"], r["fresh"]
         met, ci = t.get("metrics"), t.get("intervals_95", {})
-        fusion = r["config"].get("fusion") if r["detector"].startswith("deeplab") else None
+        fusion = r["config"].get("fusion") if r["network"].startswith("deeplab") else None
         paper = " / ".join(f"{x:.2f}" for x in PAPER[fusion]) if fusion else "-"
 
         def cell(k: str, met: Any = met, ci: Any = ci) -> str:
@@ -176,6 +195,22 @@ def _markdown(rows: list[dict[str, Any]], args: argparse.Namespace) -> str:
             f"{_pct(t['target_miss'])} % | {fresh_iu} / {_pct(f['target_iou'])} | "
             f"{r['ms_per_view_1thread']:.1f} | {r['train_seconds'] / 60:.0f} |"
         )
+    per_class = [r for r in rows if r.get("test_class_iu")]
+    if per_class:
+        from redsim.assets import catalog
+
+        names = {e.class_id: k for k, e in catalog.load_catalog().items()}
+        k = len(per_class[0]["test_class_iu"])
+        lines += [
+            "",
+            "Per-class IU on the test split [%]:",
+            "",
+            "| detector | " + " | ".join(names.get(c, "background") for c in range(k)) + " |",
+            "|---|" + "---:|" * k,
+        ]
+        for r in per_class:
+            ius = " | ".join(_pct(x) for x in r["test_class_iu"])
+            lines.append(f"| {r['detector']} | {ius} |")
     return "\n".join(lines)
 
 
