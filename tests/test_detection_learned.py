@@ -464,3 +464,16 @@ def test_shipped_pointnet_seg_flags_the_target_points(sampled_scene: scene.Scene
     """The shipped point-cloud segmenter loads and flags most of each object's pixels in
     a randomised render it never saw."""
     assert _mean_object_iou(make_detector("pointnet-seg"), sampled_scene, 78, 120) > 0.4
+
+
+def test_class_map_equals_argmax_ties_included() -> None:
+    from redsim.detection.segnet import class_map
+
+    torch.manual_seed(3)
+    logits = torch.randn(2, 18, 24, 32)
+    logits[:, 5] = logits[:, 2]  # exact ties: the lower class wins, as in argmax
+    logits[0, :, 0, 0] = 1.0
+    ids = class_map(logits)
+    assert ids.dtype == torch.uint8 and ids.shape == (2, 24, 32)
+    assert torch.equal(ids.long(), logits.argmax(1))
+    assert torch.equal(class_map(logits[1]).long(), logits[1].argmax(0))

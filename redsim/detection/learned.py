@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim.detection.base import DETECTORS, DetectionInput, Detector
-from redsim.detection.segnet import DeepLabV3Plus, fold_batch_norms
+from redsim.detection.segnet import DeepLabV3Plus, class_map, fold_batch_norms
 from redsim.errors import InvalidValueError, RedsimError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -92,7 +92,7 @@ class SegmentationDetector(Detector):
         finally:
             if self.threads > 0:
                 torch.set_num_threads(prev)
-        classes = logits[0].argmax(0).numpy().astype(np.uint8)
+        classes = class_map(logits[0]).numpy()
         if (h, w) != (rh, rw):  # the class map, not the 18 logit planes, is resized
             classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
         return classes

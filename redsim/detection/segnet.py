@@ -64,8 +64,9 @@ class SegNetConfig:
     fine: int = 0
     """Channels of a second skip from the stem's stride-2 features (0: none, the
     DeepLabV3+ layout). With it, the stride-4 logits are upsampled to stride 2, joined
-    with these features, and a separable convolution adds a correction to them: a 3 mm
-    knife is 2-4 pixels wide at 240 x 320, narrower than one cell of the stride-4 map."""
+    with these features, and a separable convolution adds a correction to them (meant
+    for thin parts narrower than one cell of the stride-4 map; docs/detection.md has
+    what it did)."""
 
     def __post_init__(self) -> None:
         if self.fusion not in FUSIONS:
@@ -227,6 +228,22 @@ def to_tensors(
     x = torch.from_numpy(np.array(rgb, dtype=np.uint8)).permute(0, 3, 1, 2).float().div_(255.0)
     d = torch.from_numpy(np.asarray(depth_mm, dtype=np.float32) / 1000.0).unsqueeze(1)
     return x, normalise_depth(d)
+
+
+def class_map(logits: torch.Tensor) -> torch.Tensor:
+    """(..., C, H, W) logits -> (..., H, W) uint8 class ids, equal to ``argmax`` over C.
+
+    ``argmax`` over the channel axis of a (C, H, W) tensor walks memory with a stride of
+    H x W and takes 20 ms for 18 x 240 x 320 on one core; comparing the planes one by one
+    (strictly greater, so the first of tied classes wins, as in ``argmax``) takes about 3
+    ms. Logits must be finite."""
+    best = logits[..., 0, :, :].clone()
+    ids = torch.zeros(best.shape, dtype=torch.uint8)
+    for c in range(1, logits.shape[-3]):
+        plane = logits[..., c, :, :]
+        ids[plane > best] = c
+        torch.maximum(best, plane, out=best)
+    return ids
 
 
 def fold_batch_norms(net: nn.Module) -> nn.Module:

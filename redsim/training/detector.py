@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from redsim import io, provenance
 from redsim.detection.checkpoint import FORMAT, FORMAT_VERSION
-from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, to_tensors
+from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, class_map, to_tensors
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.training.checkpoint import save
 
@@ -244,7 +244,7 @@ def confusion_per_image(
         for s in starts:
             sl = slice(s, min(s + batch, len(data)))
             x, d = to_tensors(data.rgb[sl], data.depth_mm[sl])
-            pred = net(x, d).argmax(1)
+            pred = class_map(net(x, d)).long()
             truth = torch.from_numpy(np.asarray(data.label[sl], dtype=np.int64))
             for k in range(pred.shape[0]):
                 out[s + k] = multiclass_confusion_matrix(
