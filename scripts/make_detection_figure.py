@@ -1,0 +1,80 @@
+"""Regenerate docs/img/detection.png: the shipped ``learned`` detector on a fresh scene.
+
+A scene the dataset never held (scene seed 9001), rendered with domain randomisation at
+240 x 320 from three viewpoints. Each row: the RGB view, the true class of every pixel,
+the detector's class map, and the target mask of the least visible object (green:
+found, red: missed, blue: labelled target but not it). Usage:
+.venv/bin/python scripts/make_detection_figure.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from redsim import geometry, render, scene, viz
+from redsim.assets import catalog
+from redsim.detection import DetectionInput, make_detector
+from redsim.randomization import ON, scene_rng, view_rng
+
+OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "detection.png"
+SEED = 9001
+VIEWS = (40, 100, 160)
+
+
+def _caption(img: np.ndarray, text: str) -> np.ndarray:
+    for colour, width in (((255, 255, 255), 3), ((20, 20, 20), 1)):
+        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, width, cv2.LINE_AA)
+    return img
+
+
+def main() -> None:
+    entries = catalog.load_catalog()
+    palette = np.random.default_rng(5).integers(40, 255, (256, 3)).astype(np.uint8)
+    palette[0] = 0
+    sc = scene.sample_scene(SEED)
+    class_of = np.zeros(256, np.uint8)
+    for obj in sc.objects:
+        class_of[obj.instance_id] = entries[obj.name].class_id
+    det = make_detector("learned")
+    sm = scene.build_model(sc, with_robot=False, textured=True)
+    data = sm.make_data()
+    rows = []
+    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
+        r.randomize_scene(scene_rng(SEED, 0))
+        for v in VIEWS:
+            view = r.render_viewpoint(
+                data, geometry.viewpoint_from_index(v), amodal=False, rng=view_rng(SEED, 0, v)
+            )
+            modal = view.need("modal")
+            ids, counts = np.unique(modal[modal > 0], return_counts=True)
+            target = int(ids[np.argmin(counts)])
+            name = next(o.name for o in sc.objects if o.instance_id == target)
+            truth = class_of[modal]
+            pred = det.segment(view.need("rgb"), view.need("depth_m"))
+            mask = pred == entries[name].class_id
+            true_mask = modal == target
+            overlay = np.zeros((*mask.shape, 3), np.uint8)
+            overlay[mask & true_mask] = (60, 200, 60)
+            overlay[~mask & true_mask] = (220, 50, 50)
+            overlay[mask & ~true_mask] = (60, 90, 230)
+            iou = (mask & true_mask).sum() / max(1, (mask | true_mask).sum())
+            rows.append(
+                np.concatenate(
+                    [
+                        _caption(view.need("rgb").copy(), f"view {v}"),
+                        _caption(palette[truth], "true classes"),
+                        _caption(palette[pred], "learned"),
+                        _caption(overlay, f"{name}: IoU {iou:.2f}"),
+                    ],
+                    axis=1,
+                )
+            )
+    viz.save_png(OUT, np.concatenate(rows, axis=0))
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()
