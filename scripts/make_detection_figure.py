@@ -16,7 +16,7 @@ import numpy as np
 
 from redsim import geometry, render, scene, viz
 from redsim.assets import catalog
-from redsim.detection import DetectionInput, make_detector
+from redsim.detection import make_detector
 from redsim.randomization import ON, scene_rng, view_rng
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "detection.png"
