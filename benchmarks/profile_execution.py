@@ -104,9 +104,11 @@ def main() -> None:
         self.step_observer = timed_observe
 
     phys.ScenePhysics.__init__ = init_t  # type: ignore[method-assign]
+    sim_p = 0.0
     try:
         for s in specs:
-            run_trial(s, task, scene_cache=cache)
+            rec = run_trial(s, task, scene_cache=cache)
+            sim_p += float((rec.execution or {}).get("sim_seconds", 0.0))
     finally:
         phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
         mujoco.set_mjcb_time(None)
@@ -139,6 +141,12 @@ def main() -> None:
         f"{100 * totals['mjTIMER_POS_MAKE'] / step:.0f} %, the constraint solver "
         f"{100 * totals['mjTIMER_CONSTRAINT'] / step:.0f} %.",
         "",
+        f"mj_step alone (MuJoCo's step timer in the profiled pass) takes "
+        f"{1000 * step / max(round(sim_p / 0.002), 1):.3f} ms per step: with no Python around "
+        f"it at all, the execution could run at most {sim_p / step:.1f}x real time, so the "
+        "goal below needs a change of the physics itself (timestep, solver, contacts), "
+        "which changes the records.",
+        "",
         "Goal (issue 15): >= 15x real time in 8-object clutter with outcomes unchanged: "
         + (
             "**reached**"
@@ -154,7 +162,8 @@ def main() -> None:
             "execution_profile",
             markdown,
             {"machine": info, "commit": commit, "trials": indices, "stats": mean,
-             "timers_s": totals, "rtf": {"shipped": sim_a / wall_a, "sleep": sim_b / wall_b},
+             "timers_s": totals, "rtf": {"shipped": sim_a / wall_a, "sleep": sim_b / wall_b,
+                                         "mj_step_only": sim_p / step},
              "identical_with_sleep": same, "same_outcome_with_sleep": same_outcome},
         )  # fmt: skip
 
