@@ -16,8 +16,10 @@ import numpy as np
 
 from redsim import geometry, render, scene, viz
 from redsim.assets import catalog
+from redsim.benchmark.trial import detection_quality
 from redsim.detection import make_detector
 from redsim.randomization import ON, scene_rng, view_rng
+from redsim.training.detector import view_labels
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "detection.png"
 SEED = 9001
@@ -35,9 +37,8 @@ def main() -> None:
     palette = np.random.default_rng(5).integers(40, 255, (256, 3)).astype(np.uint8)
     palette[0] = 0
     sc = scene.sample_scene(SEED)
-    class_of = np.zeros(256, np.uint8)
-    for obj in sc.objects:
-        class_of[obj.instance_id] = entries[obj.name].class_id
+    instance_ids = tuple(o.instance_id for o in sc.objects)
+    class_ids = tuple(entries[o.name].class_id for o in sc.objects)
     det = make_detector("learned")
     sm = scene.build_model(sc, with_robot=False, textured=True)
     data = sm.make_data()
@@ -52,7 +53,7 @@ def main() -> None:
             ids, counts = np.unique(modal[modal > 0], return_counts=True)
             target = int(ids[np.argmin(counts)])
             name = next(o.name for o in sc.objects if o.instance_id == target)
-            truth = class_of[modal]
+            truth = view_labels(modal, instance_ids, class_ids)
             pred = det.segment(view.need("rgb"), view.need("depth_m"))
             mask = pred == entries[name].class_id
             true_mask = modal == target
@@ -60,7 +61,7 @@ def main() -> None:
             overlay[mask & true_mask] = (60, 200, 60)
             overlay[~mask & true_mask] = (220, 50, 50)
             overlay[mask & ~true_mask] = (60, 90, 230)
-            iou = (mask & true_mask).sum() / max(1, (mask | true_mask).sum())
+            iou = detection_quality(mask, true_mask)["iou"]
             rows.append(
                 np.concatenate(
                     [

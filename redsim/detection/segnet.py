@@ -131,12 +131,7 @@ class Encoder(nn.Module):
         self.stage3 = _Residual(w1, w2, dilation=2)
         self.stage4 = _Residual(w2, w3, dilation=4)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        low = self.stage1(self.stem(x))
-        high = self.stage4(self.stage3(self.stage2(low)))
-        return low, high
-
-    def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The stride-2 (the stem's first convolution), stride-4 and stride-8 features."""
         fine = self.stem[0](x)
         low = self.stage1(self.stem[2](self.stem[1](fine)))
@@ -207,9 +202,9 @@ class DeepLabV3Plus(nn.Module):
         if fusion != "none" and depth is None:
             raise InvalidValueError(f"the {fusion!r} fusion needs a depth input")
         x = torch.cat([rgb, depth], dim=1) if fusion == "pixel" and depth is not None else rgb
-        fine, low, high = self.encoder.features(x)
+        fine, low, high = self.encoder(x)
         if self.depth_encoder is not None and depth is not None:
-            d_fine, d_low, d_high = self.depth_encoder.features(depth)
+            d_fine, d_low, d_high = self.depth_encoder(depth)
             low, high = torch.cat([low, d_low], 1), torch.cat([high, d_high], 1)
             fine = torch.cat([fine, d_fine], 1)
         y = self.aspp(high)
