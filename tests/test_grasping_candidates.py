@@ -297,3 +297,25 @@ def test_bite_keeps_hands_whose_target_points_lie_deep_enough() -> None:
     assert not cd.biting(back[None], cloud, hand, bite)[0]
     with pytest.raises(Exception, match="bite"):
         cd.CandidateConfig(min_bite_m=-0.001)
+
+
+def test_biting_and_images_from_one_volume_search() -> None:
+    """The planner searches each hand's descriptor volume once: ``biting`` on those pairs
+    gives the counts of its own box search, and the images are the same, also after the
+    kept hands are renumbered."""
+    cloud = _cylinder_cloud(True)
+    hand = hand_model()
+    cfg = cd.CandidateConfig(num_samples=120, min_bite_m=0.012)
+    poses = cd.generate_candidates(cloud, hand, np.random.default_rng(3), cfg).world_T_tcp
+    volume = ds.volume_points(cloud, poses, hand)
+    assert volume.inside.any() and volume.num_hands == len(poses)
+    alone = cd.biting(poses, cloud, hand, cfg)
+    assert 0 < alone.sum() < len(poses)  # the test decides something here
+    np.testing.assert_array_equal(cd.biting(poses, cloud, hand, cfg, volume), alone)
+    kept = np.flatnonzero(alone)
+    np.testing.assert_array_equal(
+        ds.grasp_images(cloud, poses[kept], hand, volume=volume.subset(kept)),
+        ds.grasp_images(cloud, poses[kept], hand),
+    )
+    with pytest.raises(Exception, match="hands"):
+        ds.grasp_images(cloud, poses[kept], hand, volume=volume)

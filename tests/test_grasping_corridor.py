@@ -255,3 +255,33 @@ def test_the_descent_test_matches_raising_the_hand_step_by_step() -> None:
         want[todo] |= poses_hit_boxes(up, points, (box,), tree)
     assert 20 < want.sum() < n - 20  # both outcomes occur
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("aspect", [0.5, 1.0, 1.5, 3.0, 100.0])
+def test_box_pairs_find_every_point_once_whatever_the_tiling(aspect: float) -> None:
+    """``box_pairs`` cuts a box into tiles searched one by one: the (pose, point) pairs
+    are exactly those a test of every point at every pose finds, each once."""
+    from scipy.spatial import cKDTree
+
+    from redsim.grasping.corridor import box_pairs, tcp_coordinates
+    from redsim.grasping.hand import Box
+
+    rng = np.random.default_rng(5)
+    rotations = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(40)]
+    poses = np.stack(
+        [
+            geo.make_transform(r * np.sign(np.linalg.det(r)), rng.uniform(-0.05, 0.05, 3))
+            for r in rotations
+        ]
+    )
+    points = rng.uniform(-0.12, 0.12, (3000, 3))
+    box = Box((-0.011, -0.005, -0.16), (0.011, 0.005, 0.02))  # a finger swept 14 cm back
+    local = tcp_coordinates(poses, points)
+    h, j, xyz = box_pairs(poses, box, cKDTree(points), local, aspect=aspect)
+    m_all, n_all = np.meshgrid(np.arange(len(poses)), np.arange(len(points)), indexing="ij")
+    every = np.stack(local(m_all.ravel(), n_all.ravel()), axis=1)
+    inside = box.contains(every)
+    expected = set(zip(m_all.ravel()[inside].tolist(), n_all.ravel()[inside].tolist(), strict=True))
+    found = list(zip(h.tolist(), j.tolist(), strict=True))
+    assert len(expected) > 100 and len(found) == len(set(found)) and set(found) == expected
+    np.testing.assert_array_equal(xyz, np.stack(local(h, j), axis=1))

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,8 +37,11 @@ from scipy.spatial import cKDTree
 from redsim.errors import InvalidValueError
 from redsim.grasping.base import TURN_ABOUT_APPROACH
 from redsim.grasping.cloud import Cloud
-from redsim.grasping.corridor import Corridor, points_in_box, poses_hit_boxes
+from redsim.grasping.corridor import Corridor, points_in_box, poses_hit_boxes, tcp_coordinates
 from redsim.grasping.hand import Box, HandModel
+
+if TYPE_CHECKING:
+    from redsim.grasping.descriptors import VolumePoints
 
 FloatArray = NDArray[np.float64]
 
@@ -447,15 +451,29 @@ def closing_region_box(hand: HandModel) -> Box:
 
 
 def biting(
-    world_T_tcp: NDArray[np.float64], cloud: Cloud, hand: HandModel, config: CandidateConfig
+    world_T_tcp: NDArray[np.float64],
+    cloud: Cloud,
+    hand: HandModel,
+    config: CandidateConfig,
+    volume: VolumePoints | None = None,
 ) -> NDArray[np.bool_]:
     """(M,) hands holding ``min_points`` target voxels at least ``min_bite_m`` behind the
-    fingertips (all True when the test is off)."""
+    fingertips (all True when the test is off).
+
+    ``volume``: these hands' :func:`~redsim.grasping.descriptors.volume_points`; the
+    tested box lies inside that volume, so its pairs are reused instead of a new search
+    (the same counts: each pair is tested in the box tests' own arithmetic)."""
     if config.min_bite_m <= 0:
         return np.ones(len(world_T_tcp), dtype=bool)
     box = closing_region_box(hand)
     deep = Box(box.lo, (box.hi[0], box.hi[1], hand.fingertip_z_m - config.min_bite_m))
-    return points_in_box(world_T_tcp, cloud.points[cloud.roi], deep) >= config.min_points
+    if volume is None:
+        return points_in_box(world_T_tcp, cloud.points[cloud.roi], deep) >= config.min_points
+    poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    on_target = cloud.roi[volume.point]
+    h, q = volume.hand[on_target], volume.point[on_target]
+    inside = deep.contains(np.stack(tcp_coordinates(poses, cloud.points)(h, q), axis=1))
+    return np.bincount(h[inside], minlength=len(poses)) >= config.min_points
 
 
 def others_between_fingers(

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -219,30 +220,85 @@ def below_support(
     return np.asarray(lowest_point(world_T_tcp, boxes) < support_z, dtype=bool)
 
 
+TILE_ASPECT = 3.0
+""":func:`box_pairs` cuts a box into tiles about this many times its thinnest side long
+(by default: only long boxes are cut; each tile costs a search of its own)."""
+
+
+def box_pairs(
+    poses: FloatArray,
+    box: Box,
+    tree: cKDTree,
+    local: Callable[[NDArray[np.intp], NDArray[np.intp]], tuple[FloatArray, ...]],
+    aspect: float | None = None,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
+    """(pose, point) index pairs with the point inside the tcp-frame ``box`` at the pose,
+    and the point's (n, 3) tcp-frame coordinates.
+
+    ``tree`` holds the points; ``local(h, j)`` returns the tcp-frame x, y and z of points
+    ``j`` at poses ``h``. The box is cut into tiles about ``aspect`` times its thinnest
+    side long (``TILE_ASPECT``); the points within each tile's circumscribed ball are
+    transformed and tested. A long, thin box (a finger, a swept approach) so fetches
+    several times fewer points than its own ball holds. A point inside the box is kept
+    once, by the tile whose half-open cell its coordinates fall in, so the result is the
+    same set of pairs whatever the tiling (its order is not specified).
+    """
+    lo, hi = np.asarray(box.lo, dtype=np.float64), np.asarray(box.hi, dtype=np.float64)
+    extent = hi - lo
+    side = max(float(extent.min()) * (TILE_ASPECT if aspect is None else aspect), 1e-3)
+    cells = [max(round(float(e) / side), 1) for e in extent]
+    step = extent / np.asarray(cells)
+    radius = float(np.linalg.norm(step) / 2.0) * (1.0 + 1e-9) + 1e-12
+    # cell k of axis a: [edges[a][k], edges[a][k + 1]), the last one closed at hi
+    edges = [[*(lo[a] + k * step[a] for k in range(cells[a])), hi[a]] for a in range(3)]
+    rot = poses[:, :3, :3]
+    parts_h, parts_j, parts_l = [], [], []
+    for cell in np.ndindex(*cells):
+        centre = lo + (np.asarray(cell) + 0.5) * step
+        centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
+        pairs = cKDTree(centres).sparse_distance_matrix(tree, radius, output_type="ndarray")
+        h = pairs["i"].astype(np.intp)
+        j = pairs["j"].astype(np.intp)
+        xyz = local(h, j)
+        keep = np.ones(len(h), dtype=bool)
+        for a, k in enumerate(cell):
+            c = xyz[a]
+            keep &= c >= edges[a][k]
+            keep &= (c <= hi[a]) if k == cells[a] - 1 else (c < edges[a][k + 1])
+        parts_h.append(h[keep])
+        parts_j.append(j[keep])
+        parts_l.append(np.stack([c[keep] for c in xyz], axis=1))
+    return np.concatenate(parts_h), np.concatenate(parts_j), np.concatenate(parts_l)
+
+
+def tcp_coordinates(
+    poses: FloatArray, points: FloatArray
+) -> Callable[[NDArray[np.intp], NDArray[np.intp]], tuple[FloatArray, ...]]:
+    """``local(h, j)``: the x, y and z of ``points[j]`` in the frames ``poses[h]``.
+
+    The arithmetic every box test here uses (the products sum in the order of
+    ``einsum("nji,nj->ni", rot, diff)``), so two tests of one pair always agree."""
+    axes = [np.ascontiguousarray(poses[:, :3, k]) for k in range(3)]  # hand axes, world
+    origin = np.ascontiguousarray(poses[:, :3, 3])
+
+    def local(h: NDArray[np.intp], j: NDArray[np.intp]) -> tuple[FloatArray, ...]:
+        diff = points[j] - origin[h]
+        d0, d1, d2 = diff[:, 0], diff[:, 1], diff[:, 2]
+        out = []
+        for axis in axes:
+            a = axis[h]
+            out.append(d0 * a[:, 0] + d1 * a[:, 1] + d2 * a[:, 2])
+        return tuple(out)
+
+    return local
+
+
 def _box_hits(
     poses: FloatArray, points: FloatArray, box: Box, tree: cKDTree
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """(pose, point) index pairs with the point inside the tcp-frame ``box`` at the pose.
-
-    Only the points within the box's circumscribed ball are transformed and tested."""
-    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
-    rot = poses[:, :3, :3]
-    centres = np.einsum("mij,j->mi", rot, (lo + hi) / 2.0) + poses[:, :3, 3]
-    pairs = cKDTree(centres).sparse_distance_matrix(
-        tree, float(np.linalg.norm(hi - lo) / 2.0), output_type="ndarray"
-    )
-    h = pairs["i"].astype(np.intp)
-    j = pairs["j"].astype(np.intp)
-    local = np.einsum("nji,nj->ni", rot[h], points[j] - poses[h, :3, 3])
-    inside = (
-        (local[:, 0] >= lo[0])
-        & (local[:, 0] <= hi[0])
-        & (local[:, 1] >= lo[1])
-        & (local[:, 1] <= hi[1])
-        & (local[:, 2] >= lo[2])
-        & (local[:, 2] <= hi[2])
-    )
-    return h[inside], j[inside]
+    """(pose, point) index pairs with the point inside the tcp-frame ``box`` at the pose."""
+    h, j, _ = box_pairs(poses, box, tree, tcp_coordinates(poses, points))
+    return h, j
 
 
 def poses_hit_boxes(

@@ -30,7 +30,8 @@ from scipy.spatial import cKDTree
 
 from redsim.errors import InvalidValueError
 from redsim.grasping.cloud import Cloud
-from redsim.grasping.hand import HandModel
+from redsim.grasping.corridor import box_pairs
+from redsim.grasping.hand import Box, HandModel
 
 FloatArray = NDArray[np.float64]
 CHANNELS_PER_PROJECTION = 5
@@ -62,50 +63,77 @@ class DescriptorConfig:
         return 3 * (CHANNELS_PER_PROJECTION if self.occlusion else CHANNELS_PER_PROJECTION - 1)
 
 
+VOLUME_MARGIN_M = 1e-9
+""":func:`volume_points` also keeps the points this close outside the volume, so that
+box tests inside it (:func:`~redsim.grasping.candidates.biting`), which round their
+coordinates differently in the last bits, can reuse its pairs and miss none."""
+
+
 @dataclasses.dataclass
 class VolumePoints:
-    """Cloud points inside each hand's descriptor volume, in that hand's tcp frame."""
+    """Cloud points in (or within ``VOLUME_MARGIN_M`` of) each hand's descriptor volume."""
 
     hand: NDArray[np.intp]
     """(n,) hand index of each entry."""
+    point: NDArray[np.intp]
+    """(n,) index of each entry's point in the cloud."""
     xyz: FloatArray
     """(n, 3) tcp-frame coordinates [m]."""
     normals: FloatArray
     """(n, 3) tcp-frame unit normals."""
+    inside: NDArray[np.bool_]
+    """(n,) whether the entry is in the volume itself (the others are in the margin)."""
+    num_hands: int
+    """How many hands were described."""
+
+    def subset(self, hands: NDArray[np.intp]) -> VolumePoints:
+        """The entries of hands ``hands`` (increasing indices), renumbered 0, 1, ..."""
+        new = np.full(self.num_hands, -1, dtype=np.intp)
+        new[hands] = np.arange(len(hands))
+        keep = new[self.hand] >= 0
+        return VolumePoints(
+            new[self.hand[keep]],
+            self.point[keep],
+            self.xyz[keep],
+            self.normals[keep],
+            self.inside[keep],
+            len(hands),
+        )
 
 
-def volume_points(cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandModel) -> VolumePoints:
-    """The cloud points in each hand's descriptor volume (see module doc).
+def volume_box(hand: HandModel, margin_m: float = 0.0) -> Box:
+    """The descriptor volume in the tcp frame (see module doc), grown by ``margin_m``."""
+    hx, half_w = hand.hand_height_m / 2.0, hand.outer_diameter_m / 2.0
+    z0, z1 = hand.finger_root_z_m, hand.fingertip_z_m
+    return Box(
+        (-hx - margin_m, -half_w - margin_m, z0 - margin_m),
+        (hx + margin_m, half_w + margin_m, z1 + margin_m),
+    )
 
-    The volume is split in two halves along the closing axis and each half's
-    bounding ball is queried (less than half the points of one ball), then every
-    candidate point is moved into the hand frame and tested against its half.
+
+def volume_points(
+    cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandModel, tree: cKDTree | None = None
+) -> VolumePoints:
+    """The cloud points in each hand's descriptor volume (see module doc) and its margin.
+
+    The volume's tiles are queried for nearby points (:func:`~redsim.grasping.corridor.box_pairs`),
+    which are moved into the hand frame and tested; ``tree``: a KD-tree of the cloud's
+    points, if already built.
     """
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    hx = hand.hand_height_m / 2.0
-    half_w = hand.outer_diameter_m / 2.0
-    z0, z1 = hand.finger_root_z_m, hand.fingertip_z_m
-    rot = poses[:, :3, :3]
-    radius = float(np.linalg.norm([hx, half_w / 2.0, (z1 - z0) / 2.0]))
-    tree = cKDTree(cloud.points)
-    axes = [np.ascontiguousarray(rot[:, :, k]) for k in range(3)]  # hand x, y, z in the world
-    parts_h, parts_xyz, parts_n = [], [], []
-    for side in (-1.0, 1.0):
-        centre = np.array([0.0, side * half_w / 2.0, (z0 + z1) / 2.0])
-        centres = np.einsum("mij,j->mi", rot, centre) + poses[:, :3, 3]
-        pairs = cKDTree(centres).sparse_distance_matrix(tree, radius, output_type="ndarray")
-        h = pairs["i"].astype(np.intp)
-        q = pairs["j"].astype(np.intp)
-        diff = cloud.points[q] - poses[h, :3, 3]
-        x, y, z = (np.einsum("ni,ni->n", diff, a[h]) for a in axes)
-        half = (y >= 0.0) if side > 0 else (y < 0.0)
-        keep = half & (np.abs(x) <= hx) & (np.abs(y) <= half_w) & (z >= z0) & (z <= z1)
-        h, q = h[keep], q[keep]
-        nrm = cloud.normals[q]
-        parts_h.append(h)
-        parts_xyz.append(np.stack([x[keep], y[keep], z[keep]], axis=1))
-        parts_n.append(np.stack([np.einsum("ni,ni->n", nrm, a[h]) for a in axes], axis=1))
-    return VolumePoints(np.concatenate(parts_h), np.concatenate(parts_xyz), np.concatenate(parts_n))
+    tree = tree if tree is not None else cKDTree(cloud.points)
+    axes = [np.ascontiguousarray(poses[:, :3, k]) for k in range(3)]  # hand x, y, z, world
+    origin = np.ascontiguousarray(poses[:, :3, 3])
+
+    def local(h: NDArray[np.intp], q: NDArray[np.intp]) -> tuple[FloatArray, ...]:
+        diff = cloud.points[q] - origin[h]
+        return tuple(np.einsum("ni,ni->n", diff, a[h]) for a in axes)
+
+    h, q, xyz = box_pairs(poses, volume_box(hand, VOLUME_MARGIN_M), tree, local, aspect=1.5)
+    nrm = cloud.normals[q]
+    normals = np.stack([np.einsum("ni,ni->n", nrm, a[h]) for a in axes], axis=1)
+    inside = volume_box(hand).contains(xyz)
+    return VolumePoints(h, q, xyz, normals, inside, len(poses))
 
 
 def grasp_images(
@@ -113,8 +141,11 @@ def grasp_images(
     world_T_tcp: NDArray[np.float64],
     hand: HandModel,
     config: DescriptorConfig | None = None,
+    volume: VolumePoints | None = None,
 ) -> NDArray[np.float32]:
-    """(M, C, S, S) grasp images of hands ``world_T_tcp`` on ``cloud``."""
+    """(M, C, S, S) grasp images of hands ``world_T_tcp`` on ``cloud``.
+
+    ``volume``: these hands' :func:`volume_points`, if already found."""
     cfg = config or DescriptorConfig()
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
     m, s = len(poses), cfg.image_size
@@ -122,9 +153,13 @@ def grasp_images(
     images = np.zeros((m, cfg.channels, s, s), dtype=np.float32)
     if m == 0 or len(cloud) == 0:
         return images
-    vp = volume_points(cloud, poses, hand)
-    hand_idx = vp.hand
-    x, y, z = vp.xyz.T
+    vp = volume if volume is not None else volume_points(cloud, poses, hand)
+    if vp.num_hands != m:
+        raise InvalidValueError(f"volume_points of {vp.num_hands} hands given for {m} hands")
+    inside = vp.inside
+    hand_idx = vp.hand[inside]
+    normals = vp.normals[inside]
+    x, y, z = vp.xyz[inside].T
     hx = hand.hand_height_m / 2.0
     half_w = hand.outer_diameter_m / 2.0
     z0, z1 = hand.finger_root_z_m, hand.fingertip_z_m
@@ -147,7 +182,7 @@ def grasp_images(
         h_o, pix_o = np.divmod(occupied, s * s)
         base = p * cpp
         for c in range(3):
-            mean = np.bincount(k, weights=vp.normals[:, c], minlength=len(occupied)) / n
+            mean = np.bincount(k, weights=normals[:, c], minlength=len(occupied)) / n
             flat_images[h_o, base + c, pix_o] = mean
         mean_t = np.bincount(k, weights=depth, minlength=len(occupied)) / n
         flat_images[h_o, base + 3, pix_o] = 1.0 - 0.75 * mean_t

@@ -37,7 +37,7 @@ from redsim.grasping.candidates import (
 from redsim.grasping.classifier import PRECISIONS, GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
 from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, points_in_box
-from redsim.grasping.descriptors import grasp_images
+from redsim.grasping.descriptors import grasp_images, volume_points
 from redsim.grasping.hand import HandModel, hand_model
 
 
@@ -252,9 +252,11 @@ class GPDPlanner:
                     time.perf_counter() - t0,
                     info,
                 )
-        deep = biting(cands.world_T_tcp, cloud, self.hand, self.config.candidates)
+        volume = volume_points(cloud, cands.world_T_tcp, self.hand)
+        deep = biting(cands.world_T_tcp, cloud, self.hand, self.config.candidates, volume)
         if not deep.all():
             cands = cands.subset(np.flatnonzero(deep))
+            volume = volume.subset(np.flatnonzero(deep))
             info["biting_candidates"] = len(cands)
             if len(cands) == 0:
                 return PlanResult(
@@ -263,7 +265,9 @@ class GPDPlanner:
                     time.perf_counter() - t0,
                     info,
                 )
-        images = grasp_images(cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor)
+        images = grasp_images(
+            cloud, cands.world_T_tcp, self.hand, self.classifier.descriptor, volume
+        )
         scores = self.classifier.score(images, self.config.precision)
         ranked = rank_candidates(
             cloud,
