@@ -1,6 +1,7 @@
 """GPD planning time for one 480 x 640 view with 500 sampled points, on one core.
 
 Usage: python benchmarks/bench_gpd.py [--repeats 5] [--seed 7] [--weights FILE] [--no-write]
+       [--baseline-src DIR [--rounds 4]]
 
 The view is the render benchmark's 8-object clutter (scene seed 7, elevation 50,
 azimuth 120) at 480 x 640; the target is the object with the most visible pixels.
@@ -12,16 +13,25 @@ as the baseline, and its candidates are compared with the vectorised ones. The
 issue-5 goal is at most 100 ms per view; GPD's C++ takes about 0.35 s for 100
 samples in a public log. Both wall and CPU time are reported: other jobs share
 the machine, and CPU time is what one core spends.
+
+``--baseline-src DIR`` (a checkout of an earlier commit, e.g. ``git worktree add``)
+times the default planner of both trees on the same view in separate processes,
+alternating, ``--rounds`` times each (this machine's speed drifts by tens of per cent
+from minute to minute, so only interleaved rounds compare), and checks that both
+return the same grasps, poses and scores to the bit.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -332,6 +342,77 @@ def _timed(fn: Any, repeats: int) -> dict[str, float]:
     }
 
 
+def _view(seed: int) -> tuple[Any, ...]:
+    """The benchmark's view: (scene, points, request, per-object point counts, target)."""
+    from redsim import geometry as geo
+    from redsim import render, scene
+    from redsim.grasping.base import PlanRequest
+
+    sc = scene.sample_scene(seed, num_objects=8)
+    sm = scene.build_model(sc, with_robot=False)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 480, 640) as r:
+        view = r.render_viewpoint(data, geo.Viewpoint(50.0, 120.0), rgb=False, amodal=False)
+    assert view.depth_m is not None and view.modal is not None
+    pts, rc = geo.unproject_depth(view.depth_m, view.intrinsics)
+    ids = view.modal[rc[:, 0], rc[:, 1]]
+    counts = np.bincount(ids, minlength=len(sc.objects) + 1)
+    target = int(np.argmax(counts[1:])) + 1
+    return sc, pts, PlanRequest(pts, view.world_T_cam, ids == target, seed=seed), counts, target
+
+
+def _worker(out: Path, seed: int, repeats: int, weights: str | None) -> None:
+    """Time the default planner of whichever redsim is on the path; write JSON to ``out``."""
+    import torch
+
+    torch.set_num_threads(1)
+    from redsim.grasping.gpd import GPDPlanner
+
+    request = _view(seed)[2]
+    planner = GPDPlanner(weights=weights)
+    planner.plan(request)  # warm: weights, caches
+    cpus, grasps = [], []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        result = planner.plan(request)
+        cpus.append(time.process_time() - c0)
+        grasps = [[g.world_T_tcp.tolist(), g.score] for g in result.grasps]
+    out.write_text(json.dumps({"cpu_s": cpus, "grasps": grasps}))
+
+
+def against_baseline(args: Any) -> dict[str, Any]:
+    """The default planner here and in ``args.baseline_src``, interleaved (see module doc)."""
+    trees = {
+        "this": Path(__file__).resolve().parent.parent,
+        "baseline": args.baseline_src.resolve(),
+    }
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            order = list(trees) if r % 2 == 0 else list(reversed(trees))
+            for name in order:
+                out = Path(tmp) / f"{name}-{r}.json"
+                cmd = [sys.executable, __file__, "--worker", str(out), "--seed", str(args.seed),
+                       "--repeats", str(args.repeats)] + (["--weights", args.weights] if args.weights else [])  # fmt: skip
+                env = dict(os.environ, PYTHONPATH=str(trees[name]))
+                subprocess.run(cmd, check=True, env=env, cwd=trees[name])
+                runs[name].append(json.loads(out.read_text()))
+    proc = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=trees["baseline"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    med = {n: [statistics.median(run["cpu_s"]) for run in rs] for n, rs in runs.items()}
+    ratios = [b / t for b, t in zip(med["baseline"], med["this"], strict=True)]
+    same = all(
+        a["grasps"] == b["grasps"] for a, b in zip(runs["this"], runs["baseline"], strict=True)
+    )
+    return {
+        "baseline_commit": proc.stdout.strip(),
+        "cpu_median_ms": {n: [1000 * v for v in vs] for n, vs in med.items()},
+        "ratios": ratios,
+        "same_grasps": same,
+        "grasps": len(runs["this"][0]["grasps"]),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -339,35 +420,28 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--weights", default=None, help="GPD checkpoint (default: the shipped one)")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--baseline-src", type=Path, default=None)
+    parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--worker", type=Path, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     _pin()
+    if args.worker is not None:
+        _worker(args.worker, args.seed, args.repeats, args.weights)
+        return
+    versus = against_baseline(args) if args.baseline_src else None
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import torch
     from _common import git_commit, machine, write_section
 
     torch.set_num_threads(1)
-    from redsim import geometry as geo
-    from redsim import render, scene
     from redsim.grasping import candidates as cd
     from redsim.grasping import descriptors as ds
-    from redsim.grasping.base import PlanRequest
     from redsim.grasping.cloud import preprocess
     from redsim.grasping.corridor import CorridorConfig
     from redsim.grasping.gpd import GPDPlanner, rank_candidates
 
-    sc = scene.sample_scene(args.seed, num_objects=8)
-    sm = scene.build_model(sc, with_robot=False)
-    data = sm.make_data()
-    vp = geo.Viewpoint(50.0, 120.0)
-    with render.SceneRenderer(sm, 480, 640) as r:
-        view = r.render_viewpoint(data, vp, rgb=False, amodal=False)
-    assert view.depth_m is not None and view.modal is not None
-    pts, rc = geo.unproject_depth(view.depth_m, view.intrinsics)
-    ids = view.modal[rc[:, 0], rc[:, 1]]
-    counts = np.bincount(ids, minlength=len(sc.objects) + 1)
-    target = int(np.argmax(counts[1:])) + 1
-    request = PlanRequest(pts, view.world_T_cam, ids == target, seed=args.seed)
+    sc, pts, request, counts, target = _view(args.seed)
     planner = GPDPlanner(weights=args.weights)
     cfg = planner.config
     # GPD's own pipeline, as the unvectorised baseline implements it: no neighbour rule,
@@ -458,9 +532,22 @@ def main() -> None:
         f"Agreement: {common} of {len(fast_keys)} vectorised candidates are among the baseline's {len(slow_keys)} "
         f"(float32 vs float64 at interval edges); {same_top} of the top 10 grasps identical, top-10 scores within "
         f"{top_score_diff:.1e}.",
-        f"Goal (<= 100 ms per view on one core): **{goal}** ({1000 * full['wall_median_s']:.0f} ms wall, default planner). "
-        "For scale: GPD's C++ takes about 0.35 s for 100 samples in a public log.",
+        f"Goals: issue 5, <= 100 ms per view on one core: **{goal}** ({1000 * full['wall_median_s']:.0f} ms wall, default "
+        f"planner); issue 15, <= 250 ms of CPU: **{'reached' if full['cpu_median_s'] <= 0.25 else 'not reached'}** "
+        f"({1000 * full['cpu_median_s']:.0f} ms). For scale: GPD's C++ takes about 0.35 s for 100 samples in a public log.",
     ]
+    if versus is not None:
+        r = versus["ratios"]
+        lines += [
+            "",
+            f"Against commit `{versus['baseline_commit']}` (`--baseline-src`), the default planner of each tree in its own "
+            f"process, {args.rounds} alternating rounds of {args.repeats} plans (CPU median per round [ms]): this "
+            + ", ".join(f"{v:.0f}" for v in versus["cpu_median_ms"]["this"])
+            + "; baseline "
+            + ", ".join(f"{v:.0f}" for v in versus["cpu_median_ms"]["baseline"])
+            + f". Baseline / this per round: {', '.join(f'{x:.2f}' for x in r)} (median {statistics.median(r):.2f}x). "
+            f"Same {versus['grasps']} grasps, poses and scores to the bit: **{'yes' if versus['same_grasps'] else 'NO'}**.",
+        ]
     markdown = "\n".join(lines)
     print(markdown)
     weights_name = args.weights or "redsim/grasping/weights/gpd_lenet.pt"
@@ -485,6 +572,7 @@ def main() -> None:
                 "vectorised": fast,
                 "default_planner": full,
                 "unvectorised": slow,
+                "against_baseline": versus,
                 "stages_cpu_ms": ms,
                 "candidates": len(cands),
                 "agreement": {

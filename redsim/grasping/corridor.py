@@ -278,17 +278,14 @@ def tcp_coordinates(
 
     The arithmetic every box test here uses (the products sum in the order of
     ``einsum("nji,nj->ni", rot, diff)``), so two tests of one pair always agree."""
-    axes = [np.ascontiguousarray(poses[:, :3, k]) for k in range(3)]  # hand axes, world
+    # row m: hand m's x, y and z axes in world coordinates, one after the other
+    axes = np.ascontiguousarray(poses[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9))
     origin = np.ascontiguousarray(poses[:, :3, 3])
 
     def local(h: NDArray[np.intp], j: NDArray[np.intp]) -> tuple[FloatArray, ...]:
-        diff = points[j] - origin[h]
-        d0, d1, d2 = diff[:, 0], diff[:, 1], diff[:, 2]
-        out = []
-        for axis in axes:
-            a = axis[h]
-            out.append(d0 * a[:, 0] + d1 * a[:, 1] + d2 * a[:, 2])
-        return tuple(out)
+        d = (points[j] - origin[h]).T.copy()
+        a = axes[h].T.copy()
+        return tuple(d[0] * a[3 * k] + d[1] * a[3 * k + 1] + d[2] * a[3 * k + 2] for k in range(3))
 
     return local
 

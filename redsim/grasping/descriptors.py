@@ -122,16 +122,19 @@ def volume_points(
     """
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
     tree = tree if tree is not None else cKDTree(cloud.points)
-    axes = [np.ascontiguousarray(poses[:, :3, k]) for k in range(3)]  # hand x, y, z, world
+    # row m: hand m's x, y and z axes in world coordinates, one after the other
+    axes = np.ascontiguousarray(poses[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9))
     origin = np.ascontiguousarray(poses[:, :3, 3])
 
+    def in_hand(vectors: FloatArray, h: NDArray[np.intp]) -> tuple[FloatArray, ...]:
+        a = axes[h]
+        return tuple(np.einsum("ni,ni->n", vectors, a[:, 3 * k : 3 * k + 3]) for k in range(3))
+
     def local(h: NDArray[np.intp], q: NDArray[np.intp]) -> tuple[FloatArray, ...]:
-        diff = cloud.points[q] - origin[h]
-        return tuple(np.einsum("ni,ni->n", diff, a[h]) for a in axes)
+        return in_hand(cloud.points[q] - origin[h], h)
 
     h, q, xyz = box_pairs(poses, volume_box(hand, VOLUME_MARGIN_M), tree, local, aspect=1.5)
-    nrm = cloud.normals[q]
-    normals = np.stack([np.einsum("ni,ni->n", nrm, a[h]) for a in axes], axis=1)
+    normals = np.stack(in_hand(cloud.normals[q], h), axis=1)
     inside = volume_box(hand).contains(xyz)
     return VolumePoints(h, q, xyz, normals, inside, len(poses))
 
