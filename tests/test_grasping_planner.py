@@ -228,3 +228,29 @@ def test_loaded_weights_hold_no_subnormal_number_and_score_as_before() -> None:
         clf.score(images, "float16")
     with pytest.raises(InvalidValueError, match="float32, bfloat16"):
         GPDConfig(precision="half")
+
+
+@pytest.mark.parametrize("size", [16, 17, 20, 23])
+def test_lenet_inference_path_gives_the_training_path_numbers_to_the_bit(size: int) -> None:
+    """In eval mode the LeNet pools before its ReLUs with strided maxima; the scores are
+    exactly those of the layer stack used in training (odd sizes included)."""
+    import torch
+
+    from redsim.grasping.classifier import LeNet
+
+    torch.manual_seed(size)
+    net = LeNet(12, size)
+    x = torch.randn(33, 12, size, size)
+    x[x < 0.5] = 0.0  # grasp images are mostly empty: ties at zero
+    with torch.no_grad():
+        trained = net.head(net.features(x))
+        net.eval()
+        fast = net(x)
+    assert torch.equal(fast, trained)
+    if size == 20:
+        clf = load_classifier()
+        images = np.abs(np.random.default_rng(0).normal(size=(50, 12, 20, 20))).astype(np.float32)
+        with torch.no_grad():
+            stack = clf.net.head(clf.net.features(torch.from_numpy(images)))
+        expected = torch.softmax(stack.double(), dim=1)[:, 1].numpy()
+        np.testing.assert_array_equal(clf.score(images), expected)

@@ -56,7 +56,22 @@ class LeNet(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(x))
+        if self.training:
+            return self.head(self.features(x))
+        # inference: the same numbers, faster. Max-pooling before the ReLU equals pooling
+        # after it (both are monotone), and a 2 x 2 max of strided slices is exact and
+        # several times faster than max_pool2d on a CPU.
+        conv1, _, _, conv2, _, _ = self.features
+        x = torch.relu(_max_pool_2x2(conv1(x)))
+        x = torch.relu(_max_pool_2x2(conv2(x)))
+        return self.head(x)
+
+
+def _max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
+    """``max_pool2d(x, 2)``: a trailing odd row or column is dropped, as there."""
+    h, w = x.shape[-2] // 2 * 2, x.shape[-1] // 2 * 2
+    rows = torch.maximum(x[..., 0:h:2, :w], x[..., 1:h:2, :w])
+    return torch.maximum(rows[..., 0::2], rows[..., 1::2])
 
 
 @dataclasses.dataclass
