@@ -470,10 +470,9 @@ def biting(
     if volume is None:
         return points_in_box(world_T_tcp, cloud.points[cloud.roi], deep) >= config.min_points
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    on_target = cloud.roi[volume.point]
-    h, q = volume.hand[on_target], volume.point[on_target]
-    inside = deep.contains(np.stack(tcp_coordinates(poses, cloud.points)(h, q), axis=1))
-    return np.bincount(h[inside], minlength=len(poses)) >= config.min_points
+    exact = tcp_coordinates(poses, cloud.points)
+    inside = volume.in_box(deep, exact, cloud.roi[volume.point])
+    return np.bincount(volume.hand[inside], minlength=len(poses)) >= config.min_points
 
 
 def others_between_fingers(

@@ -23,6 +23,7 @@ a ninth of the time). docs/gpd.md has the numbers.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,6 +86,28 @@ class VolumePoints:
     """(n,) whether the entry is in the volume itself (the others are in the margin)."""
     num_hands: int
     """How many hands were described."""
+
+    def in_box(
+        self,
+        box: Box,
+        exact: Callable[[NDArray[np.intp], NDArray[np.intp]], tuple[FloatArray, ...]],
+        entries: NDArray[np.bool_] | None = None,
+    ) -> NDArray[np.bool_]:
+        """(n,) which entries lie in the tcp-frame ``box`` (one inside the volume), by the
+        coordinates ``exact`` (``h, j -> x, y, z``) would give: only entries within
+        ``1e-12`` m of a face are recomputed with it (the two ways of rounding differ by
+        far less). ``entries``: test only these (the others are False)."""
+        lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+        sel = np.arange(len(self.hand)) if entries is None else np.flatnonzero(entries)
+        xyz = self.xyz[sel]
+        sure = np.all((xyz >= lo + 1e-12) & (xyz <= hi - 1e-12), axis=1)
+        unsure = np.flatnonzero(~sure & np.all((xyz >= lo - 1e-12) & (xyz <= hi + 1e-12), axis=1))
+        if len(unsure):
+            idx = sel[unsure]
+            sure[unsure] = box.contains(np.stack(exact(self.hand[idx], self.point[idx]), axis=1))
+        out = np.zeros(len(self.hand), dtype=bool)
+        out[sel] = sure
+        return out
 
     def subset(self, hands: NDArray[np.intp]) -> VolumePoints:
         """The entries of hands ``hands`` (increasing indices), renumbered 0, 1, ..."""

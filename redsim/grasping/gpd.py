@@ -36,8 +36,8 @@ from redsim.grasping.candidates import (
 )
 from redsim.grasping.classifier import PRECISIONS, GraspClassifier, load_classifier
 from redsim.grasping.cloud import Cloud, CloudConfig, preprocess
-from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, points_in_box
-from redsim.grasping.descriptors import grasp_images, volume_points
+from redsim.grasping.corridor import Corridor, CorridorConfig, corridor_check, tcp_coordinates
+from redsim.grasping.descriptors import VolumePoints, grasp_images, volume_points
 from redsim.grasping.hand import HandModel, hand_model
 
 
@@ -176,26 +176,33 @@ def to_grasps(
 def lift_candidates(
     cloud: Cloud,
     cands: Candidates,
-    corridor: Corridor,
+    corridor: Corridor | None,
     hand: HandModel,
     config: CandidateConfig,
-) -> Candidates:
+) -> tuple[Candidates, VolumePoints]:
     """Back hands that reach below the support out along their approach
     (:meth:`Corridor.lift`, ``deepen_clearance_m`` above it); keep those that still hold
-    ``min_points`` cloud points between the fingers."""
+    ``min_points`` cloud points between the fingers. Returns them with their
+    :func:`~redsim.grasping.descriptors.volume_points` (the closing region lies inside
+    that volume, so the moved hands are counted from it). ``corridor`` None: no lift."""
+    if corridor is None:
+        return cands, volume_points(cloud, cands.world_T_tcp, hand)
     poses, ok = corridor.lift(cands.world_T_tcp, config.deepen_clearance_m)
-    moved = np.flatnonzero(ok & np.any(poses[:, :3, 3] != cands.world_T_tcp[:, :3, 3], axis=1))
-    keep = ok.copy()
-    inside = cands.points_inside.copy()
-    if len(moved):
-        closing = closing_region_box(hand)
-        inside[moved] = points_in_box(poses[moved], cloud.points, closing)
-        keep[moved] = inside[moved] >= config.min_points
-    idx = np.flatnonzero(keep)
-    out = cands.subset(idx)
-    out.world_T_tcp = poses[idx]
-    out.points_inside = inside[idx]
-    return out
+    idx = np.flatnonzero(ok)
+    poses = poses[idx]
+    volume = volume_points(cloud, poses, hand)
+    inside = cands.points_inside[idx].copy()
+    moved = np.any(poses[:, :3, 3] != cands.world_T_tcp[idx, :3, 3], axis=1)
+    if moved.any():
+        exact = tcp_coordinates(poses, cloud.points)
+        hit = volume.in_box(closing_region_box(hand), exact, moved[volume.hand])
+        counts = np.bincount(volume.hand[hit], minlength=len(poses))
+        inside[moved] = counts[moved]
+    keep = ~moved | (inside >= config.min_points)
+    out = cands.subset(idx[keep])
+    out.world_T_tcp = poses[keep]
+    out.points_inside = inside[keep]
+    return out, volume if keep.all() else volume.subset(np.flatnonzero(keep))
 
 
 @PLANNERS.register
@@ -242,8 +249,8 @@ class GPDPlanner:
                 [], "no collision-free hand encloses the target", time.perf_counter() - t0, info
             )
         corridor = corridor_check(request, self.hand, self.config.corridor)
+        cands, volume = lift_candidates(cloud, cands, corridor, self.hand, self.config.candidates)
         if corridor is not None:
-            cands = lift_candidates(cloud, cands, corridor, self.hand, self.config.candidates)
             info["lifted_candidates"] = len(cands)
             if len(cands) == 0:
                 return PlanResult(
@@ -252,7 +259,6 @@ class GPDPlanner:
                     time.perf_counter() - t0,
                     info,
                 )
-        volume = volume_points(cloud, cands.world_T_tcp, self.hand)
         deep = biting(cands.world_T_tcp, cloud, self.hand, self.config.candidates, volume)
         if not deep.all():
             cands = cands.subset(np.flatnonzero(deep))
