@@ -565,7 +565,7 @@ def main() -> None:
                 "load_average": load,
                 "commit": commit,
                 "config": {
-                    **vars(args),
+                    **{k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
                     "planner": cfg.to_dict(),
                     "descriptor": planner.classifier.descriptor.__dict__,
                 },
