@@ -174,13 +174,16 @@ def rate_section(args: Any, policies: tuple[str, ...], info: dict[str, Any], com
                 f"{a['warm']['trials_per_min'] / b['warm']['trials_per_min']:.2f}x | {same} of {total} |"
             )
     keys = ("scene", "feasibility", "views", "plan", "execute", "total")
-    lines += ["", "CPU seconds per trial and stage (this code; means over the trials):", "",
-              "| policy | run | " + " | ".join(keys) + " |", "|---|---|" + "---:|" * len(keys)]  # fmt: skip
-    for policy, r in results["this"].items():
-        for run in ("cold", "warm"):
-            st = r[run]["stage_seconds"]
-            cells = [f"{st.get(f'{k}_cpu', st.get(k, float('nan'))):.2f}" for k in keys]
-            lines.append(f"| {policy} | {run} | " + " | ".join(cells) + " |")
+    lines += ["", "CPU seconds per trial and stage (means over the trials; the same work in both trees "
+              "varies with the machine's speed, which drifts during a run):", "",
+              "| code | policy | run | " + " | ".join(keys) + " |", "|---|---|---|" + "---:|" * len(keys)]  # fmt: skip
+    for name in trees:
+        label = f"baseline `{base_commit}`" if name == "baseline" else f"this `{commit}`"
+        for policy, r in results[name].items():
+            for run in ("cold", "warm"):
+                st = r[run]["stage_seconds"]
+                cells = [f"{st.get(f'{k}_cpu', st.get(k, float('nan'))):.2f}" for k in keys]
+                lines.append(f"| {label} | {policy} | {run} | " + " | ".join(cells) + " |")
     goal_cold = min(r["cold"]["trials_per_min"] for r in results["this"].values())
     goal_warm = min(r["warm"]["trials_per_min"] for r in results["this"].values())
     lines += ["", f"Goals (issue 15): cold >= 50 trials/min: {'**reached**' if goal_cold >= 50 else f'**not reached**, slowest {goal_cold:.1f}'}; "
