@@ -126,17 +126,19 @@ def corridor_cloud(
     was seen from (``origins_cam``, in the camera frame; None: the camera's own)."""
     pts, mask = check_request(points_cam, roi)
     origins = check_origins(origins_cam, len(pts))
-    finite = finite_rows(pts)
-    pts, mask = pts[finite], mask[finite]
-    origins = None if origins is None else origins[finite]
     roi_pts = pts[mask]
+    roi_pts = roi_pts[finite_rows(roi_pts)]
     if len(roi_pts) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool), np.zeros((0, 3))
     lo = roi_pts.min(axis=0) - config.margin_m
     hi = roi_pts.max(axis=0) + config.margin_m
-    keep = np.all((pts >= lo) & (pts <= hi), axis=1)
+    # the crop also drops NaN and inf rows: comparisons with them are False
+    idx = np.flatnonzero((pts[:, 2] >= lo[2]) & (pts[:, 2] <= hi[2]))
+    for k in (0, 1):
+        col = pts[idx, k]
+        idx = idx[(col >= lo[k]) & (col <= hi[k])]
     grid = voxelize(
-        pts[keep], mask[keep], config.voxel_size_m, None if origins is None else origins[keep]
+        pts[idx], mask[idx], config.voxel_size_m, None if origins is None else origins[idx]
     )
     pose = np.asarray(world_T_cam, dtype=np.float64)
     world = geo.transform_points(pose, grid.centroids)
