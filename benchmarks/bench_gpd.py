@@ -377,7 +377,9 @@ def _worker(out: Path, seed: int, repeats: int, weights: str | None) -> None:
         result = planner.plan(request)
         cpus.append(time.process_time() - c0)
         grasps = [[g.world_T_tcp.tolist(), g.score] for g in result.grasps]
-    out.write_text(json.dumps({"cpu_s": cpus, "grasps": grasps}))
+    import redsim
+
+    out.write_text(json.dumps({"cpu_s": cpus, "grasps": grasps, "redsim": redsim.__file__}))
 
 
 def against_baseline(args: Any) -> dict[str, Any]:
@@ -386,6 +388,11 @@ def against_baseline(args: Any) -> dict[str, Any]:
         "this": Path(__file__).resolve().parent.parent,
         "baseline": args.baseline_src.resolve(),
     }
+    proc = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=trees["baseline"],
+                          capture_output=True, text=True)  # fmt: skip
+    if proc.returncode != 0 or not (trees["baseline"] / "redsim" / "__init__.py").is_file():
+        raise SystemExit(f"--baseline-src {trees['baseline']}: not a git checkout of redsim")
+    weights = ["--weights", str(Path(args.weights).resolve())] if args.weights else []
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
@@ -393,12 +400,17 @@ def against_baseline(args: Any) -> dict[str, Any]:
             for name in order:
                 out = Path(tmp) / f"{name}-{r}.json"
                 cmd = [sys.executable, __file__, "--worker", str(out), "--seed", str(args.seed),
-                       "--repeats", str(args.repeats)] + (["--weights", args.weights] if args.weights else [])  # fmt: skip
-                env = dict(os.environ, PYTHONPATH=str(trees[name]))
-                subprocess.run(cmd, check=True, env=env, cwd=trees[name])
-                runs[name].append(json.loads(out.read_text()))
-    proc = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=trees["baseline"],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+                       "--repeats", str(args.repeats), *weights]  # fmt: skip
+                path = os.pathsep.join(
+                    p for p in (str(trees[name]), os.environ.get("PYTHONPATH")) if p
+                )
+                subprocess.run(
+                    cmd, check=True, env=dict(os.environ, PYTHONPATH=path), cwd=trees[name]
+                )
+                run = json.loads(out.read_text())
+                if not Path(run["redsim"]).resolve().is_relative_to(trees[name]):
+                    raise SystemExit(f"the {name} run imported {run['redsim']}, not {trees[name]}")
+                runs[name].append(run)
     med = {n: [statistics.median(run["cpu_s"]) for run in rs] for n, rs in runs.items()}
     ratios = [b / t for b, t in zip(med["baseline"], med["this"], strict=True)]
     same = all(

@@ -319,3 +319,7 @@ def test_biting_and_images_from_one_volume_search() -> None:
     )
     with pytest.raises(Exception, match="hands"):
         ds.grasp_images(cloud, poses[kept], hand, volume=volume)
+    with pytest.raises(Exception, match="hands"):
+        cd.biting(poses[kept], cloud, hand, cfg, volume)
+    with pytest.raises(Exception, match="not inside the descriptor volume"):  # the palm is not
+        volume.in_box(hand.palm_box(cfg.palm_depth_m), lambda h, j: (h, h, h))

@@ -275,13 +275,22 @@ def test_box_pairs_find_every_point_once_whatever_the_tiling(aspect: float) -> N
         ]
     )
     points = rng.uniform(-0.12, 0.12, (3000, 3))
-    box = Box((-0.011, -0.005, -0.16), (0.011, 0.005, 0.02))  # a finger swept 14 cm back
     local = tcp_coordinates(poses, points)
-    h, j, xyz = box_pairs(poses, box, cKDTree(points), local, aspect=aspect)
     m_all, n_all = np.meshgrid(np.arange(len(poses)), np.arange(len(points)), indexing="ij")
     every = np.stack(local(m_all.ravel(), n_all.ravel()), axis=1)
-    inside = box.contains(every)
-    expected = set(zip(m_all.ravel()[inside].tolist(), n_all.ravel()[inside].tolist(), strict=True))
-    found = list(zip(h.tolist(), j.tolist(), strict=True))
-    assert len(expected) > 100 and len(found) == len(set(found)) and set(found) == expected
-    np.testing.assert_array_equal(xyz, np.stack(local(h, j), axis=1))
+    tree = cKDTree(points)
+    boxes = (
+        Box((-0.011, -0.005, -0.16), (0.011, 0.005, 0.02)),  # a finger swept 14 cm back
+        Box((-0.1, -0.1, -0.0001), (0.1, 0.1, 0.0001)),  # a flat plate: at most 8 x 8 tiles
+    )
+    for box in boxes:
+        h, j, xyz = box_pairs(poses, box, tree, local, aspect=aspect)
+        inside = box.contains(every)
+        expected = set(
+            zip(m_all.ravel()[inside].tolist(), n_all.ravel()[inside].tolist(), strict=True)
+        )
+        found = list(zip(h.tolist(), j.tolist(), strict=True))
+        assert len(expected) > 20 and len(found) == len(set(found)) and set(found) == expected
+        np.testing.assert_array_equal(xyz, np.stack(local(h, j), axis=1))
+    inverted = Box((0.01, 0.0, 0.0), (-0.01, 0.01, 0.01))
+    assert len(box_pairs(poses, inverted, tree, local)[0]) == 0

@@ -462,7 +462,8 @@ def biting(
 
     ``volume``: these hands' :func:`~redsim.grasping.descriptors.volume_points`; the
     tested box lies inside that volume, so its pairs are reused instead of a new search
-    (the same counts: each pair is tested in the box tests' own arithmetic)."""
+    (the same counts: the entries near a face are re-tested in the box tests' own
+    arithmetic, :meth:`~redsim.grasping.descriptors.VolumePoints.in_box`)."""
     if config.min_bite_m <= 0:
         return np.ones(len(world_T_tcp), dtype=bool)
     box = closing_region_box(hand)
@@ -470,6 +471,8 @@ def biting(
     if volume is None:
         return points_in_box(world_T_tcp, cloud.points[cloud.roi], deep) >= config.min_points
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
+    if volume.num_hands != len(poses):
+        raise InvalidValueError(f"volume_points of {volume.num_hands} hands given for {len(poses)}")
     exact = tcp_coordinates(poses, cloud.points)
     inside = volume.in_box(deep, exact, cloud.roi[volume.point])
     return np.bincount(volume.hand[inside], minlength=len(poses)) >= config.min_points

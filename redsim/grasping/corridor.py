@@ -224,7 +224,10 @@ def below_support(
 
 TILE_ASPECT = 3.0
 """:func:`box_pairs` cuts a box into tiles about this many times its thinnest side long
-(by default: only long boxes are cut; each tile costs a search of its own)."""
+(by default: only boxes with a side 3 times the thinnest are cut; each tile costs a
+search of its own)."""
+MAX_TILES_PER_SIDE = 8
+"""Tiles along one side at most (a flat box would otherwise become a grid of thousands)."""
 
 
 def box_pairs(
@@ -243,11 +246,20 @@ def box_pairs(
     transformed and tested. A long, thin box (a finger, a swept approach) so fetches
     several times fewer points than its own ball holds. A point inside the box is kept
     once, by the tile whose half-open cell its coordinates fall in, so the result is the
-    same set of pairs whatever the tiling (its order is not specified).
+    same set of pairs whatever the tiling (its order is not specified), provided
+    ``local`` gives a pair the same coordinates whichever other pairs it is asked with
+    (elementwise arithmetic, as both users here). The balls are a hair larger than the
+    tiles, so points on a corner are not lost to rounding.
     """
     lo, hi = np.asarray(box.lo, dtype=np.float64), np.asarray(box.hi, dtype=np.float64)
     extent = hi - lo
-    side = max(float(extent.min()) * (TILE_ASPECT if aspect is None else aspect), 1e-3)
+    if len(poses) == 0 or np.any(extent < 0):
+        return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 3))
+    side = max(
+        float(extent.min()) * (TILE_ASPECT if aspect is None else aspect),
+        float(extent.max()) / MAX_TILES_PER_SIDE,
+        1e-9,
+    )
     cells = [max(round(float(e) / side), 1) for e in extent]
     step = extent / np.asarray(cells)
     radius = float(np.linalg.norm(step) / 2.0) * (1.0 + 1e-9) + 1e-12
@@ -278,8 +290,10 @@ def tcp_coordinates(
 ) -> Callable[[NDArray[np.intp], NDArray[np.intp]], tuple[FloatArray, ...]]:
     """``local(h, j)``: the x, y and z of ``points[j]`` in the frames ``poses[h]``.
 
-    The arithmetic every box test here uses (the products sum in the order of
-    ``einsum("nji,nj->ni", rot, diff)``), so two tests of one pair always agree."""
+    The arithmetic of every box test (the products sum in the order of
+    ``einsum("nji,nj->ni", rot, diff)``), so two box tests of one pair always agree.
+    :func:`~redsim.grasping.descriptors.volume_points` rounds differently (by at most a
+    few 1e-17 m) and re-tests the entries near a face with this one."""
     # row m: hand m's x, y and z axes in world coordinates, one after the other
     axes = np.ascontiguousarray(poses[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9))
     origin = np.ascontiguousarray(poses[:, :3, 3])

@@ -79,13 +79,16 @@ class VolumePoints:
     point: NDArray[np.intp]
     """(n,) index of each entry's point in the cloud."""
     xyz: FloatArray
-    """(n, 3) tcp-frame coordinates [m]."""
+    """(n, 3) tcp-frame coordinates [m] (einsum's rounding, not the box tests': see
+    :meth:`in_box`)."""
     normals: FloatArray
     """(n, 3) tcp-frame unit normals."""
     inside: NDArray[np.bool_]
     """(n,) whether the entry is in the volume itself (the others are in the margin)."""
     num_hands: int
     """How many hands were described."""
+    box: Box
+    """The descriptor volume (without the margin), tcp frame."""
 
     def in_box(
         self,
@@ -97,6 +100,11 @@ class VolumePoints:
         coordinates ``exact`` (``h, j -> x, y, z``) would give: only entries within
         ``1e-12`` m of a face are recomputed with it (the two ways of rounding differ by
         far less). ``entries``: test only these (the others are False)."""
+        if np.any(np.asarray(box.lo) < self.box.lo) or np.any(np.asarray(box.hi) > self.box.hi):
+            raise InvalidValueError(
+                f"in_box: {box} is not inside the descriptor volume {self.box}, whose points "
+                "are all this search holds"
+            )
         lo, hi = np.asarray(box.lo), np.asarray(box.hi)
         sel = np.arange(len(self.hand)) if entries is None else np.flatnonzero(entries)
         xyz = self.xyz[sel]
@@ -121,6 +129,7 @@ class VolumePoints:
             self.normals[keep],
             self.inside[keep],
             len(hands),
+            self.box,
         )
 
 
@@ -158,8 +167,8 @@ def volume_points(
 
     h, q, xyz = box_pairs(poses, volume_box(hand, VOLUME_MARGIN_M), tree, local, aspect=1.5)
     normals = np.stack(in_hand(cloud.normals[q], h), axis=1)
-    inside = volume_box(hand).contains(xyz)
-    return VolumePoints(h, q, xyz, normals, inside, len(poses))
+    box = volume_box(hand)
+    return VolumePoints(h, q, xyz, normals, box.contains(xyz), len(poses), box)
 
 
 def grasp_images(
