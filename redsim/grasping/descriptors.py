@@ -143,17 +143,14 @@ def volume_box(hand: HandModel, margin_m: float = 0.0) -> Box:
     )
 
 
-def volume_points(
-    cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandModel, tree: cKDTree | None = None
-) -> VolumePoints:
+def volume_points(cloud: Cloud, world_T_tcp: NDArray[np.float64], hand: HandModel) -> VolumePoints:
     """The cloud points in each hand's descriptor volume (see module doc) and its margin.
 
     The volume's tiles are queried for nearby points (:func:`~redsim.grasping.corridor.box_pairs`),
-    which are moved into the hand frame and tested; ``tree``: a KD-tree of the cloud's
-    points, if already built.
+    which are moved into the hand frame and tested.
     """
     poses = np.asarray(world_T_tcp, dtype=np.float64).reshape(-1, 4, 4)
-    tree = tree if tree is not None else cKDTree(cloud.points)
+    tree = cKDTree(cloud.points)
     # row m: hand m's x, y and z axes in world coordinates, one after the other
     axes = np.ascontiguousarray(poses[:, :3, :3].transpose(0, 2, 1).reshape(-1, 9))
     origin = np.ascontiguousarray(poses[:, :3, 3])
