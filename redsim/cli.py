@@ -327,6 +327,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         size=args.size,
         hparams=args.hparams,
         lstm=args.lstm,
+        crop=args.crop,
         num_points=args.num_points,
         delta=args.delta,
         num_envs=args.envs,
@@ -339,9 +340,11 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         protocol=args.protocol,
         achievable_only=not args.all_targets,
         sampling=args.sampling,
+        focus_points=args.focus_points,
         teacher=args.teacher,
         labels=args.labels,
         beta_steps=args.beta_steps,
+        aux_visibility=args.aux_visibility,
         init=str(args.init) if args.init else "",
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
@@ -792,6 +795,13 @@ def _add_train(sub: Any) -> None:
         "lr 1e-4, entropy 0.01, a 50k-step critic warm-up)",
     )
     p.add_argument("--lstm", type=int, default=0, help="LSTM units (0: none; released code 1024)")
+    p.add_argument(
+        "--crop",
+        type=int,
+        default=0,
+        help="PointNet: side of a crop of the depth and target mask around the target, seen "
+        "by a small CNN beside the points (0: none)",
+    )
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
     p.add_argument(
         "--sampling",
@@ -799,6 +809,20 @@ def _add_train(sub: Any) -> None:
         choices=("window", "fresh"),
         help="points per step: a window of a cached permutation (fast) or drawn anew from "
         "all valid pixels (the released code)",
+    )
+    p.add_argument(
+        "--aux-visibility",
+        type=float,
+        default=None,
+        help="A2C, DAgger: weight of the auxiliary loss regressing the target's psi here and "
+        "after each move (A2C's CPU recipe: 10; DAgger: 0)",
+    )
+    p.add_argument(
+        "--focus-points",
+        type=int,
+        default=0,
+        help="how many of the points are drawn from the box around the target's mask, grown "
+        "by half its size on each side (0: none, the released observation)",
     )
     p.add_argument(
         "--delta", type=float, default=None, help="success threshold on psi (the protocol's)"

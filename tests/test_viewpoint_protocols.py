@@ -176,6 +176,114 @@ def test_fresh_sampling_is_seeded_and_batched(dataset_dir: Path, tmp_path: Path)
         ObservationConfig(sampling="cached")
 
 
+# ---------------------------------------------------------------- focus points
+
+
+def _grid_pixels(pts: np.ndarray, k: geo.Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """The stride-3 grid (row, col) each camera-frame point was unprojected from."""
+    col = np.rint((pts[:, 0] / pts[:, 2] * k.fx + k.cx) / 3).astype(int)
+    row = np.rint((pts[:, 1] / pts[:, 2] * k.fy + k.cy) / 3).astype(int)
+    return row, col
+
+
+@pytest.mark.parametrize("sampling", ["window", "fresh"])
+def test_focus_points_come_from_the_targets_box(
+    dataset_dir: Path, tmp_path: Path, sampling: str
+) -> None:
+    """The last ``focus_points`` points are valid grid pixels inside the target mask's box
+    grown by the margin, with the right flags; the rest are the unfocused draws; seeded."""
+    from redsim.observation import FOCUS_MIN_PX, focus_boxes, mask_boxes
+
+    cfg = ObservationConfig(num_points=96, focus_points=64, sampling=sampling)
+    sim = EmbodiedSimulator(dataset_dir, cfg, cache_dir=tmp_path)
+    k = sim.reader.intrinsics
+    checked = 0
+    for scene in range(len(sim.scene_ids)):
+        for col in range(int(sim.num_instances[scene])):
+            target = int(sim.instance_ids[scene][col])
+            views = np.flatnonzero(sim.visibility[scene, :, col] > 0.05)[:3]
+            for v in views:
+                obs = sim.observe(
+                    sim.scene_ids[scene], int(v), target, np.random.default_rng(v), images=True
+                )
+                mask, depth = obs.target_mask, obs.depth_m
+                assert mask is not None and depth is not None and mask.any()
+                r0, r1, c0, c1 = focus_boxes(mask_boxes(mask), *mask.shape, cfg.focus_margin)
+                assert r1 - r0 >= min(mask.shape[0], 2 * FOCUS_MIN_PX)
+                row, c = _grid_pixels(obs.points[32:], k)
+                assert ((row >= r0) & (row < r1) & (c >= c0) & (c < c1)).all()
+                assert (depth[row, c] > 0).all()
+                assert np.allclose(depth[row, c], obs.points[32:, 2], atol=1e-6)
+                flag = np.where(mask[row, c], 1.0, -1.0)
+                assert np.array_equal(obs.points[32:, 3], flag)
+                again = sim.observe(
+                    sim.scene_ids[scene], int(v), target, np.random.default_rng(v)
+                ).points
+                assert np.array_equal(again, obs.points)
+                checked += 1
+    assert checked >= 4
+    # the target is seen far more densely than by the unfocused points
+    plain = EmbodiedSimulator(
+        dataset_dir, ObservationConfig(num_points=96, sampling=sampling), cache_dir=tmp_path
+    )
+    scenes = np.zeros(64, dtype=np.int64)
+    views = np.arange(64) * 2
+    targets = np.full(64, sim.instance_ids[0][0])
+    on = sim.observe_batch(scenes, views, targets, np.random.default_rng(1))["points"][..., 3]
+    off = plain.observe_batch(scenes, views, targets, np.random.default_rng(1))["points"][..., 3]
+    assert (on > 0).sum() > 3 * (off > 0).sum()
+
+
+def test_focus_points_without_a_visible_target_stay_uniform(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """A view that shows no target pixel gets the unfocused draws; the live observation
+    function treats an empty mask the same way and focuses like the simulator otherwise."""
+    from redsim.observation import cloud_observation, focus_boxes, mask_boxes
+
+    cfg = ObservationConfig(num_points=96, focus_points=64)
+    sim = EmbodiedSimulator(dataset_dir, cfg, cache_dir=tmp_path)
+    plain = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=96), cache_dir=tmp_path)
+    # a target no view shows (an id the scenes lack): no box, the plain draws
+    args = (np.array([0, 1]), np.array([5, 60]), np.array([255, 255]))
+    a = sim.observe_batch(*args, np.random.default_rng(3))["points"]
+    b = plain.observe_batch(*args, np.random.default_rng(3))["points"]
+    assert np.array_equal(a, b) and (a[..., 3] == -1).all()
+    k = sim.reader.intrinsics
+    rec = sim.reader.view(sim.scene_ids[0], 30, depth=True, modal=True)
+    depth = rec.need("depth_m")
+    target = int(sim.instance_ids[0][0])
+    mask = rec.need("modal") == target
+    empty = np.zeros_like(mask)
+    a = cloud_observation(depth, empty, k, np.random.default_rng(2), cfg)
+    b = cloud_observation(
+        depth, empty, k, np.random.default_rng(2), ObservationConfig(num_points=96)
+    )
+    assert np.array_equal(a, b)
+    live = cloud_observation(depth, mask, k, np.random.default_rng(2), cfg)
+    grid = mask[::3, ::3]
+    r0, r1, c0, c1 = focus_boxes(mask_boxes(grid), *grid.shape, cfg.focus_margin)
+    row, c = _grid_pixels(live[32:].astype(np.float64), k)
+    assert ((row >= r0) & (row < r1) & (c >= c0) & (c < c1)).all()
+    assert np.array_equal(live[32:, 3], np.where(grid[row, c], 1.0, -1.0))
+    with pytest.raises(InvalidValueError, match="focus_points must be in"):
+        ObservationConfig(num_points=16, focus_points=17)
+    with pytest.raises(InvalidValueError, match="focus_margin"):
+        ObservationConfig(focus_margin=-0.1)
+
+
+def test_mask_and_focus_boxes() -> None:
+    from redsim.observation import focus_boxes, mask_boxes
+
+    m = np.zeros((2, 40, 50), dtype=bool)
+    m[0, 10:20, 5:9] = True
+    box = mask_boxes(m)
+    assert box.tolist() == [[10, 20, 5, 9], [0, 0, 0, 0]]
+    grown = focus_boxes(box, 40, 50, 0.5)
+    assert grown.tolist() == [[5, 25, 1, 13], [0, 0, 0, 0]]  # 5 rows, 4 (the least) columns
+    assert focus_boxes(np.array([0, 40, 0, 50]), 40, 50, 0.5).tolist() == [0, 40, 0, 50]
+
+
 # ---------------------------------------------------------------- teacher and DAgger
 
 
@@ -347,6 +455,111 @@ def test_dagger_learns_the_teacher_and_resumes_exactly(
     a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
     b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_dagger_with_focus_points_and_the_visibility_loss(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """DAgger with focus points and the auxiliary psi loss: the auxiliary loss falls, a
+    stopped run resumes to the same weights, and the checkpoint carries the focus setting
+    to the policy that loads it (and to a fine-tuning run, which must match it)."""
+
+    def config(steps: int, every: int, **kw: object):  # type: ignore[no-untyped-def]
+        return make_config(
+            "pointnet-dagger", data=str(dataset_dir), num_points=64, focus_points=32,
+            steps=steps, eval_every=every, eval_episodes=10, threads=1, num_envs=16,
+            aux_visibility=10.0, teacher="oracle-path", labels="set", **kw,
+        )  # fmt: skip
+
+    cache = tmp_path / "cache"
+    focus_sim = EmbodiedSimulator(
+        dataset_dir, ObservationConfig(num_points=64, focus_points=32), cache_dir=cache
+    )
+    run = train(config(120, 60), tmp_path / "run", progress=False, simulator=focus_sim)
+    assert run.config.dagger.aux_visibility_coef == 10.0
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    aux = [float(r.split(",")[header.index("aux_loss")]) for r in rows[1:]]
+    assert aux[-1] < aux[0]
+    policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
+    assert policy.observation_config.focus_points == 32  # type: ignore[attr-defined]
+    short = config(20, 10)
+    train(short, tmp_path / "short", progress=False, simulator=focus_sim)
+    first = train(short, tmp_path / "split", progress=False, simulator=focus_sim, stop_after_s=0.0)
+    assert not first.summary["complete"]
+    train(short, tmp_path / "split", progress=False, simulator=focus_sim)
+    a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
+    b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    plain = make_config(
+        "pointnet-a2c", data=str(dataset_dir), num_points=64, hparams="finetune",
+        init=str(tmp_path / "run" / "final.pt"), steps=64,
+    )  # fmt: skip
+    with pytest.raises(ckpt.CheckpointError, match="32 of them focus points"):
+        train(plain, tmp_path / "ft", progress=False, simulator=EmbodiedSimulator(
+            dataset_dir, ObservationConfig(num_points=64), cache_dir=cache))  # fmt: skip
+    with pytest.raises(InvalidValueError, match="--aux-visibility"):
+        make_config("pointnet-il", data=str(dataset_dir), expert="x.pt", aux_visibility=1.0)
+
+
+def test_target_crops_follow_the_targets_box() -> None:
+    from redsim.policies.networks import target_crops
+
+    depth = torch.full((2, 40, 50), 0.5)
+    mask = torch.zeros(2, 40, 50)
+    mask[0, 10:20, 5:9] = 1.0
+    depth[0, 10:20, 10:13] = 0.45  # an occluder in front, right of the target
+    depth[:, 30:, :] = 0.0  # no depth below row 30
+    crops, box = target_crops(depth, mask, 20)
+    assert crops.shape == (2, 3, 20, 20) and box.shape == (2, 4)
+    # the box grown by half its size (rows) and by the least 4 pixels (columns)
+    assert torch.allclose(box[0], torch.tensor([5 / 40, 25 / 40, 1 / 50, 13 / 50]))
+    assert torch.allclose(box[1], torch.tensor([0.0, 1.0, 0.0, 1.0]))  # no target: all
+    target, rel, valid = crops[0]
+    assert target.sum() > 0 and float(target[10, 10]) == 1.0  # cell rows 10 -> pixel 15
+    assert torch.allclose(rel[target > 0], torch.zeros(()))  # the target's own depth
+    assert float(rel[10, 19]) == pytest.approx(-1.0)  # pixel (15, 12): 5 cm in front
+    assert float(valid.min()) == 1.0 and float(crops[1, 0].sum()) == 0.0
+    assert float(crops[1, 2][-1].sum()) == 0.0  # the image's rows without depth
+
+
+def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: Path) -> None:
+    """A PointNet with a target crop reads the grid images: DAgger trains it (loss falls),
+    the policy loaded from its checkpoint acts on the live observation (points and grid
+    images), and a crop is refused for the CNN and without images."""
+    from redsim.observation import cloud_observation, grid_images
+    from redsim.policies.networks import build_network, network_config, obs_to_tensors
+
+    cfg = make_config(
+        "pointnet-dagger", data=str(dataset_dir), num_points=64, crop=16, steps=40,
+        eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
+    )  # fmt: skip
+    assert cfg.task().images and cfg.network().uses_images
+    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
+    train(cfg, tmp_path / "run", progress=False, simulator=sim)
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
+    assert loss[-1] < loss[0]
+    policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
+    assert policy.uses_images  # type: ignore[attr-defined]
+    rec = sim.reader.view(sim.scene_ids[0], 30, depth=True, modal=True)
+    mask = rec.need("modal") == int(sim.instance_ids[0][0])
+    depth = rec.need("depth_m")
+    obs = {
+        "points": cloud_observation(depth, mask, rec.intrinsics, np.random.default_rng(0),
+                                    policy.observation_config),  # type: ignore[attr-defined]
+        **grid_images(depth, mask),
+    }  # fmt: skip
+    policy.reset(obs)
+    assert 0 <= policy.act(obs) < 5
+    with pytest.raises(InvalidValueError, match="for PointNet"):
+        network_config("cnn", crop_size=16)
+    with pytest.raises(InvalidValueError, match="crop_size must be"):
+        network_config("pointnet", crop_size=4)
+    net = build_network(network_config("pointnet", crop_size=16))
+    with pytest.raises(InvalidValueError, match="images=True"):
+        net(obs_to_tensors({"points": obs["points"][None]}, False))
 
 
 def test_dagger_refuses_recurrent_students_and_il_options(

@@ -45,7 +45,7 @@ from redsim import geometry as geo
 from redsim import io
 from redsim.dataset.readers import DatasetReader, open_dataset
 from redsim.errors import DatasetError, InvalidValueError
-from redsim.observation import ObservationConfig, grid_shape
+from redsim.observation import ObservationConfig, focus_boxes, grid_shape, mask_boxes
 
 CACHE_VERSION = 2
 
@@ -364,6 +364,34 @@ class EmbodiedSimulator:
         self._arange_n = np.arange(self.obs_config.num_points, dtype=np.int64)
         if self.obs_config.sampling == "fresh":
             self._load_valid_pixels(folder)
+        if self.obs_config.focus_points:
+            self._load_target_boxes(folder)
+
+    def _load_target_boxes(self, folder: Path) -> None:
+        """Each (scene, view, instance column)'s box on the stride grid of its mask (the
+        cached one: the detector's with a detector), built from the cache on first use
+        (atomically)."""
+        path = folder / "target_boxes.npy"
+        if not path.is_file():
+            modal = self._modal
+            n_inst = self.instance_ids.shape[1]
+            boxes = np.zeros((len(self.scene_ids), geo.NUM_VIEWPOINTS, n_inst, 4), np.int16)
+            for si in range(len(self.scene_ids)):
+                views = np.asarray(modal[si])
+                for col, iid in enumerate(self.instance_ids[si]):
+                    if iid:
+                        boxes[si, :, col] = mask_boxes(views == iid)
+            tmp = folder / f".target_boxes-{os.getpid()}.npy"
+            np.save(tmp, boxes)
+            os.replace(tmp, path)
+        try:
+            self._target_boxes = np.load(path).astype(np.int64)
+        except (OSError, ValueError) as exc:
+            raise DatasetError(
+                f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
+            ) from exc
+        self._depth_flat = np.asarray(self._depth).reshape(-1)
+        self._modal_flat = np.asarray(self._modal).reshape(-1)
 
     def _load_valid_pixels(self, folder: Path) -> None:
         """Every view's valid grid pixels (flat indices, concatenated) and their offsets,
@@ -505,7 +533,8 @@ class EmbodiedSimulator:
         # permutation cyclically past a view's last valid pixel when it has fewer than K).
         n_valid = self._n_valid_flat[base]
         if cfg.sampling == "fresh":
-            points, pix = self._fresh_points(base, rng)
+            points, fresh_pix = self._fresh_points(base, rng)
+            pix: NDArray[np.int64] | None = fresh_pix
         else:
             k_keep = int(cfg.cache_points or 0)
             nv = np.minimum(n_valid, k_keep)
@@ -514,12 +543,20 @@ class EmbodiedSimulator:
             rows = start[:, None] + self._arange_n[None, :]  # (B, N) rows of the cached cloud
             # np.take: the same rows as fancy indexing, 5-6x faster for (B, N) row gathers
             points = np.take(self._cloud_rows, rows, axis=0)  # (B, N, 4): x, y, z, instance id
-            pix = None
+            pix = (
+                np.take(self._samples_flat, rows).astype(np.int64) if noise.mask_morph_px else None
+            )
         target_ids = np.asarray(targets, dtype=np.int64)
+        if cfg.focus_points:
+            f = cfg.focus_points
+            near, near_pix, ok = self._focus_points(base, target_ids, rng)
+            tail = points[:, n - f :]
+            tail[ok] = near[ok]
+            if pix is not None:
+                pix[:, n - f :][ok] = near_pix[ok]
         masks = None
         if noise.mask_morph_px:
-            if pix is None:
-                pix = np.take(self._samples_flat, rows).astype(np.int64)
+            assert pix is not None
             masks = self._target_masks(base, target_ids)
             on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
@@ -604,6 +641,53 @@ class EmbodiedSimulator:
         points[..., 2] = z
         points[..., 3] = packed >> 16
         return points, pix
+
+    def _focus_points(
+        self, base: NDArray[np.int64], targets: NDArray[np.int64], rng: np.random.Generator
+    ) -> tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.bool_]]:
+        """(B, F, 4) points drawn uniformly from the valid grid pixels of each target's
+        focus box (:func:`redsim.observation.focus_boxes`), their (B, F) grid pixels and
+        (B, F) which of them were drawn: none where the view shows no target pixel, and
+        none of the few still without depth after 4 rounds of rejection."""
+        h, w = self.grid_hw
+        f = self.obs_config.focus_points
+        b = len(base)
+        scenes = base // geo.NUM_VIEWPOINTS
+        match = self.instance_ids[scenes] == targets[:, None]
+        cols = match.argmax(axis=1)
+        inst_boxes = self._target_boxes.reshape(-1, self._target_boxes.shape[2], 4)[base, cols]
+        box = focus_boxes(inst_boxes, h, w, self.obs_config.focus_margin)
+        has = match.any(axis=1) & (box[:, 1] > box[:, 0])
+        r0, c0 = box[:, 0:1], box[:, 2:3]
+        size_r = np.maximum(box[:, 1:2] - r0, 1)
+        size_c = np.maximum(box[:, 3:4] - c0, 1)
+        offset = (base * (h * w))[:, None]
+
+        def draw(shape: tuple[int, ...], sr: Any, sc: Any, r: Any, c: Any) -> NDArray[np.int64]:
+            """Uniform grid pixels of boxes (r, c: top-left; sr, sc: sizes)."""
+            u = rng.random((2, *shape), dtype=np.float32)
+            rr = np.minimum((u[0] * sr.astype(np.float32)).astype(np.int64), sr - 1)
+            cc = np.minimum((u[1] * sc.astype(np.float32)).astype(np.int64), sc - 1)
+            return (r + rr) * w + c + cc
+
+        pix = draw((b, f), size_r, size_c, r0, c0)
+        depth = np.take(self._depth_flat, pix + offset)
+        for _ in range(4):
+            bad = np.nonzero((depth == 0) & has[:, None])
+            if not len(bad[0]):
+                break
+            i = bad[0]
+            redraw = draw((len(i),), size_r[i, 0], size_c[i, 0], r0[i, 0], c0[i, 0])
+            pix[bad] = redraw
+            depth[bad] = np.take(self._depth_flat, redraw + offset[i, 0])
+        ok = (depth > 0) & has[:, None]
+        z = depth.astype(np.float32) * np.float32(1.0 / geo.DEPTH_SCALE)
+        points = np.empty((b, f, 4), dtype=np.float32)
+        np.multiply(self._rays[pix, 0], z, out=points[..., 0])
+        np.multiply(self._rays[pix, 1], z, out=points[..., 1])
+        points[..., 2] = z
+        points[..., 3] = np.take(self._modal_flat, pix + offset)
+        return points, pix, ok
 
     def _target_masks(
         self, base: NDArray[np.int64], targets: NDArray[np.int64]

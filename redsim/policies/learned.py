@@ -98,7 +98,8 @@ class LearnedPolicy(ViewpointPolicy):
             **{
                 k: v
                 for k, v in obs.items()
-                if k in ("num_points", "stride", "normalize", "sampling")
+                if k
+                in ("num_points", "stride", "normalize", "sampling", "focus_points", "focus_margin")
             }
         )
         self.deterministic = deterministic

@@ -68,11 +68,25 @@ class PointNetConfig:
     """PointNet's input transform net (T-Net, "STN3d" in the released code): a small
     PointNet predicts a 3 x 3 matrix, initialised to the identity, that multiplies the
     xyz before the point MLP."""
+    crop_size: int = 0
+    """Side of a target crop seen by a small CNN beside the PointNet (0: none): the depth
+    and target-mask images sampled at ``crop_size`` x ``crop_size`` over the target mask's
+    box grown by half its size on each side (:func:`target_crops`). A network with a crop
+    reads the grid images as well as the points."""
+    crop_channels: tuple[int, ...] = (16, 32, 64)
+    """Widths of the crop CNN's 3 x 3 convolutions (each but the last followed by a 2 x 2
+    max-pool; the last is max-pooled over the crop)."""
 
     kind = "pointnet"
 
     def __post_init__(self) -> None:
         _check_widths("point_channels", self.point_channels)
+        _check_widths("crop_channels", self.crop_channels)
+        if self.crop_size < 0 or 0 < self.crop_size < 1 << len(self.crop_channels):
+            raise InvalidValueError(
+                f"crop_size must be 0 (no crop) or >= {1 << len(self.crop_channels)} for "
+                f"{len(self.crop_channels)} convolutions, got {self.crop_size}"
+            )
         _check_widths("head_hidden", self.head_hidden, allow_empty=True)
         if self.pooling not in POOLINGS:
             raise UnknownNameError("pooling", self.pooling, POOLINGS)
@@ -81,7 +95,7 @@ class PointNetConfig:
 
     @property
     def uses_images(self) -> bool:
-        return False
+        return self.crop_size > 0
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, **_fields(self)}
@@ -154,9 +168,10 @@ def _check_widths(name: str, values: tuple[int, ...], allow_empty: bool = False)
 
 
 def network_config(
-    kind: str, size: str = "default", lstm_hidden: int | None = None
+    kind: str, size: str = "default", lstm_hidden: int | None = None, crop_size: int = 0
 ) -> NetworkConfig:
-    """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``)."""
+    """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``),
+    with a target crop of ``crop_size`` (PointNet only; 0: none)."""
     if kind not in KINDS:
         raise UnknownNameError("network kind", kind, KINDS)
     if size not in SIZES:
@@ -197,6 +212,12 @@ def network_config(
         )
     if lstm_hidden is not None:
         cfg = dataclasses.replace(cfg, lstm_hidden=lstm_hidden)
+    if crop_size:
+        if not isinstance(cfg, PointNetConfig):
+            raise InvalidValueError(
+                "a target crop is for PointNet networks (the CNN sees the images)"
+            )
+        cfg = dataclasses.replace(cfg, crop_size=crop_size)
     return cfg
 
 
@@ -296,9 +317,23 @@ class PointNetActorCritic(ActorCritic):
     def __init__(self, config: PointNetConfig) -> None:
         in_ch = 7 if config.target_centred else 4
         pooled = config.point_channels[-1] * (2 if config.pooling == "max+mean" else 1)
-        super().__init__(pooled, config.head_hidden, config.lstm_hidden)
+        crop_dim = config.crop_channels[-1] + 4 if config.crop_size else 0
+        super().__init__(pooled + crop_dim, config.head_hidden, config.lstm_hidden)
         self.config = config
         self.point_mlp = _mlp([in_ch, *config.point_channels], final_activation=True)
+        self.crop_cnn: nn.Sequential | None = None
+        if config.crop_size:
+            layers: list[nn.Module] = []
+            c_in = len(CROP_CHANNELS)
+            for i, c in enumerate(config.crop_channels):
+                layers += [nn.Conv2d(c_in, c, 3, padding=1), nn.ReLU()]
+                layers.append(
+                    nn.MaxPool2d(2)
+                    if i < len(config.crop_channels) - 1
+                    else nn.AdaptiveMaxPool2d(1)
+                )
+                c_in = c
+            self.crop_cnn = nn.Sequential(*layers, nn.Flatten())
         self.tnet: nn.ModuleDict | None = None
         if config.input_transform:  # T-Net: 64-128-256 point MLP, max-pool, fc 128 -> 3 x 3
             last = nn.Linear(128, 9)
@@ -333,7 +368,64 @@ class PointNetActorCritic(ActorCritic):
         pooled = f.max(dim=1).values
         if self.config.pooling == "max+mean":
             pooled = torch.cat([pooled, f.mean(dim=1)], dim=-1)
+        if self.crop_cnn is not None:
+            if "depth" not in obs or "mask" not in obs:
+                raise InvalidValueError(
+                    "a PointNet with a target crop reads the depth and target-mask images "
+                    "too: build the environment with ViewpointTaskConfig(images=True)"
+                )
+            crops, box = target_crops(obs["depth"], obs["mask"], self.config.crop_size)
+            pooled = torch.cat([pooled, self.crop_cnn(crops), box], dim=-1)
         return pooled
+
+
+CROP_CHANNELS = ("target", "depth", "valid")
+"""The channels of a target crop: the target mask, the depth relative to the target's
+mean depth (in units of :data:`_CROP_DEPTH_SCALE_M`, clipped to +-3; 0 without depth) and
+the valid-depth mask."""
+_CROP_DEPTH_SCALE_M = 0.05
+CROP_MARGIN = 0.5
+"""Growth of the target's box on each side for the crop, a fraction of its size (at least
+:data:`redsim.observation.FOCUS_MIN_PX` grid pixels), as for focus points."""
+
+
+def target_crops(
+    depth: torch.Tensor, mask: torch.Tensor, size: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 3, size, size) crops of (B, h, w) depth [m] and target-mask grid images over the
+    target's box grown by :data:`CROP_MARGIN` (the whole image when the view shows no
+    target pixel), sampled at the centres of a size x size grid of cells (nearest pixel),
+    and the (B, 4) grown box ``(r0, r1, c0, c1)`` as fractions of the image's height and
+    width (where the target is, and how large)."""
+    from redsim.observation import FOCUS_MIN_PX
+
+    b, h, w = mask.shape
+    on = mask > 0.5
+    rows, cols = on.any(dim=2), on.any(dim=1)
+    has = rows.any(dim=1)
+    r0 = rows.int().argmax(dim=1)
+    r1 = h - rows.flip(1).int().argmax(dim=1)
+    c0 = cols.int().argmax(dim=1)
+    c1 = w - cols.flip(1).int().argmax(dim=1)
+    gr = torch.clamp(torch.ceil(CROP_MARGIN * (r1 - r0)).long(), min=FOCUS_MIN_PX)
+    gc = torch.clamp(torch.ceil(CROP_MARGIN * (c1 - c0)).long(), min=FOCUS_MIN_PX)
+    r0 = torch.where(has, torch.clamp(r0 - gr, min=0), 0)
+    r1 = torch.where(has, torch.clamp(r1 + gr, max=h), h)
+    c0 = torch.where(has, torch.clamp(c0 - gc, min=0), 0)
+    c1 = torch.where(has, torch.clamp(c1 + gc, max=w), w)
+    t = (torch.arange(size, dtype=torch.float32) + 0.5) / size
+    rr = (r0[:, None] + t[None] * (r1 - r0)[:, None]).long().clamp(max=h - 1)
+    cc = (c0[:, None] + t[None] * (c1 - c0)[:, None]).long().clamp(max=w - 1)
+    index = (rr[:, :, None] * w + cc[:, None, :]).reshape(b, -1)
+    d = depth.reshape(b, -1).gather(1, index).reshape(b, size, size)
+    m = on.reshape(b, -1).gather(1, index).reshape(b, size, size).to(depth.dtype)
+    valid = (d > 0).to(depth.dtype)
+    on_t = m * valid
+    mean = (d * on_t).sum(dim=(1, 2)) / on_t.sum(dim=(1, 2)).clamp(min=1.0)
+    rel = ((d - mean[:, None, None]) / _CROP_DEPTH_SCALE_M).clamp(-3.0, 3.0) * valid
+    crops = torch.stack([m, rel, valid], dim=1)
+    box = torch.stack([r0 / h, r1 / h, c0 / w, c1 / w], dim=1).to(depth.dtype)
+    return crops, box
 
 
 class CNNActorCritic(ActorCritic):

@@ -41,6 +41,7 @@ import torch
 from numpy.typing import NDArray
 from torch.nn import functional as F
 
+from redsim.envs.rewards import GRASP, NUM_ACTIONS, move
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError, UnknownNameError
@@ -76,6 +77,10 @@ class DAggerConfig:
     batch_size: int = 256
     lr: float = 1e-3
     max_grad_norm: float = 20.0
+    aux_visibility_coef: float = 0.0
+    """Weight of an auxiliary loss (0: none): a linear head on the trunk regresses the
+    target's true psi at the state's view and after each of the 4 moves (as the A2C
+    recipe's; training-time supervision only, the student acts on its observation)."""
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -96,6 +101,10 @@ class DAggerConfig:
             raise InvalidValueError(f"beta_start must be in [0, 1], got {self.beta_start}")
         if self.lr <= 0 or self.max_grad_norm <= 0:
             raise InvalidValueError("lr and max_grad_norm must be > 0")
+        if not (np.isfinite(self.aux_visibility_coef) and self.aux_visibility_coef >= 0):
+            raise InvalidValueError(
+                f"aux_visibility_coef must be >= 0, got {self.aux_visibility_coef}"
+            )
 
 
 class DAggerLearner:
@@ -122,7 +131,12 @@ class DAggerLearner:
         self.obs: dict[str, NDArray[Any]] = self.env.reset()
         self.rng = np.random.default_rng(seed + 7919)
         self.generator = torch.Generator().manual_seed(seed)
-        self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+        params = list(net.parameters())
+        self.aux_head: torch.nn.Linear | None = None
+        if config.aux_visibility_coef:
+            self.aux_head = torch.nn.Linear(net.trunk_dim, NUM_ACTIONS)
+            params += list(self.aux_head.parameters())
+        self.optimizer = torch.optim.Adam(params, lr=config.lr)
         n = config.buffer_size
         # scene, view, target, label: the teacher's action, or with labels = "set" the
         # bit mask of its optimal actions (bit a for action a)
@@ -197,7 +211,8 @@ class DAggerLearner:
             rows[:, 0], rows[:, 1], rows[:, 2], self.rng, images=self.uses_images, poses=False
         )
         net.train()
-        logits, _, _ = net(obs_to_tensors(obs, self.uses_images))
+        x, _ = net.trunk(obs_to_tensors(obs, self.uses_images))
+        logits = net.policy_head(x)
         if c.labels == "set":
             bits = torch.from_numpy(rows[:, 3])[:, None] >> torch.arange(logits.shape[1])
             optimal = (bits & 1).bool()
@@ -209,9 +224,16 @@ class DAggerLearner:
             target = torch.from_numpy(rows[:, 3])
             loss = F.cross_entropy(logits, target)
             accuracy = float((logits.argmax(-1) == target).float().mean())
+        extra: dict[str, float] = {}
+        if self.aux_head is not None:
+            aux = self._aux_loss(self.aux_head(x), rows)
+            loss = loss + c.aux_visibility_coef * aux
+            extra["aux_loss"] = float(aux.detach())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(net.parameters(), c.max_grad_norm)
+        grad_norm = torch.nn.utils.clip_grad_norm_(
+            [p for group in self.optimizer.param_groups for p in group["params"]], c.max_grad_norm
+        )
         self.optimizer.step()
         self.steps += 1
         ep, self._episodes = self._episodes, {"n": 0, "success": 0, "length": 0}
@@ -223,12 +245,29 @@ class DAggerLearner:
             "episodes": ep["n"],
             "successes": ep["success"],
             "sum_length": float(ep["length"]),
+            **extra,
         }
+
+    def _aux_loss(self, pred: torch.Tensor, rows: NDArray[np.int64]) -> torch.Tensor:
+        """Mean squared error of the predicted psi of the stored states (their view, then
+        after L R U D; moves off the grid or to a missing view are left out)."""
+        sim = self.sim
+        scenes, views, targets = rows[:, 0], rows[:, 1], rows[:, 2]
+        cols = (sim.instance_ids[scenes] == targets[:, None]).argmax(axis=1)
+        actions = np.array([GRASP, *range(NUM_ACTIONS - 1)], dtype=np.int64)
+        at = np.repeat(views[:, None], NUM_ACTIONS, axis=1)
+        new, valid = move(at, np.broadcast_to(actions, at.shape))
+        valid &= sim.present[scenes[:, None], new]
+        psi = sim.visibility[scenes[:, None], new, cols[:, None]]
+        target = torch.from_numpy(psi.astype(np.float32))
+        mask = torch.from_numpy(valid.astype(np.float32))
+        return ((pred - target).pow(2) * mask).sum(-1).mean() / NUM_ACTIONS
 
     def state(self) -> dict[str, Any]:
         size = min(self.stored, self.config.buffer_size)
         return {
             "optimizer": self.optimizer.state_dict(),
+            "aux_head": None if self.aux_head is None else self.aux_head.state_dict(),
             "rng": self.rng.bit_generator.state,
             "generator": self.generator.get_state(),
             "env": self.env.get_state(),
@@ -243,6 +282,8 @@ class DAggerLearner:
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
+        if self.aux_head is not None:
+            self.aux_head.load_state_dict(state["aux_head"])
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
         self.env.set_state(state["env"])

@@ -42,7 +42,7 @@ from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.episode.rules import EpisodeRules, protocol_rules
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.observation import ObservationConfig
-from redsim.policies.networks import ActorCritic, build_network, network_config
+from redsim.policies.networks import ActorCritic, NetworkConfig, build_network, network_config
 from redsim.training import checkpoint as ckpt
 from redsim.training.a2c import CPU_RECIPE, HPARAMS, A2CConfig, A2CLearner
 from redsim.training.dagger import DAggerConfig, DAggerLearner
@@ -82,11 +82,17 @@ class TrainConfig:
     """Network size: ``default`` (CPU) or ``paper``."""
     lstm: int = 0
     """LSTM units after the global feature (0: none; the released code: 1024)."""
+    crop: int = 0
+    """Side of the target crop a PointNet also sees (0: none;
+    :attr:`redsim.policies.networks.PointNetConfig.crop_size`)."""
     num_points: int = 256
     """Points per observation (paper: 3000)."""
     sampling: str = "window"
     """How the simulator draws them: ``window`` (a window of a cached permutation) or
     ``fresh`` (anew from all valid pixels each step, as the released code)."""
+    focus_points: int = 0
+    """How many of the points are drawn from the target's neighbourhood
+    (:attr:`redsim.observation.ObservationConfig.focus_points`; 0: none)."""
     episode: EpisodeRules = dataclasses.field(default_factory=EpisodeRules)
     """Start view, target, delta and step cap of the training and validation episodes."""
     a2c: A2CConfig = dataclasses.field(default_factory=lambda: CPU_RECIPE)
@@ -111,11 +117,14 @@ class TrainConfig:
             raise InvalidValueError("steps and eval_every must be >= 1")
         if self.threads < 0:
             raise InvalidValueError("threads must be >= 0")
-        network_config(self.kind, self.size, self.lstm)  # validates size and lstm
+        self.network()  # validates size, lstm and crop
 
     @property
     def kind(self) -> str:
         return method_kind(self.method)[0]
+
+    def network(self) -> NetworkConfig:
+        return network_config(self.kind, self.size, self.lstm, self.crop)
 
     @property
     def algorithm(self) -> str:
@@ -137,10 +146,14 @@ class TrainConfig:
         return cls(a2c=a2c, il=il, dagger=dagger, episode=EpisodeRules(**episode), **data)
 
     def observation(self) -> ObservationConfig:
-        return ObservationConfig(num_points=self.num_points, sampling=self.sampling)
+        return ObservationConfig(
+            num_points=self.num_points, sampling=self.sampling, focus_points=self.focus_points
+        )
 
     def task(self, split: str = "train") -> ViewpointTaskConfig:
-        return ViewpointTaskConfig(split=split, episode=self.episode, images=self.kind == "cnn")
+        return ViewpointTaskConfig(
+            split=split, episode=self.episode, images=self.network().uses_images
+        )
 
     def eval_config(self, split: str = "val", episodes: int | None = None) -> EvalConfig:
         return EvalConfig(
@@ -169,6 +182,7 @@ def make_config(
     size: str = "default",
     hparams: str = "default",
     lstm: int = 0,
+    crop: int = 0,
     num_points: int | None = None,
     delta: float | None = None,
     num_envs: int | None = None,
@@ -181,9 +195,11 @@ def make_config(
     protocol: str = "paper",
     achievable_only: bool = True,
     sampling: str = "window",
+    focus_points: int = 0,
     teacher: str | None = None,
     labels: str | None = None,
     beta_steps: int | None = None,
+    aux_visibility: float | None = None,
     init: str = "",
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
@@ -198,9 +214,11 @@ def make_config(
         seed=seed,
         size=size,
         lstm=lstm,
+        crop=crop,
         threads=threads,
         episode=protocol_rules(protocol, achievable_only=achievable_only),
         sampling=sampling,
+        focus_points=focus_points,
         init=init,
     )
     over: dict[str, Any] = dict(_ALGO_DEFAULTS[algo])
@@ -230,16 +248,23 @@ def make_config(
             "teacher": teacher,
             "labels": labels,
             "beta_steps": beta_steps,
+            "aux_visibility_coef": aux_visibility,
         }
         dagger = dataclasses.replace(
             dagger, **{k: v for k, v in dagger_over.items() if v is not None}
         )
     elif algo == "a2c":
-        a2c_over: dict[str, Any] = {"num_envs": num_envs, "lr": lr}
+        a2c_over: dict[str, Any] = {
+            "num_envs": num_envs,
+            "lr": lr,
+            "aux_visibility_coef": aux_visibility,
+        }
         a2c = dataclasses.replace(a2c, **{k: v for k, v in a2c_over.items() if v is not None})
     else:
-        if num_envs is not None:
-            raise InvalidValueError("--envs is for the A2C and DAgger methods")
+        if num_envs is not None or aux_visibility is not None:
+            raise InvalidValueError(
+                "--envs and --aux-visibility are for the A2C and DAgger methods"
+            )
         if not expert:
             raise InvalidValueError(
                 f"{method} imitates an RL policy: pass --expert CHECKPOINT (a *-a2c run's best.pt)"
@@ -304,10 +329,12 @@ def train(
         torch.set_num_threads(config.threads)
     say = log or (lambda _m: None)
     sim = simulator or EmbodiedSimulator(config.data, config.observation(), progress=progress)
-    if (sim.obs_config.num_points, sim.obs_config.sampling) != (config.num_points, config.sampling):
+    if _obs_key(dataclasses.asdict(sim.obs_config)) != _obs_key(
+        dataclasses.asdict(config.observation())
+    ):
         raise InvalidValueError(
-            f"the simulator gives {sim.obs_config.num_points} points ({sim.obs_config.sampling}), "
-            f"the config asks {config.num_points} ({config.sampling})"
+            f"the simulator gives {_obs_text(dataclasses.asdict(sim.obs_config))}, "
+            f"the config asks {_obs_text(dataclasses.asdict(config.observation()))}"
         )
     ckpt_path = out / "checkpoint.pt"
     saved = ckpt.load(ckpt_path) if ckpt_path.is_file() else None
@@ -329,7 +356,7 @@ def train(
         },
     )
     torch.manual_seed(config.seed)
-    net = build_network(network_config(config.kind, config.size, config.lstm))
+    net = build_network(config.network())
     if config.init and saved is None:
         _load_init(net, config)
         say(f"started from the weights of {config.init}")
@@ -370,18 +397,30 @@ def _load_init(net: ActorCritic, config: TrainConfig) -> None:
             f"{source} holds the network {other.config.to_dict()}, the run builds "
             f"{net.config.to_dict()}: pass the same --size and --lstm (and method kind)"
         )
-    obs = payload.get("observation") or {}
-    mine = config.observation()
-    if (int(obs.get("num_points", mine.num_points)), obs.get("sampling", "window")) != (
-        mine.num_points,
-        mine.sampling,
-    ):
+    obs = dict(payload.get("observation") or {})
+    mine = dataclasses.asdict(config.observation())
+    obs.setdefault("num_points", mine["num_points"])
+    if _obs_key(obs) != _obs_key(mine):
         raise ckpt.CheckpointError(
-            f"{source} was trained on {obs.get('num_points')} points "
-            f"({obs.get('sampling', 'window')}), the run asks {mine.num_points} "
-            f"({mine.sampling}): pass the same --num-points and --sampling"
+            f"{source} was trained on {_obs_text(obs)}, the run asks {_obs_text(mine)}: "
+            "pass the same --num-points, --sampling and --focus-points"
         )
     net.load_state_dict(other.state_dict())
+
+
+def _obs_key(obs: dict[str, Any]) -> tuple[int, str, int]:
+    """The observation settings a network is tied to (older checkpoints lack the later
+    keys: their defaults)."""
+    return (
+        int(obs.get("num_points", 0)),
+        str(obs.get("sampling", "window")),
+        int(obs.get("focus_points", 0)),
+    )
+
+
+def _obs_text(obs: dict[str, Any]) -> str:
+    n, sampling, focus = _obs_key(obs)
+    return f"{n} points ({sampling}" + (f", {focus} of them focus points)" if focus else ")")
 
 
 class _Trainer:
@@ -628,6 +667,7 @@ def _train_row(step: int, wall_s: float, w: dict[str, float]) -> dict[str, Any]:
         "grad_norm",
         "loss",
         "accuracy",
+        "aux_loss",
         "beta",
     ):
         if k in w:
