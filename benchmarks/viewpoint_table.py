@@ -62,7 +62,10 @@ def _variant(args: argparse.Namespace) -> str:
     out = "-path" if args.teacher == "oracle-path" else ""
     out += "-set" if args.labels == "set" else ""
     out += f"-b{args.beta_steps}" if args.beta_steps else ""
-    return out + (f"-n{args.num_points}" if args.num_points else "")
+    out += f"-n{args.num_points}" if args.num_points else ""
+    out += f"-f{args.focus_points}" if args.focus_points else ""
+    out += f"-aux{args.aux_visibility:g}" if args.aux_visibility is not None else ""
+    return out + (f"-c{args.crop}" if args.crop else "")
 
 
 def run_dir(args: argparse.Namespace, seed: int) -> Path:
@@ -91,6 +94,10 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
     ]  # fmt: skip
     if args.num_points:
         common += ["--num-points", str(args.num_points)]
+    if args.focus_points:
+        common += ["--focus-points", str(args.focus_points)]
+    if args.crop:
+        common += ["--crop", str(args.crop)]
     if args.all_targets:
         common.append("--all-targets")
     student = [*common, "--policy", args.method, "--out", str(run_dir(args, s))]
@@ -100,6 +107,7 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
         ("--teacher", args.teacher),
         ("--labels", args.labels),
         ("--beta-steps", args.beta_steps),
+        ("--aux-visibility", args.aux_visibility),
     ):
         if value:
             student += [flag, str(value)]
@@ -173,14 +181,14 @@ def cmd_report(args: argparse.Namespace) -> None:
     from redsim.training import checkpoint as ckpt
     from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
 
-    sims: dict[tuple[int, str], EmbodiedSimulator] = {}
+    sims: dict[tuple[int, str, int], EmbodiedSimulator] = {}
 
-    def sim_for(n: int, sampling: str = "window") -> EmbodiedSimulator:
-        if (n, sampling) not in sims:
-            sims[(n, sampling)] = EmbodiedSimulator(
-                args.data, ObservationConfig(num_points=n, sampling=sampling)
+    def sim_for(n: int, sampling: str = "window", focus: int = 0) -> EmbodiedSimulator:
+        if (n, sampling, focus) not in sims:
+            sims[(n, sampling, focus)] = EmbodiedSimulator(
+                args.data, ObservationConfig(num_points=n, sampling=sampling, focus_points=focus)
             )
-        return sims[(n, sampling)]
+        return sims[(n, sampling, focus)]
 
     from redsim.training.evaluate import EvalResult
 
@@ -237,7 +245,11 @@ def cmd_report(args: argparse.Namespace) -> None:
                 payload = ckpt.load(best)
                 net = ckpt.network_from_payload(payload)
                 obs = payload["observation"]
-                sim = sim_for(int(obs["num_points"]), obs.get("sampling", "window"))
+                sim = sim_for(
+                    int(obs["num_points"]),
+                    obs.get("sampling", "window"),
+                    int(obs.get("focus_points", 0)),
+                )
                 return evaluate_network(net, sim, cfg, grasp_at_cap=rule)
 
             seed, best = run["seed"], run["dir"] / "best.pt"
@@ -491,6 +503,11 @@ def main() -> None:
         p.add_argument("--num-points", type=int, default=None, help="student points per view")
         p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
+        p.add_argument("--crop", type=int, default=0, help="the student's target crop (0: none)")
+        p.add_argument("--focus-points", type=int, default=0, help="the student's focus points")
+        p.add_argument(
+            "--aux-visibility", type=float, default=None, help="DAgger's auxiliary psi loss weight"
+        )
         p.add_argument(
             "--grasp-at-cap", action="store_true",
             help="report: the learned policies grasp with their last allowed action",

@@ -345,6 +345,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         labels=args.labels,
         beta_steps=args.beta_steps,
         aux_visibility=args.aux_visibility,
+        goal_margin=args.goal_margin,
         init=str(args.init) if args.init else "",
     )
     result = train(config, args.out, progress=not args.quiet, log=print)
@@ -809,6 +810,13 @@ def _add_train(sub: Any) -> None:
         choices=("window", "fresh"),
         help="points per step: a window of a cached permutation (fast) or drawn anew from "
         "all valid pixels (the released code)",
+    )
+    p.add_argument(
+        "--goal-margin",
+        type=float,
+        default=None,
+        help="DAgger, oracle-path: the teacher's goal views need psi > delta + this margin "
+        "(where the target has one), so the student learns to grasp inside the success region",
     )
     p.add_argument(
         "--aux-visibility",

@@ -363,6 +363,39 @@ def test_goal_distances_are_shortest_paths_on_the_move_graph() -> None:
         assert view == goal and moves == d[0, start]
 
 
+def test_goal_margin_moves_the_teachers_goal_inside_the_success_region(
+    sim: EmbodiedSimulator,
+) -> None:
+    """With a goal margin the path teacher's goal views need psi > delta + margin where
+    the target has one (else delta): at such a target's views with delta < psi <= delta +
+    margin it moves on; margin 0 gives the old distances; DAggerConfig checks it."""
+    from redsim.training.dagger import DAggerConfig
+
+    env = BatchedViewpointEnv(sim, ViewpointTaskConfig(split="all"), batch_size=400, seed=1)
+    env.reset()
+    m = 0.05
+    goal = env.goal_threshold(margin=m)
+    assert np.isin(np.round(goal, 9), [0.9, 0.95]).all()
+    best = np.where(sim.present[env.scene][:, :, None], sim.visibility[env.scene], -1.0)
+    best = best[np.arange(400), :, env.target_col].max(axis=1)
+    assert np.array_equal(goal > 0.9, best > 0.95)
+    psi_map = np.where(sim.present[:, :, None], sim.visibility, np.nan)
+    old = goal_distances(np.moveaxis(psi_map, 1, 2), 0.9)
+    d0 = env.neighbour_goal_distance()
+    scene, col = env.scene, env.target_col
+    new, valid = rewards.move(env.view[:, None], np.arange(5)[None, :])
+    assert np.array_equal(d0, np.where(valid, old[scene[:, None], col[:, None], new], UNREACHABLE))
+    dm = env.neighbour_goal_distance(margin=m)
+    assert (dm[:, 4] >= d0[:, 4]).all() and (dm[:, 4] > d0[:, 4]).any()
+    between = (env.psi > 0.9) & (env.psi <= goal)
+    optimal = path_optimal(env.psi, dm, goal)
+    assert not optimal[between, 4].any() and optimal[env.psi > goal, 4].all()
+    with pytest.raises(InvalidValueError, match="oracle-path"):
+        DAggerConfig(goal_margin=0.05)
+    with pytest.raises(InvalidValueError, match=r"\[0, 1\)"):
+        DAggerConfig(teacher="oracle-path", goal_margin=-0.1)
+
+
 def test_oracle_path_beats_oracle_greedy_and_teaches(
     dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
 ) -> None:

@@ -102,7 +102,7 @@ class BatchedViewpointEnv:
         self.rng = np.random.default_rng(seed)
         self._present = simulator.present
         self._vis = simulator.visibility  # (S, 180, I)
-        self._goal_dist: NDArray[np.int32] | None = None  # built on first use
+        self._goal_dist: dict[float, NDArray[np.int32]] = {}  # per margin, on first use
         self._inst = simulator.instance_ids  # (S, I)
         self._candidates = cfg.episode.candidates(self._vis, self._inst > 0)
         b = batch_size
@@ -190,23 +190,45 @@ class BatchedViewpointEnv:
         psi = self._vis[scene, :, self.target_col[rows]].astype(np.float64)
         return np.where(self._present[scene], psi, np.nan)
 
-    def neighbour_goal_distance(self, idx: NDArray[np.integer] | None = None) -> NDArray[np.int64]:
-        """(n, 5) moves to the nearest view with true psi > delta after each action
+    def neighbour_goal_distance(
+        self, idx: NDArray[np.integer] | None = None, margin: float = 0.0
+    ) -> NDArray[np.int64]:
+        """(n, 5) moves to the nearest goal view after each action
         (:func:`redsim.policies.baselines.goal_distances`; UNREACHABLE for an invalid
-        move or no such view, the current view's for the grasp). Privileged: for the
-        ``oracle-path`` teacher. The distances of every (scene, target) are computed once."""
+        move or no such view, the current view's for the grasp). A goal view has true psi
+        above :meth:`goal_threshold` (delta with ``margin`` 0). Privileged: for the
+        ``oracle-path`` teacher. The distances of every (scene, target) are computed once
+        per margin."""
         from redsim.policies.baselines import UNREACHABLE, goal_distances
 
-        if self._goal_dist is None:  # (S, 180, I)
+        if margin not in self._goal_dist:  # (S, 180, I)
             psi = np.where(self._present[:, :, None], self._vis, np.nan)
-            self._goal_dist = np.moveaxis(
-                goal_distances(np.moveaxis(psi, 1, 2), self.config.delta), 2, 1
+            threshold = self._thresholds(margin)[:, None, :]  # (S, 1, I)
+            self._goal_dist[margin] = np.moveaxis(
+                goal_distances(np.moveaxis(psi, 1, 2), np.moveaxis(threshold, 1, 2)), 2, 1
             )
         rows = self._all if idx is None else np.asarray(idx, dtype=np.int64)
         scene = self.scene[rows][:, None]
         new, valid = rewards.move(self.view[rows][:, None], np.arange(rewards.NUM_ACTIONS)[None, :])
-        dist = self._goal_dist[scene, new, self.target_col[rows][:, None]]
+        dist = self._goal_dist[margin][scene, new, self.target_col[rows][:, None]]
         return np.where(valid, dist, UNREACHABLE).astype(np.int64)
+
+    def goal_threshold(
+        self, idx: NDArray[np.integer] | None = None, margin: float = 0.0
+    ) -> NDArray[np.float64]:
+        """(n,) the psi a goal view must exceed for each environment's target: delta +
+        ``margin`` where some view of the scene shows the target that well, else delta
+        (privileged, like the goal distances)."""
+        rows = self._all if idx is None else np.asarray(idx, dtype=np.int64)
+        return self._thresholds(margin)[self.scene[rows], self.target_col[rows]]
+
+    def _thresholds(self, margin: float) -> NDArray[np.float64]:
+        """(S, I) goal thresholds of every scene's targets."""
+        delta = float(self.config.delta)
+        if margin == 0.0:
+            return np.full(self._vis.shape[::2], delta)
+        best = np.where(self._present[:, :, None], self._vis, -np.inf).max(axis=1)
+        return np.where(best > delta + margin, delta + margin, delta)
 
     def decode_actions(self, actions: NDArray[np.integer]) -> NDArray[np.int64]:
         """Checked actions in the redsim encoding (see :func:`rewards.validate_actions`)."""

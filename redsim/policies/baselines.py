@@ -66,7 +66,7 @@ class OracleGreedyPolicy(ViewpointPolicy):
 def greedy_actions(
     psi: NDArray[np.floating],
     neighbour_psi: NDArray[np.floating],
-    delta: float,
+    delta: float | NDArray[np.floating],
     rng: np.random.Generator,
 ) -> NDArray[np.int64]:
     """Oracle-greedy's actions for a batch (the privileged teacher of DAgger, too).
@@ -109,14 +109,17 @@ UNREACHABLE = np.iinfo(np.int32).max
 """The goal distance of a view from which no view with psi > delta can be reached."""
 
 
-def goal_distances(psi_map: NDArray[np.floating], delta: float) -> NDArray[np.int32]:
+def goal_distances(
+    psi_map: NDArray[np.floating], delta: float | NDArray[np.floating]
+) -> NDArray[np.int32]:
     """Moves from every grid view to the nearest view where psi > delta.
 
     ``psi_map`` (..., 180): the target's true psi at each grid view (NaN: a view the
     scene does not have, which a path cannot enter); leading dimensions are independent
     maps. Returns int32 distances of the same shape, 0 at the goal views and
     :data:`UNREACHABLE` where no goal can be reached (a breadth-first search over the
-    move graph, run as a relaxation on all maps at once)."""
+    move graph, run as a relaxation on all maps at once). ``delta`` may be an array that
+    broadcasts against ``psi_map`` (a threshold per map)."""
     psi = np.asarray(psi_map, dtype=np.float64)
     n_views = psi.shape[-1]
     present = ~np.isnan(psi)
@@ -140,7 +143,7 @@ def path_actions(
     psi: NDArray[np.floating],
     neighbour_psi: NDArray[np.floating],
     neighbour_distance: NDArray[np.integer],
-    delta: float,
+    delta: float | NDArray[np.floating],
     rng: np.random.Generator,
 ) -> NDArray[np.int64]:
     """Oracle-path's actions for a batch (a DAgger teacher, too).
@@ -173,7 +176,9 @@ def path_actions(
 
 
 def path_optimal(
-    psi: NDArray[np.floating], neighbour_distance: NDArray[np.integer], delta: float
+    psi: NDArray[np.floating],
+    neighbour_distance: NDArray[np.integer],
+    delta: float | NDArray[np.floating],
 ) -> NDArray[np.bool_]:
     """(n, 5) every action :func:`path_actions` would count as optimal: the grasp alone
     where psi > delta, else every move with the smallest goal distance (before the

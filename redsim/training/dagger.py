@@ -77,6 +77,11 @@ class DAggerConfig:
     batch_size: int = 256
     lr: float = 1e-3
     max_grad_norm: float = 20.0
+    goal_margin: float = 0.0
+    """``oracle-path`` only: the teacher walks to the nearest view with psi above delta +
+    this margin (where the target has such a view; else above delta) and grasps only
+    there, so the student learns to grasp well inside the success region rather than on
+    its border, where one observation tells psi 0.85 from 0.95 least well."""
     aux_visibility_coef: float = 0.0
     """Weight of an auxiliary loss (0: none): a linear head on the trunk regresses the
     target's true psi at the state's view and after each of the 4 moves (as the A2C
@@ -101,6 +106,10 @@ class DAggerConfig:
             raise InvalidValueError(f"beta_start must be in [0, 1], got {self.beta_start}")
         if self.lr <= 0 or self.max_grad_norm <= 0:
             raise InvalidValueError("lr and max_grad_norm must be > 0")
+        if not (np.isfinite(self.goal_margin) and 0 <= self.goal_margin < 1):
+            raise InvalidValueError(f"goal_margin must be in [0, 1), got {self.goal_margin}")
+        if self.goal_margin and self.teacher != "oracle-path":
+            raise InvalidValueError("goal_margin is for the oracle-path teacher")
         if not (np.isfinite(self.aux_visibility_coef) and self.aux_visibility_coef >= 0):
             raise InvalidValueError(
                 f"aux_visibility_coef must be >= 0, got {self.aux_visibility_coef}"
@@ -160,9 +169,11 @@ class DAggerLearner:
         env = self.env
         nb_psi = env.neighbour_psi()
         if self.config.teacher == "oracle-path":
-            dist = env.neighbour_goal_distance()
-            actions = path_actions(env.psi, nb_psi, dist, self.delta, self.rng)
-            optimal = path_optimal(env.psi, dist, self.delta)
+            m = self.config.goal_margin
+            dist = env.neighbour_goal_distance(margin=m)
+            goal = env.goal_threshold(margin=m) if m else self.delta
+            actions = path_actions(env.psi, nb_psi, dist, goal, self.rng)
+            optimal = path_optimal(env.psi, dist, goal)
         else:
             actions = greedy_actions(env.psi, nb_psi, self.delta, self.rng)
             optimal = greedy_optimal(actions, nb_psi)

@@ -200,6 +200,7 @@ def make_config(
     labels: str | None = None,
     beta_steps: int | None = None,
     aux_visibility: float | None = None,
+    goal_margin: float | None = None,
     init: str = "",
 ) -> TrainConfig:
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
@@ -235,9 +236,10 @@ def make_config(
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
     a2c, il, dagger = HPARAMS[hparams], base.il, base.dagger
-    if algo != "dagger" and (teacher, labels, beta_steps) != (None, None, None):
+    if algo != "dagger" and (teacher, labels, beta_steps, goal_margin) != (None,) * 4:
         raise InvalidValueError(
-            "--teacher, --labels and --beta-steps are for the DAgger methods (*-dagger)"
+            "--teacher, --labels, --beta-steps and --goal-margin are for the DAgger methods "
+            "(*-dagger)"
         )
     if algo != "il" and (expert or trajectories is not None):
         raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
@@ -249,6 +251,7 @@ def make_config(
             "labels": labels,
             "beta_steps": beta_steps,
             "aux_visibility_coef": aux_visibility,
+            "goal_margin": goal_margin,
         }
         dagger = dataclasses.replace(
             dagger, **{k: v for k, v in dagger_over.items() if v is not None}
