@@ -65,6 +65,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-n{args.num_points}" if args.num_points else ""
     out += f"-f{args.focus_points}" if args.focus_points else ""
     out += f"-aux{args.aux_visibility:g}" if args.aux_visibility is not None else ""
+    out += f"-m{args.goal_margin:g}" if args.goal_margin is not None else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -108,6 +109,7 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
         ("--labels", args.labels),
         ("--beta-steps", args.beta_steps),
         ("--aux-visibility", args.aux_visibility),
+        ("--goal-margin", args.goal_margin),
     ):
         if value:
             student += [flag, str(value)]
@@ -507,6 +509,9 @@ def main() -> None:
         p.add_argument("--focus-points", type=int, default=0, help="the student's focus points")
         p.add_argument(
             "--aux-visibility", type=float, default=None, help="DAgger's auxiliary psi loss weight"
+        )
+        p.add_argument(
+            "--goal-margin", type=float, default=None, help="DAgger oracle-path goal margin"
         )
         p.add_argument(
             "--grasp-at-cap", action="store_true",

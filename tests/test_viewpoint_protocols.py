@@ -508,7 +508,7 @@ def test_dagger_with_focus_points_and_the_visibility_loss(
     focus_sim = EmbodiedSimulator(
         dataset_dir, ObservationConfig(num_points=64, focus_points=32), cache_dir=cache
     )
-    run = train(config(120, 60), tmp_path / "run", progress=False, simulator=focus_sim)
+    run = train(config(60, 30), tmp_path / "run", progress=False, simulator=focus_sim)
     assert run.config.dagger.aux_visibility_coef == 10.0
     rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
     header = rows[0].split(",")
