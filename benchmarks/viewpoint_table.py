@@ -69,6 +69,25 @@ def _variant(args: argparse.Namespace) -> str:
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
+def _student_flags(args: argparse.Namespace) -> str:
+    """The student-variant options of a ``run`` / ``report`` command line, as given."""
+    out = ""
+    for flag, value in (
+        ("--teacher", args.teacher),
+        ("--num-points", args.num_points),
+        ("--focus-points", args.focus_points),
+        ("--crop", args.crop),
+        ("--labels", args.labels),
+        ("--beta-steps", args.beta_steps),
+        ("--aux-visibility", args.aux_visibility),
+        ("--goal-margin", args.goal_margin),
+        ("--finetune", args.finetune),
+    ):
+        if value is not None and value != 0:
+            out += f" {flag} {value}"
+    return out
+
+
 def run_dir(args: argparse.Namespace, seed: int) -> Path:
     tag = _tag(args.protocol, not args.all_targets)
     return args.runs / f"{args.method}{_variant(args)}-{tag}-s{seed}"
@@ -444,11 +463,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"python benchmarks/viewpoint_table.py run --data {args.data} --runs {args.runs} "
         f"--seeds {' '.join(map(str, args.seeds))} --protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
-        + (f" --teacher {args.teacher}" if args.teacher else "")
-        + (f" --num-points {args.num_points}" if args.num_points else "")
-        + (f" --labels {args.labels}" if args.labels else "")
-        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else "")
-        + (f" --finetune {args.finetune}" if args.finetune else "")
+        + _student_flags(args)
         + (
             f" --steps {steps}"
             if (
@@ -461,11 +476,7 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"--protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
         + (" --grasp-at-cap" if args.grasp_at_cap else "")
-        + (f" --teacher {args.teacher}" if args.teacher else "")
-        + (f" --num-points {args.num_points}" if args.num_points else "")
-        + (f" --labels {args.labels}" if args.labels else "")
-        + (f" --beta-steps {args.beta_steps}" if args.beta_steps else "")
-        + (f" --finetune {args.finetune}" if args.finetune else ""),
+        + _student_flags(args),
         "```",
     ]
     payload = {
