@@ -66,7 +66,9 @@ def main() -> None:
     sim = EmbodiedSimulator(
         args.data,
         ObservationConfig(
-            num_points=config["num_points"], sampling=config.get("sampling", "window")
+            num_points=config["num_points"],
+            sampling=config.get("sampling", "window"),
+            focus_points=config.get("focus_points", 0),
         ),
     )
     metrics = {}
