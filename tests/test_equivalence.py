@@ -53,8 +53,9 @@ def cpu_signature() -> str:
 
 
 GOLDEN = DATA / f"golden_red_clutter_{cpu_signature()}.jsonl"
-NEW_FIELDS: set[str] = set()
-"""Fields added to the records since the golden file was written (not compared)."""
+NEW_FIELDS: dict[str, Any] = {"focus_points": 0, "focus_margin": 0.5}
+"""Fields added to the records since the golden file was written, with the value that
+keeps the old behaviour (the observation settings' focus points: none)."""
 WALL_CLOCK = {"timing", "wall_seconds"}
 
 
@@ -72,7 +73,13 @@ def _assert_same(a: Any, b: Any, where: str) -> None:
         assert isinstance(a, int | float) and isinstance(b, int | float), where
         assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a} != {b}"
     elif isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) - NEW_FIELDS == set(b), f"{where}: {set(a) ^ set(b)}"
+        assert isinstance(b, dict) and set(a) - set(NEW_FIELDS) == set(b), (
+            f"{where}: {set(a) ^ set(b)}"
+        )
+        for k in set(a) - set(b):
+            assert a[k] == NEW_FIELDS[k], (
+                f"{where}.{k}: {a[k]} (the golden records' {NEW_FIELDS[k]})"
+            )
         for k in b:
             _assert_same(a[k], b[k], f"{where}.{k}")
     elif isinstance(a, list):
