@@ -69,6 +69,10 @@ def _variant(args: argparse.Namespace) -> str:
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
+_ZERO_MEANS_SOMETHING = ("--aux-visibility", "--goal-margin")
+"""Options whose 0 is a setting (not "off, the default"): passed whenever given."""
+
+
 def _student_flags(args: argparse.Namespace) -> str:
     """The student-variant options of a ``run`` / ``report`` command line, as given."""
     out = ""
@@ -83,7 +87,7 @@ def _student_flags(args: argparse.Namespace) -> str:
         ("--goal-margin", args.goal_margin),
         ("--finetune", args.finetune),
     ):
-        if value is not None and value != 0:
+        if value is not None and (value != 0 or flag in _ZERO_MEANS_SOMETHING):
             out += f" {flag} {value}"
     return out
 
@@ -130,7 +134,7 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
         ("--aux-visibility", args.aux_visibility),
         ("--goal-margin", args.goal_margin),
     ):
-        if value:
+        if value is not None and (value or flag in _ZERO_MEANS_SOMETHING):
             student += [flag, str(value)]
     todo = []
     if not (run_dir(args, s) / "summary.json").is_file():

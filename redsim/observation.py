@@ -49,7 +49,9 @@ class ObservationConfig:
     mask's bounding box grown by ``focus_margin`` of its size on each side (at least
     :data:`FOCUS_MIN_PX` grid pixels), so the target and what occludes it are seen densely
     whatever its size. They are the last ``focus_points`` rows; when the view shows no
-    target pixel (or its box has no valid depth) they stay uniform draws of the view."""
+    target pixel they stay uniform draws of the view; the simulator draws them by
+    rejection (4 rounds), so in a box where few pixels have depth some stay uniform
+    draws too, where the live observation draws them all from the box's valid pixels."""
     focus_margin: float = 0.5
     """Growth of the target's box on each side for the focus points, as a fraction of its
     height and width."""

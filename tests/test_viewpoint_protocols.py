@@ -266,6 +266,18 @@ def test_focus_points_without_a_visible_target_stay_uniform(
     row, c = _grid_pixels(live[32:].astype(np.float64), k)
     assert ((row >= r0) & (row < r1) & (c >= c0) & (c < c1)).all()
     assert np.array_equal(live[32:, 3], np.where(grid[row, c], 1.0, -1.0))
+    # mask noise: the focus box is the noisy mask's (eroded away here: the plain draws)
+    from redsim.envs.simulator import NoiseConfig
+
+    gone = NoiseConfig(mask_morph_px=60)
+    noisy = EmbodiedSimulator(dataset_dir, cfg, gone, cache_dir=tmp_path)
+    noisy_plain = EmbodiedSimulator(
+        dataset_dir, ObservationConfig(num_points=96), gone, cache_dir=tmp_path
+    )
+    args = (np.array([0, 1]), np.array([5, 60]), sim.instance_ids[[0, 1], 0])
+    a = noisy.observe_batch(*args, np.random.default_rng(3))["points"]
+    b = noisy_plain.observe_batch(*args, np.random.default_rng(3))["points"]
+    assert np.array_equal(a, b) and (a[..., 3] == -1).all()
     with pytest.raises(InvalidValueError, match="focus_points must be in"):
         ObservationConfig(num_points=16, focus_points=17)
     with pytest.raises(InvalidValueError, match="focus_margin"):

@@ -547,17 +547,18 @@ class EmbodiedSimulator:
                 np.take(self._samples_flat, rows).astype(np.int64) if noise.mask_morph_px else None
             )
         target_ids = np.asarray(targets, dtype=np.int64)
+        # the target masks the policy sees, where noise changes them (no random draws)
+        masks = self._target_masks(base, target_ids) if noise.mask_morph_px else None
         if cfg.focus_points:
             f = cfg.focus_points
-            near, near_pix, ok = self._focus_points(base, target_ids, rng)
+            seen = None if masks is None else mask_boxes(masks)  # the noisy mask's box
+            near, near_pix, ok = self._focus_points(base, target_ids, rng, seen)
             tail = points[:, n - f :]
             tail[ok] = near[ok]
             if pix is not None:
                 pix[:, n - f :][ok] = near_pix[ok]
-        masks = None
-        if noise.mask_morph_px:
+        if masks is not None:
             assert pix is not None
-            masks = self._target_masks(base, target_ids)
             on = masks.reshape(b, -1)[np.arange(b)[:, None], pix]
         else:
             on = points[..., 3] == target_ids[:, None].astype(np.float32)
@@ -643,20 +644,29 @@ class EmbodiedSimulator:
         return points, pix
 
     def _focus_points(
-        self, base: NDArray[np.int64], targets: NDArray[np.int64], rng: np.random.Generator
+        self,
+        base: NDArray[np.int64],
+        targets: NDArray[np.int64],
+        rng: np.random.Generator,
+        mask_box: NDArray[np.int64] | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.bool_]]:
         """(B, F, 4) points drawn uniformly from the valid grid pixels of each target's
         focus box (:func:`redsim.observation.focus_boxes`), their (B, F) grid pixels and
         (B, F) which of them were drawn: none where the view shows no target pixel, and
-        none of the few still without depth after 4 rounds of rejection."""
+        none of those still without depth after 4 rounds of rejection (about (1 - p)^5 of
+        them where a share p of the box has depth: a few for the usual, mostly valid
+        boxes). ``mask_box``: (B, 4) boxes of the masks the policy sees, where noise
+        changed them (default: the cached masks' boxes)."""
         h, w = self.grid_hw
         f = self.obs_config.focus_points
         b = len(base)
         scenes = base // geo.NUM_VIEWPOINTS
         match = self.instance_ids[scenes] == targets[:, None]
         cols = match.argmax(axis=1)
-        inst_boxes = self._target_boxes.reshape(-1, self._target_boxes.shape[2], 4)[base, cols]
-        box = focus_boxes(inst_boxes, h, w, self.obs_config.focus_margin)
+        if mask_box is None:
+            n_inst = self._target_boxes.shape[2]
+            mask_box = self._target_boxes.reshape(-1, n_inst, 4)[base, cols]
+        box = focus_boxes(mask_box, h, w, self.obs_config.focus_margin)
         has = match.any(axis=1) & (box[:, 1] > box[:, 0])
         r0, c0 = box[:, 0:1], box[:, 2:3]
         size_r = np.maximum(box[:, 1:2] - r0, 1)

@@ -398,7 +398,7 @@ def _load_init(net: ActorCritic, config: TrainConfig) -> None:
     if other.config != net.config:
         raise ckpt.CheckpointError(
             f"{source} holds the network {other.config.to_dict()}, the run builds "
-            f"{net.config.to_dict()}: pass the same --size and --lstm (and method kind)"
+            f"{net.config.to_dict()}: pass the same --size, --lstm and --crop (and method kind)"
         )
     obs = dict(payload.get("observation") or {})
     mine = dataclasses.asdict(config.observation())
