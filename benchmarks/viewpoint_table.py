@@ -73,23 +73,43 @@ _ZERO_MEANS_SOMETHING = ("--aux-visibility", "--goal-margin")
 """Options whose 0 is a setting (not "off, the default"): passed whenever given."""
 
 
-def _student_flags(args: argparse.Namespace) -> str:
-    """The student-variant options of a ``run`` / ``report`` command line, as given."""
-    out = ""
-    for flag, value in (
-        ("--teacher", args.teacher),
+def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """The student's observation and network options (its fine-tuning shares them)."""
+    return [
         ("--num-points", args.num_points),
         ("--focus-points", args.focus_points),
         ("--crop", args.crop),
+    ]
+
+
+def _teacher_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """The DAgger student's own options."""
+    return [
+        ("--teacher", args.teacher),
         ("--labels", args.labels),
         ("--beta-steps", args.beta_steps),
         ("--aux-visibility", args.aux_visibility),
         ("--goal-margin", args.goal_margin),
-        ("--finetune", args.finetune),
-    ):
+    ]
+
+
+def _cli(options: list[tuple[str, Any]]) -> list[str]:
+    """The given options as arguments (unset ones, and 0 where it means off, left out)."""
+    out: list[str] = []
+    for flag, value in options:
         if value is not None and (value != 0 or flag in _ZERO_MEANS_SOMETHING):
-            out += f" {flag} {value}"
+            out += [flag, str(value)]
     return out
+
+
+def _student_flags(args: argparse.Namespace) -> str:
+    """The student-variant options of a ``run`` / ``report`` command line, as given."""
+    options = [
+        *_observation_options(args),
+        *_teacher_options(args),
+        ("--finetune", args.finetune),
+    ]
+    return "".join(f" {a}" for a in _cli(options))
 
 
 def run_dir(args: argparse.Namespace, seed: int) -> Path:
@@ -116,26 +136,13 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
         "--seed", str(s), "--threads", "1", "--quiet", "--protocol", args.protocol,
         "--sampling", args.sampling,
     ]  # fmt: skip
-    if args.num_points:
-        common += ["--num-points", str(args.num_points)]
-    if args.focus_points:
-        common += ["--focus-points", str(args.focus_points)]
-    if args.crop:
-        common += ["--crop", str(args.crop)]
+    common += _cli(_observation_options(args))
     if args.all_targets:
         common.append("--all-targets")
     student = [*common, "--policy", args.method, "--out", str(run_dir(args, s))]
     if args.steps:
         student += ["--steps", str(args.steps)]
-    for flag, value in (
-        ("--teacher", args.teacher),
-        ("--labels", args.labels),
-        ("--beta-steps", args.beta_steps),
-        ("--aux-visibility", args.aux_visibility),
-        ("--goal-margin", args.goal_margin),
-    ):
-        if value is not None and (value or flag in _ZERO_MEANS_SOMETHING):
-            student += [flag, str(value)]
+    student += _cli(_teacher_options(args))
     todo = []
     if not (run_dir(args, s) / "summary.json").is_file():
         todo.append((run_dir(args, s), student))

@@ -467,6 +467,18 @@ def test_oracle_path_beats_oracle_greedy_and_teaches(
         train(wrong, tmp_path / "wrong", progress=False)
 
 
+def _assert_resumes_exactly(config, tmp_path: Path, sim: EmbodiedSimulator) -> None:  # type: ignore[no-untyped-def]
+    """A run stopped at its first checkpoint and resumed ends with the weights of an
+    uninterrupted one."""
+    train(config, tmp_path / "short", progress=False, simulator=sim)
+    first = train(config, tmp_path / "split", progress=False, simulator=sim, stop_after_s=0.0)
+    assert not first.summary["complete"]
+    train(config, tmp_path / "split", progress=False, simulator=sim)
+    a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
+    b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_dagger_learns_the_teacher_and_resumes_exactly(
     dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
 ) -> None:
@@ -493,13 +505,7 @@ def test_dagger_learns_the_teacher_and_resumes_exactly(
     assert student > rand + 0.2, (student, rand)
     assert make_policy("pointnet-dagger", checkpoint=tmp_path / "whole" / "best.pt") is not None
     short = config(30, 15)
-    train(short, tmp_path / "short", progress=False, simulator=sim)
-    first = train(short, tmp_path / "split", progress=False, simulator=sim, stop_after_s=0.0)
-    assert not first.summary["complete"]
-    train(short, tmp_path / "split", progress=False, simulator=sim)
-    a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
-    b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    _assert_resumes_exactly(short, tmp_path, sim)
 
 
 def test_dagger_with_focus_points_and_the_visibility_loss(
@@ -529,13 +535,7 @@ def test_dagger_with_focus_points_and_the_visibility_loss(
     policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
     assert policy.observation_config.focus_points == 32  # type: ignore[attr-defined]
     short = config(20, 10)
-    train(short, tmp_path / "short", progress=False, simulator=focus_sim)
-    first = train(short, tmp_path / "split", progress=False, simulator=focus_sim, stop_after_s=0.0)
-    assert not first.summary["complete"]
-    train(short, tmp_path / "split", progress=False, simulator=focus_sim)
-    a = ckpt.load(tmp_path / "short" / "final.pt")["state_dict"]
-    b = ckpt.load(tmp_path / "split" / "final.pt")["state_dict"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    _assert_resumes_exactly(short, tmp_path, focus_sim)
     plain = make_config(
         "pointnet-a2c", data=str(dataset_dir), num_points=64, hparams="finetune",
         init=str(tmp_path / "run" / "final.pt"), steps=64,

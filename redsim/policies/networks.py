@@ -397,22 +397,13 @@ def target_crops(
     target pixel), sampled at the centres of a size x size grid of cells (nearest pixel),
     and the (B, 4) grown box ``(r0, r1, c0, c1)`` as fractions of the image's height and
     width (where the target is, and how large)."""
-    from redsim.observation import FOCUS_MIN_PX
+    from redsim.observation import focus_boxes, mask_boxes
 
     b, h, w = mask.shape
     on = mask > 0.5
-    rows, cols = on.any(dim=2), on.any(dim=1)
-    has = rows.any(dim=1)
-    r0 = rows.int().argmax(dim=1)
-    r1 = h - rows.flip(1).int().argmax(dim=1)
-    c0 = cols.int().argmax(dim=1)
-    c1 = w - cols.flip(1).int().argmax(dim=1)
-    gr = torch.clamp(torch.ceil(CROP_MARGIN * (r1 - r0)).long(), min=FOCUS_MIN_PX)
-    gc = torch.clamp(torch.ceil(CROP_MARGIN * (c1 - c0)).long(), min=FOCUS_MIN_PX)
-    r0 = torch.where(has, torch.clamp(r0 - gr, min=0), 0)
-    r1 = torch.where(has, torch.clamp(r1 + gr, max=h), h)
-    c0 = torch.where(has, torch.clamp(c0 - gc, min=0), 0)
-    c1 = torch.where(has, torch.clamp(c1 + gc, max=w), w)
+    grown = focus_boxes(mask_boxes(on.numpy()), h, w, CROP_MARGIN)
+    grown[grown[:, 1] <= grown[:, 0]] = (0, h, 0, w)  # no target pixel: the whole image
+    r0, r1, c0, c1 = torch.from_numpy(grown).unbind(dim=1)
     t = (torch.arange(size, dtype=torch.float32) + 0.5) / size
     rr = (r0[:, None] + t[None] * (r1 - r0)[:, None]).long().clamp(max=h - 1)
     cc = (c0[:, None] + t[None] * (c1 - c0)[:, None]).long().clamp(max=w - 1)
