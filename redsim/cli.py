@@ -274,9 +274,10 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         point_dice=not args.no_point_dice,
         threads=args.threads,
         fine=args.fine,
+        init=str(args.init) if args.init is not None else "",
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
-    name = "pointnet-seg" if args.model == "pointnet-seg" else f"deeplab-{args.depth}"
+    name = args.model if args.model != "deeplabv3" else f"deeplab-{args.depth}"
     print(
         f"{name}: {summary['steps_done']} steps, best validation {summary['val_score']} "
         f"{summary['best_val_score']:.4f} -> {args.out}/best.pt"
@@ -304,6 +305,11 @@ def _cmd_eval_detector(args: argparse.Namespace) -> int:
         m, ci = result["metrics"], result["intervals_95"]
         for k in ("pixel_acc", "mean_acc", "mean_iu", "fw_iu"):
             print(f"  {k}: {100 * m[k]:.2f} % (95 % CI {100 * ci[k][0]:.2f}-{100 * ci[k][1]:.2f})")
+    if "ap" in result:
+        print(
+            f"  mask AP {100 * result['ap']:.2f}, AP50 {100 * result['ap50']:.2f}, AP75 "
+            f"{100 * result['ap75']:.2f} ({result['instance_source']})"
+        )
     lo, hi = result["target_iou_95"]
     print(
         f"  target mask IoU: {100 * result['target_iou']:.2f} % (95 % CI {100 * lo:.2f}-"
@@ -872,15 +878,14 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train_viewpoint)
-    p = train_cmd.add_parser(
-        "detector", help="train a semantic-segmentation detector (resumes in --out)"
-    )
+    p = train_cmd.add_parser("detector", help="train a segmentation detector (resumes in --out)")
     p.add_argument(
         "--model",
         default="deeplabv3",
-        choices=("deeplabv3", "pointnet-seg"),
-        help="deeplabv3 (semantic segmentation of the image) or pointnet-seg (target / "
-        "other per point of the view cloud)",
+        choices=("deeplabv3", "pointnet-seg", "panoptic"),
+        help="deeplabv3 (semantic segmentation of the image), pointnet-seg (target / "
+        "other per point of the view cloud) or panoptic (DeepLabV3+ with Panoptic-DeepLab's "
+        "instance heads)",
     )
     p.add_argument(
         "--depth",
@@ -920,6 +925,12 @@ def _add_train(sub: Any) -> None:
         type=int,
         default=0,
         help="deeplabv3: channels of a stride-2 decoder skip for thin objects (0: none)",
+    )
+    p.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="start from these detector weights (e.g. a deeplabv3 best.pt for a panoptic run)",
     )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -207,7 +207,7 @@ def trained(dataset_dir, tmp_path_factory):  # type: ignore[no-untyped-def]
 
 def test_training_lowers_the_loss(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
     data = dt.SegmentationData.load(trained / "data" / "train")
-    x, d, y = dt._batch(data, np.random.default_rng(9), 8, (120, 160))
+    x, d, y, _ = dt._batch(data, np.random.default_rng(9), 8, (120, 160))
     trained_net, meta = load_weights(trained / "best.pt")
     torch.manual_seed(0)
     fresh = DeepLabV3Plus(SegNetConfig(fusion="pixel")).eval()

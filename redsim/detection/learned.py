@@ -26,6 +26,7 @@ SHIPPED = {
     "deeplab-pixel": "deeplab_pixel.pt",
     "deeplab-feature": "deeplab_feature.pt",
     "pointnet-seg": "pointnet_seg.pt",
+    "panoptic-deeplab": "panoptic_deeplab.pt",
 }
 LEARNED = "deeplab-feature"
 """The fusion that ``learned`` stands for (the best on the validation split)."""
@@ -58,10 +59,10 @@ class SegmentationDetector(Detector):
         self.threads = threads
         self._torch = torch
 
-    def segment(
+    def _outputs(
         self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
-    ) -> NDArray[np.uint8]:
-        """Class id per pixel (0 = background) at the image's own size."""
+    ) -> tuple[Any, Any, Any]:
+        """The network's outputs (``forward_all``) for one view, at its resolution."""
         import cv2
 
         from redsim.detection.segnet import to_tensors
@@ -88,12 +89,21 @@ class SegmentationDetector(Detector):
             torch.set_num_threads(self.threads)
         try:
             with torch.inference_mode():
-                logits = self.net(x, d)
+                return self.net.forward_all(x, d)  # type: ignore[no-any-return]
         finally:
             if self.threads > 0:
                 torch.set_num_threads(prev)
+
+    def segment(
+        self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
+    ) -> NDArray[np.uint8]:
+        """Class id per pixel (0 = background) at the image's own size."""
+        import cv2
+
+        logits = self._outputs(rgb, depth_m)[0]
         classes = class_map(logits[0]).numpy()
-        if (h, w) != (rh, rw):  # the class map, not the 18 logit planes, is resized
+        h, w = rgb.shape[:2]
+        if (h, w) != tuple(self.resolution):  # the class map, not the logit planes, is resized
             classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
         return classes
 
@@ -116,7 +126,10 @@ def _shipped_or(name: str, fusion: str, weights: str | os.PathLike[str] | None) 
     """:func:`weights_path`, with a clear error when shipped weights are missing."""
     path = weights_path(name, weights)
     if weights is None and not path.is_file():
-        model = "pointnet-seg" if name == "pointnet-seg" else f"deeplabv3 --depth {fusion}"
+        model = {
+            "pointnet-seg": "pointnet-seg",
+            "panoptic-deeplab": "panoptic --depth feature",
+        }.get(name, f"deeplabv3 --depth {fusion}")
         raise RedsimError(
             f"detector {name!r} has no shipped weights ({path} is missing); train one with "
             f"`redsim train detector --model {model} --data DIR --out RUN` and pass "

@@ -41,6 +41,10 @@ FUSIONS = ("none", "pixel", "feature")
 DEPTH_CENTRE_M = 0.55
 """Depth normalisation: (z - 0.55 m) / 0.2 m; 0 (no return) maps to 0."""
 DEPTH_SCALE_M = 0.2
+INSTANCE_WIDTH = 32
+"""Channels of the instance branch (``SegNetConfig.instance``)."""
+OFFSET_SCALE_PX = 10.0
+"""The offset outputs are in units of this many pixels (keeps them near 1)."""
 
 
 def normalise_depth(depth_m: torch.Tensor) -> torch.Tensor:
@@ -67,6 +71,9 @@ class SegNetConfig:
     with these features, and a separable convolution adds a correction to them (meant
     for thin parts narrower than one cell of the stride-4 map; docs/detection.md has
     what it did)."""
+    instance: bool = False
+    """Add Panoptic-DeepLab's instance heads (:mod:`redsim.detection.instance`): a
+    centre heatmap and, per pixel, the offset to its object's centre."""
 
     def __post_init__(self) -> None:
         if self.fusion not in FUSIONS:
@@ -196,8 +203,26 @@ class DeepLabV3Plus(nn.Module):
                 nn.ReLU(inplace=True),
                 nn.Conv2d(k, cfg.classes, 1),
             )
+        self.instance_head: nn.Module | None = None
+        if cfg.instance:
+            # Panoptic-DeepLab's instance branch, light: one separable conv on the decoder
+            # input, then 1 centre-heatmap and 2 offset channels (rows, columns) at stride 4
+            self.instance_head = nn.Sequential(
+                _separable(cfg.aspp + 24, INSTANCE_WIDTH),
+                _separable(INSTANCE_WIDTH, INSTANCE_WIDTH),
+                nn.Conv2d(INSTANCE_WIDTH, 3, 1),
+            )
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, classes, H, W) class logits."""
+        return self.forward_all(rgb, depth)[0]
+
+    def forward_all(
+        self, rgb: torch.Tensor, depth: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Class logits, and with ``config.instance`` the (B, 1, H, W) centre heatmap and
+        the (B, 2, H, W) offsets [pixels of the input] to each pixel's object centre
+        (else None, None)."""
         fusion = self.config.fusion
         if fusion != "none" and depth is None:
             raise InvalidValueError(f"the {fusion!r} fusion needs a depth input")
@@ -209,11 +234,19 @@ class DeepLabV3Plus(nn.Module):
             fine = torch.cat([fine, d_fine], 1)
         y = self.aspp(high)
         y = F.interpolate(y, size=low.shape[2:], mode="bilinear", align_corners=False)
-        y = self.classifier(self.decoder(torch.cat([y, self.low_proj(low)], dim=1)))
+        joined = torch.cat([y, self.low_proj(low)], dim=1)
+        y = self.classifier(self.decoder(joined))
         if self.fine_proj is not None and self.refine is not None:
             y = F.interpolate(y, size=fine.shape[2:], mode="bilinear", align_corners=False)
             y = y + self.refine(torch.cat([y, self.fine_proj(fine)], dim=1))
-        return F.interpolate(y, size=rgb.shape[2:], mode="bilinear", align_corners=False)
+        size = rgb.shape[2:]
+        logits = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
+        if self.instance_head is None:
+            return logits, None, None
+        inst = F.interpolate(
+            self.instance_head(joined), size=size, mode="bilinear", align_corners=False
+        )
+        return logits, inst[:, :1], inst[:, 1:] * OFFSET_SCALE_PX
 
 
 def to_tensors(

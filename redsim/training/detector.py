@@ -40,9 +40,11 @@ from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, class_map, to_t
 from redsim.errors import InvalidValueError, RedsimError
 from redsim.training.checkpoint import save
 
-MODELS = ("deeplabv3", "pointnet-seg")
+MODELS = ("deeplabv3", "pointnet-seg", "panoptic")
 """``deeplabv3``: semantic segmentation of the image (:mod:`redsim.detection.segnet`);
-``pointnet-seg``: target / other per point of the view cloud (:mod:`redsim.detection.pointseg`)."""
+``pointnet-seg``: target / other per point of the view cloud (:mod:`redsim.detection.pointseg`);
+``panoptic``: the DeepLabV3+ with Panoptic-DeepLab's instance heads
+(:mod:`redsim.detection.instance`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +84,10 @@ class DetectorTrainConfig:
     fine: int = 0
     """``deeplabv3``: channels of the stride-2 decoder skip (:class:`SegNetConfig`'s
     ``fine``; 0: none)."""
+    init: str = ""
+    """A detector weights file to start from (e.g. the shipped semantic weights for a
+    ``panoptic`` run: its new instance heads start fresh); "": random initialisation.
+    The network shapes must match apart from the instance heads."""
 
     def __post_init__(self) -> None:
         if not self.point_pos_weight > 0:
@@ -94,6 +100,10 @@ class DetectorTrainConfig:
         if self.model == "pointnet-seg" and self.fusion != "none":
             raise InvalidValueError(
                 "pointnet-seg reads depth as its point cloud: it takes no --depth fusion"
+            )
+        if self.init and self.model == "pointnet-seg":
+            raise InvalidValueError(
+                "init (starting weights) is for the deeplabv3 and panoptic models"
             )
         for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
             if int(getattr(self, name)) < 1:
@@ -120,20 +130,39 @@ class DetectorTrainConfig:
 
 @dataclasses.dataclass
 class SegmentationData:
-    """Decoded views: rgb (N, H, W, 3) uint8, depth_mm (N, H, W) uint16, label (N, H, W) uint8."""
+    """Decoded views: rgb (N, H, W, 3) uint8, depth_mm (N, H, W) uint16, label (N, H, W)
+    uint8 and, when decoded with ``instances``, instance (N, H, W) uint8 (the modal
+    instance ids)."""
 
     rgb: NDArray[np.uint8]
     depth_mm: NDArray[np.uint16]
     label: NDArray[np.uint8]
+    instance: NDArray[np.uint8] | None = None
 
     def __len__(self) -> int:
         return len(self.label)
 
     @staticmethod
     def load(folder: Path) -> SegmentationData:
-        return SegmentationData(
-            *(np.load(folder / f"{k}.npy", mmap_mode="r") for k in ("rgb", "depth_mm", "label"))
+        rgb, depth, label = (
+            np.load(folder / f"{k}.npy", mmap_mode="r") for k in ("rgb", "depth_mm", "label")
         )
+        inst = folder / "instance.npy"
+        return SegmentationData(
+            rgb, depth, label, np.load(inst, mmap_mode="r") if inst.is_file() else None
+        )
+
+    def objects(self, i: int) -> list[tuple[NDArray[np.bool_], int]]:
+        """View i's visible objects as (mask, class id); needs the instance array."""
+        if self.instance is None:
+            raise InvalidValueError("these views were decoded without instance ids")
+        inst, label = np.asarray(self.instance[i]), np.asarray(self.label[i])
+        out = []
+        for iid in np.unique(inst):
+            if iid > 0:
+                mask = inst == iid
+                out.append((mask, int(np.bincount(label[mask]).argmax())))
+        return out
 
 
 def view_labels(
@@ -162,9 +191,12 @@ def build_data(
     resolution: tuple[int, int],
     folder: Path,
     progress: bool = False,
+    instances: bool = False,
 ) -> SegmentationData:
-    """Decode every ``stride``-th view of a split into ``folder`` (atomically; reused)."""
-    if (folder / "done.json").is_file():
+    """Decode every ``stride``-th view of a split into ``folder`` (atomically; reused).
+
+    ``instances``: also keep the instance ids (a cache decoded without them is redone)."""
+    if (folder / "done.json").is_file() and (not instances or (folder / "instance.npy").is_file()):
         return SegmentationData.load(folder)
     scenes = reader.split(split)
     if not scenes:
@@ -177,6 +209,11 @@ def build_data(
     rgb = np.lib.format.open_memmap(tmp / "rgb.npy", "w+", np.uint8, (len(views), h, w, 3))
     depth = np.lib.format.open_memmap(tmp / "depth_mm.npy", "w+", np.uint16, (len(views), h, w))
     label = np.lib.format.open_memmap(tmp / "label.npy", "w+", np.uint8, (len(views), h, w))
+    inst = (
+        np.lib.format.open_memmap(tmp / "instance.npy", "w+", np.uint8, (len(views), h, w))
+        if instances
+        else None
+    )
     it: Any = enumerate(views)
     if progress:
         from tqdm import tqdm
@@ -194,9 +231,12 @@ def build_data(
         label[k] = _resize(
             view_labels(view.modal, info.instance_ids, info.class_ids), resolution, nearest=True
         )
-    for a in (rgb, depth, label):
-        a.flush()
-    del rgb, depth, label
+        if inst is not None:
+            inst[k] = _resize(np.asarray(view.modal, np.uint8), resolution, nearest=True)
+    for a in (rgb, depth, label, inst):
+        if a is not None:
+            a.flush()
+    del rgb, depth, label, inst
     io.atomic_write_json(tmp / "done.json", {"split": split, "stride": stride, "views": len(views)})
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
@@ -205,22 +245,29 @@ def build_data(
 
 def _batch(
     data: SegmentationData, rng: np.random.Generator, batch: int, crop: tuple[int, int]
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, NDArray[np.uint8] | None]:
+    """Random crops (flipped half the time): RGB, depth, class labels and, where the
+    data hold them, the crops' instance ids."""
     n, h, w = data.label.shape
     idx = rng.integers(0, n, size=batch)
     ch, cw = crop
     rgb = np.empty((batch, ch, cw, 3), np.uint8)
     dep = np.empty((batch, ch, cw), np.uint16)
     lab = np.empty((batch, ch, cw), np.uint8)
+    ins = np.empty((batch, ch, cw), np.uint8) if data.instance is not None else None
     for b, i in enumerate(idx):
         y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
         sl = (int(i), slice(y0, y0 + ch), slice(x0, x0 + cw))
         r, d, lb = data.rgb[sl], data.depth_mm[sl], data.label[sl]
+        ib = data.instance[sl] if data.instance is not None else None
         if rng.random() < 0.5:
             r, d, lb = r[:, ::-1], d[:, ::-1], lb[:, ::-1]
+            ib = ib[:, ::-1] if ib is not None else None
         rgb[b], dep[b], lab[b] = r, d, lb
+        if ins is not None and ib is not None:
+            ins[b] = ib
     x, d_t = to_tensors(rgb, dep)
-    return x, d_t, torch.from_numpy(lab.astype(np.int64))
+    return x, d_t, torch.from_numpy(lab.astype(np.int64)), ins
 
 
 # --------------------------------------------------------------------------- metrics
@@ -297,7 +344,9 @@ def bootstrap_intervals(
 def _model_name(net: torch.nn.Module) -> str:
     from redsim.detection.pointseg import PointSegNet
 
-    return "pointnet-seg" if isinstance(net, PointSegNet) else "deeplabv3"
+    if isinstance(net, PointSegNet):
+        return "pointnet-seg"
+    return "panoptic" if net.config.instance else "deeplabv3"  # type: ignore[union-attr]
 
 
 def build_net(config: DetectorTrainConfig) -> Any:
@@ -305,7 +354,33 @@ def build_net(config: DetectorTrainConfig) -> Any:
 
     if config.model == "pointnet-seg":
         return PointSegNet()
-    return DeepLabV3Plus(SegNetConfig(fusion=config.fusion, fine=config.fine))
+    return DeepLabV3Plus(
+        SegNetConfig(fusion=config.fusion, fine=config.fine, instance=config.model == "panoptic")
+    )
+
+
+def init_from(net: DeepLabV3Plus, path: str | os.PathLike[str]) -> list[str]:
+    """Copy a weights file's parameters into ``net``; returns the names it lacked (the
+    instance heads, when a semantic file starts an instance run). Any other mismatch
+    is an error."""
+    from redsim.detection.checkpoint import load_weights
+
+    src, _ = load_weights(path)
+    if not isinstance(src, DeepLabV3Plus):
+        raise RedsimError(f"{path} holds no DeepLabV3+ network to start from")
+    theirs = src.state_dict()
+    mine = net.state_dict()
+    missing = [k for k in mine if k not in theirs]
+    bad = [k for k in mine if k in theirs and theirs[k].shape != mine[k].shape]
+    extra = [k for k in theirs if k not in mine]
+    if bad or extra or any(not k.startswith("instance_head.") for k in missing):
+        raise RedsimError(
+            f"{path} does not fit this network (fusion {net.config.fusion!r}, fine "
+            f"{net.config.fine}): its network is {src.config.to_dict()}; give weights of the "
+            "same fusion and fine skip"
+        )
+    net.load_state_dict({**mine, **{k: v for k, v in theirs.items()}})
+    return missing
 
 
 def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
@@ -405,10 +480,47 @@ def _pointseg_masks(net: Any, data: SegmentationData) -> Callable[[int, list[int
     return masks_of
 
 
+def panoptic_predictions(
+    net: DeepLabV3Plus, data: SegmentationData, batch: int = 8
+) -> tuple[NDArray[np.int64], list[Any]]:
+    """An instance network on every view: the (N, C, C) confusion matrices of its class
+    maps and the instances of each view (:func:`~redsim.detection.instance.group_instances`)."""
+    from torchmetrics.functional.classification import multiclass_confusion_matrix
+
+    from redsim.detection.instance import group_instances
+
+    c = net.config.classes
+    confusion = np.zeros((len(data), c, c), dtype=np.int64)
+    found: list[Any] = []
+    net.eval()
+    with torch.inference_mode():
+        for s in range(0, len(data), batch):
+            sl = slice(s, min(s + batch, len(data)))
+            x, d = to_tensors(data.rgb[sl], data.depth_mm[sl])
+            logits, centre, offset = net.forward_all(x, d)
+            assert centre is not None and offset is not None
+            pred = class_map(logits).long()
+            truth = torch.from_numpy(np.asarray(data.label[sl], dtype=np.int64))
+            for k in range(pred.shape[0]):
+                confusion[s + k] = multiclass_confusion_matrix(
+                    pred[k].reshape(-1), truth[k].reshape(-1), num_classes=c
+                ).numpy()
+                found.append(group_instances(logits[k], centre[k], offset[k]))
+    return confusion, found
+
+
 def _validate(
     net: Any, val: SegmentationData, config: DetectorTrainConfig
 ) -> tuple[float, dict[str, float]]:
     """(the score that picks the best checkpoint, the validation metrics)."""
+    if config.model == "panoptic":
+        from redsim.detection.instance import coco_instance_metrics
+
+        confusion, found = panoptic_predictions(net, val)
+        m = segmentation_metrics(confusion.sum(axis=0))
+        truths = [val.objects(i) for i in range(len(val))]
+        m.update(coco_instance_metrics(truths, found, net.config.classes - 1))
+        return m["ap"], m
     if config.model == "pointnet-seg":
         net.eval()
         ious = target_ious(_pointseg_masks(net, val), val)
@@ -468,14 +580,29 @@ def train_detector(
         rng.bit_generator.state = json.loads(state["rng"])
         torch.set_rng_state(state["torch_rng"])
         step, best, log = state["step"], state["best"], json.loads(state["log"])
+    elif config.init:
+        init_from(net, config.init)
+    panoptic = config.model == "panoptic"
     train = build_data(
-        reader, "train", config.view_stride, config.resolution, out / "data" / "train", progress
+        reader,
+        "train",
+        config.view_stride,
+        config.resolution,
+        out / "data" / "train",
+        progress,
+        instances=panoptic,
     )
     val = build_data(
-        reader, "val", config.val_stride, config.resolution, out / "data" / "val", progress
+        reader,
+        "val",
+        config.val_stride,
+        config.resolution,
+        out / "data" / "val",
+        progress,
+        instances=panoptic,
     )
     weight = None
-    if config.class_weights == "sqrt" and config.model == "deeplabv3":
+    if config.class_weights == "sqrt" and config.model != "pointnet-seg":
         classes = net.config.classes
         freq = np.zeros(classes, np.float64)
         for k in range(0, len(train), 256):
@@ -488,7 +615,7 @@ def train_detector(
     if progress:
         from tqdm import tqdm
 
-        name = "pointnet-seg" if config.model == "pointnet-seg" else f"deeplab-{config.fusion}"
+        name = config.model if config.model != "deeplabv3" else f"deeplab-{config.fusion}"
         bar = tqdm(total=config.steps, initial=step, desc=name, unit="step")
     t0 = time.perf_counter()
     end = config.steps if stop_after is None else min(config.steps, stop_after)
@@ -503,8 +630,17 @@ def train_detector(
                 train, rng, config.batch, pc.classes, pc.num_points, pc.stride
             )
             loss = point_loss(net(pts, tgt), lab, config.point_pos_weight, config.point_dice)
+        elif panoptic:
+            from redsim.detection.instance import instance_loss, instance_targets
+
+            x, d, y, ins = _batch(train, rng, config.batch, config.crop)
+            assert ins is not None
+            logits, centre, offset = net.forward_all(x, d)
+            heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(ins))
+            loss = torch.nn.functional.cross_entropy(logits, y, weight=weight)
+            loss = loss + instance_loss(centre, offset, heat_t, off_t, thing)
         else:
-            x, d, y = _batch(train, rng, config.batch, config.crop)
+            x, d, y, _ = _batch(train, rng, config.batch, config.crop)
             loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -553,7 +689,7 @@ def train_detector(
         "data": str(data_dir),
         "steps_done": step,
         "best_val_score": best,
-        "val_score": "target_iou" if config.model == "pointnet-seg" else "mean_iu",
+        "val_score": {"pointnet-seg": "target_iou", "panoptic": "ap"}.get(config.model, "mean_iu"),
         "log": log,
         "git_commit": provenance.git_commit(),
     }
@@ -635,7 +771,11 @@ def evaluate_detector(
     IoU of its mask against the object's true visible pixels (``target_iou``, the mean;
     ``target_miss``, the fraction below 0.5, the benchmark's ``detector_miss``). A
     semantic segmenter also gets pixel acc, mean acc, mean IU and f.w. IU over its class
-    map, with 95 % bootstrap intervals over views.
+    map, with 95 % bootstrap intervals over views. Instance scores (``ap``, ``ap50``,
+    ``ap75``: COCO mask AP over the visible objects, ``pycocotools``) come from an
+    instance model's instances (``instance_source`` ``instances``) or, for a semantic
+    segmenter, from its class map with each class's pixels as one object of score 1
+    (``class regions``).
     """
     from torchmetrics.functional.classification import multiclass_confusion_matrix
 
@@ -645,6 +785,7 @@ def evaluate_detector(
         raise InvalidValueError(f"view_stride must be >= 1, got {view_stride}")
     detector = make_detector(name, **({"weights": weights} if weights is not None else {}))
     segment = getattr(detector, "segment", None)
+    instances = getattr(detector, "instances", None)
     if data is not None:
         views = _dataset_views(data, split, view_stride)
         source: dict[str, Any] = {"data": str(data), "split": split}
@@ -662,6 +803,8 @@ def evaluate_detector(
         views = tqdm(views, desc=f"evaluate {name}", unit="view")
     classes = 18
     per_image: list[NDArray[np.int64]] = []
+    truths: list[list[tuple[NDArray[np.bool_], int]]] = []
+    found: list[list[Any]] = []
     ious: list[float] = []
     seconds, n_views = 0.0, 0
     for ev in views:
@@ -669,8 +812,16 @@ def evaluate_detector(
         visible = [o for o in ev.objects if np.any(ev.modal == o[0])]
         t0 = time.perf_counter()
         if segment is not None:
+            from redsim.detection.instance import class_region_instances
+
             pred = segment(ev.rgb, ev.depth_m)
             seconds += time.perf_counter() - t0
+            found.append(
+                instances(ev.rgb, ev.depth_m)
+                if instances is not None
+                else class_region_instances(pred)
+            )
+            truths.append([(ev.modal == iid, c) for iid, c, _ in visible])
             label = view_labels(ev.modal, *zip(*[(o[0], o[1]) for o in ev.objects], strict=True))
             per_image.append(
                 multiclass_confusion_matrix(
@@ -717,6 +868,11 @@ def evaluate_detector(
             intervals_95=bootstrap_intervals(stack, seed=seed),
             class_iu=[float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
         )
+        if any(truths):
+            from redsim.detection.instance import coco_instance_metrics
+
+            result.update(coco_instance_metrics(truths, found, classes - 1))
+            result["instance_source"] = "instances" if instances is not None else "class regions"
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(out / "metrics.json", result)

@@ -1,0 +1,282 @@
+"""Instance segmentation: Panoptic-DeepLab's centre-and-offset grouping on the DeepLabV3+.
+
+The instance model is the semantic network of :mod:`redsim.detection.segnet` with
+``SegNetConfig(instance=True)``: beside the class logits it predicts, per pixel, a
+centre heatmap (1 at each object's centre of mass, a Gaussian around it) and the
+offset from the pixel to the centre of its object (Cheng et al., "Panoptic-DeepLab",
+CVPR 2020). Grouping (:func:`group_instances`): the heatmap's local maxima above a
+threshold are the instances' centres; every object pixel of the class map votes for
+the centre nearest to where its offset points; an instance is the pixels of one
+centre, its class the majority of their classes, its score the centre's heat times the
+mean class probability over its pixels.
+
+Why not Mask R-CNN: torchvision's Mask R-CNN needs torchvision's compiled operators
+(``nms``, ``roi_align``), and PyPI's torchvision wheels do not import beside the CPU
+build ``torch==2.13.0`` that redsim pins. This model needs nothing beyond torch and
+shares the semantic network's encoder, so it can start from the shipped semantic
+weights.
+
+Metrics (:func:`coco_instance_metrics`): COCO mask AP, AP50 and AP75 with
+``pycocotools``, one image per view, the 17 object classes as categories.
+
+RED holds each class at most once per scene, so there the class map already separates
+the objects; the instance model adds a score per object and separates two objects of
+one class, which a custom scene can hold.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import os
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.nn import functional as F
+
+from redsim.detection.base import DETECTORS, DetectionInput
+from redsim.detection.learned import SegmentationDetector, _class_id
+from redsim.detection.segnet import class_map
+from redsim.errors import InvalidValueError
+
+CENTRE_SIGMA_PX = 4.0
+"""Standard deviation of the Gaussian around each centre in the heatmap target [pixels
+at the network's resolution] (Panoptic-DeepLab: 8 at 1024 x 2048; RED's objects are
+30-100 pixels across at 240 x 320)."""
+CENTRE_THRESHOLD = 0.1
+"""A heatmap maximum below this is no centre (Panoptic-DeepLab's value)."""
+NMS_KERNEL = 7
+"""Side of the window in which a centre must be the maximum [pixels]."""
+TOP_K = 32
+"""Centres kept at most per view, highest first."""
+MIN_PIXELS = 10
+"""Instances with fewer pixels are dropped."""
+CENTRE_LOSS_WEIGHT = 200.0
+"""Weight of the heatmap's mean squared error in the training loss (Panoptic-DeepLab)."""
+OFFSET_LOSS_WEIGHT = 0.01
+"""Weight of the offsets' L1 error [pixels] over object pixels (Panoptic-DeepLab)."""
+
+
+@dataclasses.dataclass
+class Instance:
+    """One detected object."""
+
+    mask: NDArray[np.bool_]
+    """(H, W) its pixels."""
+    class_id: int
+    """Its class (1..17, the catalog's ids)."""
+    score: float
+    """Confidence in [0, 1]: the centre's heat times the mean class probability."""
+
+
+def instance_targets(
+    instance: NDArray[np.integer], sigma: float = CENTRE_SIGMA_PX
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
+    """Training targets of (B, H, W) instance ids (0: none): the (B, 1, H, W) centre
+    heatmap, the (B, 2, H, W) offsets (rows, columns) from each pixel to its instance's
+    centre of mass, and the (B, 1, H, W) pixels that belong to an instance."""
+    inst = np.asarray(instance)
+    b, h, w = inst.shape
+    heat = np.zeros((b, 1, h, w), np.float32)
+    offset = np.zeros((b, 2, h, w), np.float32)
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    cols = np.arange(w, dtype=np.float32)[None, :]
+    for k in range(b):
+        for iid in np.unique(inst[k]):
+            if iid == 0:
+                continue
+            r, c = np.nonzero(inst[k] == iid)
+            cr, cc = float(r.mean()), float(c.mean())
+            g = np.exp(-((rows - cr) ** 2 + (cols - cc) ** 2) / (2.0 * sigma**2))
+            np.maximum(heat[k, 0], g, out=heat[k, 0])
+            offset[k, 0, r, c] = cr - r
+            offset[k, 1, r, c] = cc - c
+    return heat, offset, (inst > 0)[:, None]
+
+
+def instance_loss(
+    centre: torch.Tensor,
+    offset: torch.Tensor,
+    heat_t: torch.Tensor,
+    offset_t: torch.Tensor,
+    thing: torch.Tensor,
+) -> torch.Tensor:
+    """The instance branch's loss: weighted heatmap MSE plus weighted offset L1 over
+    object pixels."""
+    loss = CENTRE_LOSS_WEIGHT * F.mse_loss(centre, heat_t)
+    weight = thing.to(offset.dtype)
+    n = weight.sum()
+    if float(n) > 0:
+        loss = loss + OFFSET_LOSS_WEIGHT * ((offset - offset_t).abs() * weight).sum() / (2 * n)
+    return loss
+
+
+def group_instances(
+    logits: torch.Tensor,
+    centre: torch.Tensor,
+    offset: torch.Tensor,
+    *,
+    threshold: float = CENTRE_THRESHOLD,
+    nms_kernel: int = NMS_KERNEL,
+    top_k: int = TOP_K,
+    min_pixels: int = MIN_PIXELS,
+) -> list[Instance]:
+    """Instances of one view from its (C, H, W) logits, (1, H, W) heatmap and (2, H, W)
+    offsets (see the module doc), highest score first."""
+    classes = class_map(logits).numpy()
+    heat = centre[0]
+    pooled = F.max_pool2d(heat[None, None], nms_kernel, 1, nms_kernel // 2)[0, 0]
+    peaks = torch.nonzero((heat == pooled) & (heat > threshold))
+    if len(peaks) == 0:
+        return []
+    heat_at = heat[peaks[:, 0], peaks[:, 1]]
+    order = torch.argsort(heat_at, descending=True, stable=True)[:top_k]
+    centres = peaks[order].numpy().astype(np.float32)
+    values = heat_at[order].numpy()
+    r, c = np.nonzero(classes > 0)
+    if len(r) == 0:
+        return []
+    off = offset.numpy()
+    target = np.stack([r + off[0, r, c], c + off[1, r, c]], axis=1)
+    d2 = ((target[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+    owner = np.argmin(d2, axis=1)
+    prob = torch.softmax(logits, dim=0).numpy()
+    out: list[Instance] = []
+    h, w = classes.shape
+    for k in range(len(centres)):
+        mine = owner == k
+        if int(mine.sum()) < min_pixels:
+            continue
+        rk, ck = r[mine], c[mine]
+        votes = np.bincount(classes[rk, ck], minlength=logits.shape[0])
+        cls = int(np.argmax(votes))
+        mask = np.zeros((h, w), dtype=bool)
+        mask[rk, ck] = True
+        score = float(values[k]) * float(prob[cls, rk, ck].mean())
+        out.append(Instance(mask, cls, min(max(score, 0.0), 1.0)))
+    out.sort(key=lambda i: -i.score)
+    return out
+
+
+def class_region_instances(classes: NDArray[np.integer]) -> list[Instance]:
+    """A semantic class map read as instances: each class's pixels are one object, with
+    score 1 (a semantic segmenter has no per-object confidence)."""
+    return [Instance(np.asarray(classes) == c, int(c), 1.0) for c in np.unique(classes) if c > 0]
+
+
+def coco_instance_metrics(
+    truths: list[list[tuple[NDArray[np.bool_], int]]],
+    predictions: list[list[Instance]],
+    num_classes: int = 17,
+) -> dict[str, float]:
+    """COCO mask AP (IoU 0.50:0.95), AP50 and AP75 over views (``pycocotools``).
+
+    ``truths[i]``: view i's visible objects as (mask, class id); ``predictions[i]``: its
+    detected instances."""
+    from pycocotools import mask as mask_utils
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    if len(truths) != len(predictions):
+        raise InvalidValueError(
+            f"{len(truths)} views of ground truth but {len(predictions)} of predictions"
+        )
+
+    def rle(m: NDArray[np.bool_]) -> dict[str, Any]:
+        return mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))  # type: ignore[no-any-return]
+
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
+    results: list[dict[str, Any]] = []
+    for i, (gt, pred) in enumerate(zip(truths, predictions, strict=True)):
+        shape = gt[0][0].shape if gt else (pred[0].mask.shape if pred else (1, 1))
+        images.append({"id": i, "height": int(shape[0]), "width": int(shape[1])})
+        for m, cls in gt:
+            enc = rle(m)
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": i,
+                    "category_id": int(cls),
+                    "segmentation": enc,
+                    "area": float(mask_utils.area(enc)),
+                    "bbox": [float(v) for v in mask_utils.toBbox(enc)],
+                    "iscrowd": 0,
+                }
+            )
+        for p in pred:
+            results.append(
+                {
+                    "image_id": i,
+                    "category_id": int(p.class_id),
+                    "segmentation": rle(p.mask),
+                    "score": float(p.score),
+                }
+            )
+    if not annotations:
+        raise InvalidValueError("no ground-truth object in the views: AP is undefined")
+    if not results:
+        return {"ap": 0.0, "ap50": 0.0, "ap75": 0.0}
+    gt_api = COCO()
+    gt_api.dataset = {
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": c} for c in range(1, num_classes + 1)],
+    }
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt_api.createIndex()
+        dt_api = gt_api.loadRes(results)
+        ev = COCOeval(gt_api, dt_api, "segm")
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    return {"ap": float(ev.stats[0]), "ap50": float(ev.stats[1]), "ap75": float(ev.stats[2])}
+
+
+@DETECTORS.register
+class PanopticDetector(SegmentationDetector):
+    """Panoptic-DeepLab instances on the feature-fusion DeepLabV3+ (RGB and depth).
+
+    ``detect`` returns the best-scoring instance of the target's class; where the
+    grouping finds none of that class (no centre above the threshold), the class map's
+    pixels of the class, as the semantic detectors do."""
+
+    name = "panoptic-deeplab"
+    fusion: ClassVar[str] = "feature"
+    weights_name: ClassVar[str] = "panoptic-deeplab"
+
+    def __init__(self, weights: str | os.PathLike[str] | None = None, threads: int = 0) -> None:
+        super().__init__(weights, threads)
+        if not self.net.config.instance:
+            raise InvalidValueError(
+                f"detector {self.name!r} needs an instance network (redsim train detector "
+                "--model panoptic); these weights are a semantic segmenter"
+            )
+
+    def instances(
+        self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
+    ) -> list[Instance]:
+        """The view's instances, masks at the image's own size, highest score first."""
+        import cv2
+
+        logits, centre, offset = self._outputs(rgb, depth_m)
+        assert centre is not None and offset is not None
+        found = group_instances(logits[0], centre[0], offset[0])
+        h, w = rgb.shape[:2]
+        if (h, w) != tuple(self.resolution):
+            for inst in found:
+                small = inst.mask.astype(np.uint8)
+                inst.mask = cv2.resize(small, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        return found
+
+    def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
+        class_id = _class_id(view.target_class, self.net.config.classes, self.name)
+        if view.rgb is None:
+            raise InvalidValueError(f"detector {self.name!r} needs the RGB image")
+        for inst in self.instances(view.rgb, view.depth_m):
+            if inst.class_id == class_id:
+                return inst.mask
+        return self.segment(view.rgb, view.depth_m) == class_id

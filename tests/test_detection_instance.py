@@ -1,0 +1,194 @@
+"""Instance segmentation: Panoptic-DeepLab's targets, grouping, COCO AP, training, detector."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from redsim.detection import DETECTORS, DetectionInput, make_detector
+from redsim.detection.checkpoint import load_weights
+from redsim.detection.instance import (
+    Instance,
+    class_region_instances,
+    coco_instance_metrics,
+    group_instances,
+    instance_loss,
+    instance_targets,
+)
+from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig
+from redsim.errors import InvalidValueError, RedsimError
+from redsim.training import detector as dt
+
+
+def _two_blobs() -> np.ndarray:
+    inst = np.zeros((1, 40, 60), np.uint8)
+    inst[0, 5:15, 5:20] = 1
+    inst[0, 22:36, 30:52] = 2
+    return inst
+
+
+def test_targets_put_a_peak_at_each_centre_and_offsets_point_to_it() -> None:
+    inst = _two_blobs()
+    heat, offset, thing = instance_targets(inst)
+    assert heat.shape == (1, 1, 40, 60) and offset.shape == (1, 2, 40, 60)
+    for iid in (1, 2):
+        r, c = np.nonzero(inst[0] == iid)
+        cr, cc = r.mean(), c.mean()
+        # every pixel of the object points at its centre of mass
+        np.testing.assert_allclose(r + offset[0, 0, r, c], cr, atol=1e-4)
+        np.testing.assert_allclose(c + offset[0, 1, r, c], cc, atol=1e-4)
+        assert heat[0, 0, round(cr), round(cc)] > 0.95
+    assert np.all(offset[0][:, inst[0] == 0] == 0) and np.array_equal(thing[0, 0], inst[0] > 0)
+    assert heat.max() <= 1.0 and heat.min() >= 0.0
+
+
+def _outputs_for(inst: np.ndarray, classes: dict[int, int]) -> tuple[torch.Tensor, ...]:
+    """Perfect network outputs for instance ids ``inst`` (1, H, W) of the given classes."""
+    heat, offset, _ = instance_targets(inst)
+    logits = torch.full((18, *inst.shape[1:]), -5.0)
+    logits[0] = 5.0
+    for iid, cls in classes.items():
+        m = torch.from_numpy(inst[0] == iid)
+        logits[0][m] = -5.0
+        logits[cls][m] = 5.0
+    return logits, torch.from_numpy(heat[0]), torch.from_numpy(offset[0])
+
+
+def test_grouping_separates_two_objects_of_one_class() -> None:
+    inst = _two_blobs()
+    logits, heat, offset = _outputs_for(inst, {1: 3, 2: 3})
+    found = group_instances(logits, heat, offset)
+    assert len(found) == 2 and all(i.class_id == 3 for i in found)
+    masks = sorted((i.mask for i in found), key=lambda m: int(m.sum()))
+    assert np.array_equal(masks[0], inst[0] == 1) and np.array_equal(masks[1], inst[0] == 2)
+    assert all(0.9 < i.score <= 1.0 for i in found)
+    # the class map alone sees one object of class 3
+    regions = class_region_instances(np.where(inst[0] > 0, 3, 0))
+    assert len(regions) == 1 and regions[0].score == 1.0
+    # no centre above the threshold: no instance
+    assert group_instances(logits, heat * 0.05, offset) == []
+
+
+def test_coco_metrics_score_perfect_partial_and_empty_predictions() -> None:
+    inst = _two_blobs()
+    truths = [[(inst[0] == 1, 3), (inst[0] == 2, 5)]]
+    perfect = [[Instance(inst[0] == 1, 3, 0.9), Instance(inst[0] == 2, 5, 0.8)]]
+    m = coco_instance_metrics(truths, perfect)
+    assert m == pytest.approx({"ap": 1.0, "ap50": 1.0, "ap75": 1.0})
+    wrong_class = [[Instance(inst[0] == 1, 3, 0.9), Instance(inst[0] == 2, 6, 0.8)]]
+    assert coco_instance_metrics(truths, wrong_class)["ap"] < 0.6
+    assert coco_instance_metrics(truths, [[]]) == {"ap": 0.0, "ap50": 0.0, "ap75": 0.0}
+    with pytest.raises(InvalidValueError, match="views"):
+        coco_instance_metrics(truths, [])
+
+
+def test_instance_network_heads_and_loss() -> None:
+    torch.manual_seed(0)
+    net = DeepLabV3Plus(SegNetConfig(fusion="feature", instance=True)).eval()
+    x, d = torch.rand(2, 3, 64, 96), torch.rand(2, 1, 64, 96)
+    logits, centre, offset = net.forward_all(x, d)
+    assert logits.shape == (2, 18, 64, 96)
+    assert centre is not None and centre.shape == (2, 1, 64, 96)
+    assert offset is not None and offset.shape == (2, 2, 64, 96)
+    torch.testing.assert_close(net(x, d), logits)
+    # a semantic network has no instance heads, and its weights keep their layout
+    plain = DeepLabV3Plus(SegNetConfig(fusion="feature"))
+    assert plain.forward_all(x, d)[1:] == (None, None)
+    assert set(net.state_dict()) - set(plain.state_dict()) == {
+        k for k in net.state_dict() if k.startswith("instance_head.")
+    }
+    inst = np.zeros((2, 64, 96), np.uint8)
+    inst[:, 10:30, 20:50] = 1
+    heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(inst))
+    zero = instance_loss(heat_t, off_t, heat_t, off_t, thing)
+    assert float(zero) == 0.0
+    assert float(instance_loss(heat_t * 0, off_t * 0, heat_t, off_t, thing)) > 0.1
+
+
+def _cfg(**kw):  # type: ignore[no-untyped-def]
+    base = dict(
+        model="panoptic",
+        fusion="feature",
+        steps=24,
+        batch=4,
+        crop=(64, 96),
+        resolution=(120, 160),
+        lr=3e-3,
+        warmup=4,
+        view_stride=30,
+        val_stride=90,
+        eval_every=12,
+        threads=2,
+    )
+    return dt.DetectorTrainConfig(**{**base, **kw})
+
+
+def _loss(net: DeepLabV3Plus, batch: tuple) -> float:  # type: ignore[type-arg]
+    x, d, y, ins = batch
+    heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(ins))
+    with torch.inference_mode():
+        logits, centre, offset = net.forward_all(x, d)
+        assert centre is not None and offset is not None
+        ce = torch.nn.functional.cross_entropy(logits, y)
+        return float(ce + instance_loss(centre, offset, heat_t, off_t, thing))
+
+
+def test_panoptic_trains_from_semantic_weights_and_detects(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.dataset.readers import open_dataset
+
+    sem = tmp_path / "sem"
+    dt.train_detector(
+        dataset_dir, sem, _cfg(model="deeplabv3", steps=8, eval_every=8), progress=False
+    )
+    out = tmp_path / "pan"
+    dt.train_detector(dataset_dir, out, _cfg(init=str(sem / "best.pt")), progress=False)
+    data = dt.SegmentationData.load(out / "data" / "train")
+    assert data.instance is not None  # decoded with instance ids for this model
+    batch = dt._batch(data, np.random.default_rng(9), 8, (120, 160))
+    trained, meta = load_weights(out / "best.pt")
+    assert meta["model"] == "panoptic" and trained.config.instance
+    torch.manual_seed(0)
+    fresh = DeepLabV3Plus(SegNetConfig(fusion="feature", instance=True)).eval()
+    assert _loss(trained, batch) < 0.8 * _loss(fresh, batch)
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in log] == [12, 24]
+    assert all(0.0 <= e["val_ap"] <= 1.0 and "val_mean_iu" in e for e in log)
+
+    # starting weights: the encoder is copied, only the instance heads start fresh
+    net = dt.build_net(_cfg())
+    missing = dt.init_from(net, sem / "best.pt")
+    assert missing and all(k.startswith("instance_head.") for k in missing)
+    src, _ = load_weights(sem / "best.pt")
+    torch.testing.assert_close(net.encoder.stem[0][0].weight, src.encoder.stem[0][0].weight)
+    with pytest.raises(RedsimError, match="does not fit"):
+        dt.init_from(dt.build_net(_cfg(fusion="pixel")), sem / "best.pt")
+
+    # the detector: instances at the image's size, the target's best instance
+    assert "panoptic-deeplab" in DETECTORS.names()
+    det = make_detector("panoptic-deeplab", weights=out / "best.pt")
+    reader = open_dataset(dataset_dir)
+    sid = reader.split("test")[0]
+    info = reader.scene_info(sid)
+    view = reader.view(sid, 10, rgb=True)
+    found = det.instances(view.rgb, view.depth_m)  # type: ignore[attr-defined]
+    assert all(i.mask.shape == (120, 160) and 0.0 <= i.score <= 1.0 for i in found)
+    mask = det.detect(DetectionInput(view.rgb, view.depth_m, info.names[0]))
+    assert mask.shape == (120, 160) and mask.dtype == bool
+    with pytest.raises(InvalidValueError, match="instance network"):
+        make_detector("panoptic-deeplab", weights=sem / "best.pt")
+
+    # evaluation: COCO AP from the instances, and from class regions for a semantic model
+    m = dt.evaluate_detector(
+        "panoptic-deeplab", tmp_path / "ev", data=dataset_dir, weights=out / "best.pt",
+        view_stride=60, progress=False,
+    )  # fmt: skip
+    assert m["instance_source"] == "instances" and 0.0 <= m["ap"] <= 1.0
+    assert 0.0 <= m["ap75"] <= m["ap50"] <= 1.0 and "mean_iu" in m["metrics"]
+    s = dt.evaluate_detector(
+        "deeplab-feature", tmp_path / "ev2", data=dataset_dir, weights=sem / "best.pt",
+        view_stride=60, progress=False,
+    )  # fmt: skip
+    assert s["instance_source"] == "class regions" and 0.0 <= s["ap"] <= 1.0
