@@ -300,6 +300,7 @@ def _cmd_eval_detector(args: argparse.Namespace) -> int:
         weights=args.weights,
         view_stride=args.view_stride,
         progress=not args.quiet,
+        two_of_a_kind=args.two_of_a_kind,
     )
     if "metrics" in result:
         m, ci = result["metrics"], result["intervals_95"]
@@ -953,6 +954,11 @@ def _add_eval(sub: Any) -> None:
         "--scenes", type=int, default=None, help="instead of --data: render N fresh scenes"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the fresh scenes")
+    p.add_argument(
+        "--two-of-a-kind",
+        action="store_true",
+        help="with --scenes: each fresh scene holds one class twice (RED never does)",
+    )
     p.add_argument("--view-stride", type=int, default=1, help="every k-th of the 180 views")
     p.add_argument("--out", type=Path, required=True, help="folder for metrics.json")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -43,6 +43,33 @@ def test_targets_put_a_peak_at_each_centre_and_offsets_point_to_it() -> None:
         assert heat[0, 0, round(cr), round(cc)] > 0.95
     assert np.all(offset[0][:, inst[0] == 0] == 0) and np.array_equal(thing[0, 0], inst[0] > 0)
     assert heat.max() <= 1.0 and heat.min() >= 0.0
+    # a given centre (the whole object's, outside a crop) is where the offsets point
+    heat2, offset2, _ = instance_targets(inst, [{1: (-5.0, 12.0)}])
+    r, c = np.nonzero(inst[0] == 1)
+    np.testing.assert_allclose(r + offset2[0, 0, r, c], -5.0, atol=1e-4)
+    np.testing.assert_array_equal(offset2[0][:, inst[0] == 2], offset[0][:, inst[0] == 2])
+    assert heat2[0, 0, 0, 12] < 0.5  # the peak lies outside the image
+
+
+def test_crop_centres_are_the_whole_views_centres() -> None:
+    """A training crop's targets point at the centre of each object in the whole view,
+    mirrored with the crop."""
+    full = np.zeros((1, 40, 60), np.uint8)
+    full[0, 10:30, 20:56] = 4
+    data = dt.SegmentationData(
+        np.zeros((1, 40, 60, 3), np.uint8), np.zeros((1, 40, 60), np.uint16), full // 4, full
+    )
+    cr, cc = 19.5, 37.5
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        _, _, _, crops = dt._batch(data, rng, 1, (20, 30))
+        rng = np.random.default_rng(seed)
+        rng.integers(0, 1, size=1)
+        y0, x0 = int(rng.integers(0, 21)), int(rng.integers(0, 31))
+        flip = rng.random() < 0.5
+        assert crops is not None and 4 in crops.centres[0]
+        want = (cr - y0, (29 - (cc - x0)) if flip else cc - x0)
+        assert crops.centres[0][4] == pytest.approx(want)
 
 
 def _outputs_for(inst: np.ndarray, classes: dict[int, int]) -> tuple[torch.Tensor, ...]:
@@ -68,8 +95,15 @@ def test_grouping_separates_two_objects_of_one_class() -> None:
     # the class map alone sees one object of class 3
     regions = class_region_instances(np.where(inst[0] > 0, 3, 0))
     assert len(regions) == 1 and regions[0].score == 1.0
-    # no centre above the threshold: no instance
-    assert group_instances(logits, heat * 0.05, offset) == []
+    # Panoptic-DeepLab's class-agnostic rule gives the same two here
+    agnostic = group_instances(logits, heat, offset, grouping="agnostic")
+    assert sorted(int(i.mask.sum()) for i in agnostic) == sorted(int(m.sum()) for m in masks)
+    # no centre above the threshold: the class is one object (agnostic: nothing)
+    (whole,) = group_instances(logits, heat * 0.05, offset)
+    assert np.array_equal(whole.mask, inst[0] > 0) and whole.score < 0.1
+    assert group_instances(logits, heat * 0.05, offset, grouping="agnostic") == []
+    with pytest.raises(InvalidValueError, match="grouping"):
+        group_instances(logits, heat, offset, grouping="nearest")
 
 
 def test_coco_metrics_score_perfect_partial_and_empty_predictions() -> None:
@@ -83,6 +117,18 @@ def test_coco_metrics_score_perfect_partial_and_empty_predictions() -> None:
     assert coco_instance_metrics(truths, [[]]) == {"ap": 0.0, "ap50": 0.0, "ap75": 0.0}
     with pytest.raises(InvalidValueError, match="views"):
         coco_instance_metrics(truths, [])
+
+
+def test_two_of_a_kind_scenes_repeat_one_red_class(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from redsim.assets import catalog
+
+    names = [dt.two_of_a_kind_names(9100, i) for i in range(20)]
+    assert names == [dt.two_of_a_kind_names(9100, i) for i in range(20)]  # seeded
+    for n in names:
+        assert n[0] == n[1] and len(set(n)) == len(n) - 1 and 4 <= len(n) <= 7
+        assert set(n) <= set(catalog.OBJECT_NAMES)
+    with pytest.raises(InvalidValueError, match="fresh scenes"):
+        dt.evaluate_detector("oracle", tmp_path, data=tmp_path, two_of_a_kind=True)
 
 
 def test_instance_network_heads_and_loss() -> None:
@@ -127,8 +173,8 @@ def _cfg(**kw):  # type: ignore[no-untyped-def]
 
 
 def _loss(net: DeepLabV3Plus, batch: tuple) -> float:  # type: ignore[type-arg]
-    x, d, y, ins = batch
-    heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(ins))
+    x, d, y, crops = batch
+    heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(crops.ids))
     with torch.inference_mode():
         logits, centre, offset = net.forward_all(x, d)
         assert centre is not None and offset is not None

@@ -118,6 +118,28 @@ def test_bad_sampling_arguments_raise(kwargs: dict) -> None:
         scene.sample_scene(0, **kwargs)
 
 
+def test_two_of_a_kind_is_allowed_when_asked() -> None:
+    """With allow_repeats a class may appear twice: two instances, own ids and bodies, both
+    seen in a render's instance mask."""
+    from redsim import render
+
+    names = ["cup", "orange", "cup"]
+    with pytest.raises(InvalidValueError, match="allow_repeats"):
+        scene.sample_scene(5, names=names)
+    sc = scene.sample_scene(5, names=names, allow_repeats=True)
+    assert [o.name for o in sc.objects] == names and [o.instance_id for o in sc.objects] == [
+        1,
+        2,
+        3,
+    ]
+    sm = scene.build_model(sc, with_robot=False)
+    assert len(set(sm.object_body_ids.tolist())) == 3
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 120, 160) as r:
+        view = r.render_viewpoint(data, geo.Viewpoint(60.0, 30.0), rgb=False, amodal=False)
+    assert {1, 3} <= set(np.unique(view.need("modal")).tolist())
+
+
 def test_corrupt_scene_file_names_the_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """A missing, non-JSON or malformed scene file raises a RedsimError that names it."""
     missing = tmp_path / "missing.json"

@@ -39,7 +39,9 @@ class Detector(abc.ABC):
     def detect(self, view: DetectionInput) -> NDArray[np.bool_]: ...
 
 
-DETECTORS: Registry[Detector] = Registry("detector", builtins=("redsim.detection.learned", "redsim.detection.instance"))
+DETECTORS: Registry[Detector] = Registry(
+    "detector", builtins=("redsim.detection.learned", "redsim.detection.instance")
+)
 
 
 @DETECTORS.register

@@ -6,9 +6,11 @@ centre heatmap (1 at each object's centre of mass, a Gaussian around it) and the
 offset from the pixel to the centre of its object (Cheng et al., "Panoptic-DeepLab",
 CVPR 2020). Grouping (:func:`group_instances`): the heatmap's local maxima above a
 threshold are the instances' centres; every object pixel of the class map votes for
-the centre nearest to where its offset points; an instance is the pixels of one
-centre, its class the majority of their classes, its score the centre's heat times the
-mean class probability over its pixels.
+the centre nearest to where its offset points, among the centres on its own class (a
+class without a centre is one instance); an instance's score is its centre's heat
+times the mean class probability over its pixels. Panoptic-DeepLab's class-agnostic
+rule (every pixel to the nearest centre, then the majority class) is
+``grouping="agnostic"``.
 
 Why not Mask R-CNN: torchvision's Mask R-CNN needs torchvision's compiled operators
 (``nms``, ``roi_align``), and PyPI's torchvision wheels do not import beside the CPU
@@ -72,12 +74,29 @@ class Instance:
     """Confidence in [0, 1]: the centre's heat times the mean class probability."""
 
 
+def object_centres(instance: NDArray[np.integer]) -> dict[int, tuple[float, float]]:
+    """Centre of mass (row, column) of each instance id (> 0) of an (H, W) id image."""
+    inst = np.asarray(instance)
+    out = {}
+    for iid in np.unique(inst):
+        if iid > 0:
+            r, c = np.nonzero(inst == iid)
+            out[int(iid)] = (float(r.mean()), float(c.mean()))
+    return out
+
+
 def instance_targets(
-    instance: NDArray[np.integer], sigma: float = CENTRE_SIGMA_PX
+    instance: NDArray[np.integer],
+    centres: list[dict[int, tuple[float, float]]] | None = None,
+    sigma: float = CENTRE_SIGMA_PX,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
     """Training targets of (B, H, W) instance ids (0: none): the (B, 1, H, W) centre
     heatmap, the (B, 2, H, W) offsets (rows, columns) from each pixel to its instance's
-    centre of mass, and the (B, 1, H, W) pixels that belong to an instance."""
+    centre, and the (B, 1, H, W) pixels that belong to an instance.
+
+    ``centres[k]``: the centre of each instance of image k in its coordinates, e.g. the
+    centre of the whole object in the view a training crop was cut from (it may lie
+    outside the crop); by default the centre of mass of its pixels in the image."""
     inst = np.asarray(instance)
     b, h, w = inst.shape
     heat = np.zeros((b, 1, h, w), np.float32)
@@ -85,11 +104,12 @@ def instance_targets(
     rows = np.arange(h, dtype=np.float32)[:, None]
     cols = np.arange(w, dtype=np.float32)[None, :]
     for k in range(b):
+        given = centres[k] if centres is not None else {}
         for iid in np.unique(inst[k]):
             if iid == 0:
                 continue
             r, c = np.nonzero(inst[k] == iid)
-            cr, cc = float(r.mean()), float(c.mean())
+            cr, cc = given.get(int(iid), (float(r.mean()), float(c.mean())))
             g = np.exp(-((rows - cr) ** 2 + (cols - cc) ** 2) / (2.0 * sigma**2))
             np.maximum(heat[k, 0], g, out=heat[k, 0])
             offset[k, 0, r, c] = cr - r
@@ -114,6 +134,13 @@ def instance_loss(
     return loss
 
 
+GROUPINGS = ("class", "agnostic")
+"""How pixels join centres: ``class`` (the default here), within each class of the class
+map, among the centres that lie on that class, and a class with no centre is one
+instance; ``agnostic`` (Panoptic-DeepLab's), every object pixel to the nearest centre,
+and the instance takes its pixels' majority class."""
+
+
 def group_instances(
     logits: torch.Tensor,
     centre: torch.Tensor,
@@ -123,40 +150,63 @@ def group_instances(
     nms_kernel: int = NMS_KERNEL,
     top_k: int = TOP_K,
     min_pixels: int = MIN_PIXELS,
+    grouping: str = "class",
 ) -> list[Instance]:
     """Instances of one view from its (C, H, W) logits, (1, H, W) heatmap and (2, H, W)
-    offsets (see the module doc), highest score first."""
+    offsets (see the module doc and :data:`GROUPINGS`), highest score first."""
+    if grouping not in GROUPINGS:
+        raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
     classes = class_map(logits).numpy()
     heat = centre[0]
     pooled = F.max_pool2d(heat[None, None], nms_kernel, 1, nms_kernel // 2)[0, 0]
     peaks = torch.nonzero((heat == pooled) & (heat > threshold))
-    if len(peaks) == 0:
-        return []
     heat_at = heat[peaks[:, 0], peaks[:, 1]]
     order = torch.argsort(heat_at, descending=True, stable=True)[:top_k]
-    centres = peaks[order].numpy().astype(np.float32)
+    centres = peaks[order].numpy()
     values = heat_at[order].numpy()
-    r, c = np.nonzero(classes > 0)
-    if len(r) == 0:
-        return []
     off = offset.numpy()
-    target = np.stack([r + off[0, r, c], c + off[1, r, c]], axis=1)
-    d2 = ((target[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-    owner = np.argmin(d2, axis=1)
+    heat_np = heat.numpy()
     prob = torch.softmax(logits, dim=0).numpy()
-    out: list[Instance] = []
     h, w = classes.shape
-    for k in range(len(centres)):
-        mine = owner == k
-        if int(mine.sum()) < min_pixels:
-            continue
-        rk, ck = r[mine], c[mine]
-        votes = np.bincount(classes[rk, ck], minlength=logits.shape[0])
-        cls = int(np.argmax(votes))
+
+    def split(r: NDArray[np.intp], c: NDArray[np.intp], k: NDArray[np.intp]) -> NDArray[np.intp]:
+        """Index into ``k`` of the centre each pixel (r, c) votes for."""
+        target = np.stack([r + off[0, r, c], c + off[1, r, c]], axis=1)
+        d2 = ((target[:, None, :] - centres[k][None, :, :].astype(np.float32)) ** 2).sum(axis=2)
+        return np.argmin(d2, axis=1)  # type: ignore[no-any-return]
+
+    def make(rk: NDArray[np.intp], ck: NDArray[np.intp], cls: int, heat_value: float) -> None:
+        if len(rk) < min_pixels:
+            return
         mask = np.zeros((h, w), dtype=bool)
         mask[rk, ck] = True
-        score = float(values[k]) * float(prob[cls, rk, ck].mean())
+        score = heat_value * float(prob[cls, rk, ck].mean())
         out.append(Instance(mask, cls, min(max(score, 0.0), 1.0)))
+
+    out: list[Instance] = []
+    if grouping == "agnostic":
+        r, c = np.nonzero(classes > 0)
+        if len(r) and len(centres):
+            owner = split(r, c, np.arange(len(centres)))
+            for k in range(len(centres)):
+                mine = owner == k
+                rk, ck = r[mine], c[mine]
+                votes = np.bincount(classes[rk, ck], minlength=logits.shape[0])
+                make(rk, ck, int(np.argmax(votes)), float(values[k]))
+    else:
+        on_class = classes[centres[:, 0], centres[:, 1]] if len(centres) else np.zeros(0)
+        for cls in np.unique(classes):
+            if cls == 0:
+                continue
+            r, c = np.nonzero(classes == cls)
+            mine_k = np.flatnonzero(on_class == cls)
+            if len(mine_k) == 0:  # no centre found on it: the class's pixels are one object
+                make(r, c, int(cls), float(heat_np[r, c].max()))
+                continue
+            owner = split(r, c, mine_k)
+            for j, kc in enumerate(mine_k.tolist()):
+                sel = owner == j
+                make(r[sel], c[sel], int(cls), float(values[kc]))
     out.sort(key=lambda i: -i.score)
     return out
 

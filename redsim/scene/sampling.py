@@ -1,7 +1,8 @@
 """Seeded clutter sampling and physical settling.
 
 :func:`sample_scene` draws 3 to 8 distinct classes of the catalog's (RED's range; the 17 RED objects and
-any added with ``redsim assets add``) and
+any added with ``redsim assets add``), or takes the classes it is given (a class may
+repeat with ``allow_repeats``: two of a kind, which RED never holds), and
 drops them onto the turntable one at a time, as a person building a clutter would:
 each object gets a random pose above the settled ones, physics settles the pile
 until it is at rest, and the drop is redone when an object leaves the turntable or
@@ -274,7 +275,10 @@ def settle(sm: SceneModel, data: mujoco.MjData, cfg: SettleConfig) -> tuple[bool
 
 
 def _choose_names(
-    rng: np.random.Generator, num_objects: int | None, names: Sequence[str] | None
+    rng: np.random.Generator,
+    num_objects: int | None,
+    names: Sequence[str] | None,
+    allow_repeats: bool = False,
 ) -> list[str]:
     """The classes of a new scene: ``names`` checked, or ``num_objects`` drawn from the catalog."""
     all_names = catalog.object_names()
@@ -282,8 +286,10 @@ def _choose_names(
         names = [str(n) for n in names]
         for n in names:
             catalog.spec(n)  # raises UnknownNameError listing the valid names
-        if len(set(names)) != len(names):
-            raise InvalidValueError(f"object names must be distinct, got {names}")
+        if len(set(names)) != len(names) and not allow_repeats:
+            raise InvalidValueError(
+                f"object names must be distinct, got {names} (allow_repeats=True: two of a kind)"
+            )
         if num_objects is not None and num_objects != len(names):
             raise InvalidValueError(f"num_objects={num_objects} does not match {len(names)} names")
         chosen = list(names)
@@ -309,6 +315,7 @@ def sample_scene(
     num_objects: int | None = None,
     names: Sequence[str] | None = None,
     config: SettleConfig | None = None,
+    allow_repeats: bool = False,
 ) -> Scene:
     """Sample and settle a clutter scene; a pure function of its arguments.
 
@@ -318,12 +325,14 @@ def sample_scene(
         drawn uniformly from 3..8 when None.
       names: use exactly these object classes (then ``num_objects`` must match or be None).
       config: drop and rest settings.
+      allow_repeats: ``names`` may hold a class more than once (each copy is its own
+        instance, with its own id and body).
     """
     cfg = config or SettleConfig()
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InvalidValueError(f"seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(int(seed))
-    chosen = _choose_names(rng, num_objects, names)
+    chosen = _choose_names(rng, num_objects, names, allow_repeats)
     entries = catalog.load_catalog()
     objects: list[PlacedObject] = []
     failures: list[str] = []
@@ -394,6 +403,7 @@ def sample_scene_with_retries(
     names: Sequence[str] | None = None,
     config: SettleConfig | None = None,
     attempts: int = SCENE_ATTEMPTS,
+    allow_repeats: bool = False,
 ) -> Scene:
     """:func:`sample_scene` with ``seed``, then with seeds derived from it (deterministic)
     while the scene cannot be placed or does not come to rest. The scene's
@@ -406,7 +416,7 @@ def sample_scene_with_retries(
             else int(np.random.SeedSequence([seed, attempt]).generate_state(1)[0])
         )
         try:
-            sc = sample_scene(s, names=names, config=config)
+            sc = sample_scene(s, names=names, config=config, allow_repeats=allow_repeats)
         except SceneError as err:
             last = err
             continue

@@ -243,11 +243,23 @@ def build_data(
     return SegmentationData.load(folder)
 
 
+@dataclasses.dataclass
+class InstanceCrops:
+    """The instance ids of a batch of training crops, and the centre of each object of
+    the whole view it was cut from, in the crop's coordinates (it may lie outside): the
+    centre an evaluation on the whole view finds."""
+
+    ids: NDArray[np.uint8]
+    centres: list[dict[int, tuple[float, float]]]
+
+
 def _batch(
     data: SegmentationData, rng: np.random.Generator, batch: int, crop: tuple[int, int]
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, NDArray[np.uint8] | None]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InstanceCrops | None]:
     """Random crops (flipped half the time): RGB, depth, class labels and, where the
-    data hold them, the crops' instance ids."""
+    data hold them, the crops' instances."""
+    from redsim.detection.instance import object_centres
+
     n, h, w = data.label.shape
     idx = rng.integers(0, n, size=batch)
     ch, cw = crop
@@ -255,19 +267,29 @@ def _batch(
     dep = np.empty((batch, ch, cw), np.uint16)
     lab = np.empty((batch, ch, cw), np.uint8)
     ins = np.empty((batch, ch, cw), np.uint8) if data.instance is not None else None
+    centres: list[dict[int, tuple[float, float]]] = []
     for b, i in enumerate(idx):
         y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
         sl = (int(i), slice(y0, y0 + ch), slice(x0, x0 + cw))
         r, d, lb = data.rgb[sl], data.depth_mm[sl], data.label[sl]
         ib = data.instance[sl] if data.instance is not None else None
-        if rng.random() < 0.5:
+        flip = rng.random() < 0.5
+        if flip:
             r, d, lb = r[:, ::-1], d[:, ::-1], lb[:, ::-1]
             ib = ib[:, ::-1] if ib is not None else None
         rgb[b], dep[b], lab[b] = r, d, lb
-        if ins is not None and ib is not None:
+        if ins is not None and ib is not None and data.instance is not None:
             ins[b] = ib
+            whole = object_centres(data.instance[int(i)])
+            centres.append(
+                {
+                    k: (cr - y0, (cw - 1 - (cc - x0)) if flip else cc - x0)
+                    for k, (cr, cc) in whole.items()
+                }
+            )
     x, d_t = to_tensors(rgb, dep)
-    return x, d_t, torch.from_numpy(lab.astype(np.int64)), ins
+    crops = InstanceCrops(ins, centres) if ins is not None else None
+    return x, d_t, torch.from_numpy(lab.astype(np.int64)), crops
 
 
 # --------------------------------------------------------------------------- metrics
@@ -633,10 +655,12 @@ def train_detector(
         elif panoptic:
             from redsim.detection.instance import instance_loss, instance_targets
 
-            x, d, y, ins = _batch(train, rng, config.batch, config.crop)
-            assert ins is not None
+            x, d, y, crops = _batch(train, rng, config.batch, config.crop)
+            assert crops is not None
             logits, centre, offset = net.forward_all(x, d)
-            heat_t, off_t, thing = (torch.from_numpy(a) for a in instance_targets(ins))
+            heat_t, off_t, thing = (
+                torch.from_numpy(a) for a in instance_targets(crops.ids, crops.centres)
+            )
             loss = torch.nn.functional.cross_entropy(logits, y, weight=weight)
             loss = loss + instance_loss(centre, offset, heat_t, off_t, thing)
         else:
@@ -709,8 +733,26 @@ class _EvalView:
     """(instance id, class id, name) of each object of the scene."""
 
 
-def _fresh_views(scenes: int, seed: int, resolution: tuple[int, int], view_stride: int) -> Any:
-    """Views of ``scenes`` freshly sampled scenes, rendered with randomisation on."""
+def two_of_a_kind_names(seed: int, index: int) -> list[str]:
+    """The classes of fresh scene ``index`` with a repeated class: 3 to 6 distinct RED
+    classes drawn from ``(seed, index)``, the first of them twice."""
+    from redsim.assets import catalog
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 0x2C0]))
+    pool = list(catalog.OBJECT_NAMES)
+    picked = [pool[i] for i in rng.choice(len(pool), size=int(rng.integers(3, 7)), replace=False)]
+    return [picked[0], *picked]
+
+
+def _fresh_views(
+    scenes: int,
+    seed: int,
+    resolution: tuple[int, int],
+    view_stride: int,
+    two_of_a_kind: bool = False,
+) -> Any:
+    """Views of ``scenes`` freshly sampled scenes, rendered with randomisation on
+    (``two_of_a_kind``: each scene holds one class twice, :func:`two_of_a_kind_names`)."""
     from redsim import geometry as geo
     from redsim import render, scene
     from redsim.assets import catalog
@@ -719,7 +761,12 @@ def _fresh_views(scenes: int, seed: int, resolution: tuple[int, int], view_strid
 
     entries = catalog.load_catalog()
     for i in range(scenes):
-        sc = scene.sample_scene_with_retries(scene_seed(seed, i))
+        if two_of_a_kind:
+            sc = scene.sample_scene_with_retries(
+                scene_seed(seed, i), names=two_of_a_kind_names(seed, i), allow_repeats=True
+            )
+        else:
+            sc = scene.sample_scene_with_retries(scene_seed(seed, i))
         sm = scene.build_model(sc, with_robot=False, textured=True)
         data = sm.make_data()
         objects = [(o.instance_id, entries[o.name].class_id, o.name) for o in sc.objects]
@@ -763,9 +810,11 @@ def evaluate_detector(
     view_stride: int = 1,
     resolution: tuple[int, int] = (240, 320),
     progress: bool = True,
+    two_of_a_kind: bool = False,
 ) -> dict[str, Any]:
     """Score detector ``name`` on a dataset split (``data``) or on ``scenes`` fresh scenes
-    rendered with randomisation on (at ``resolution``); writes ``out/metrics.json``.
+    rendered with randomisation on (at ``resolution``; ``two_of_a_kind``: each holds one
+    class twice); writes ``out/metrics.json``.
 
     Every detector gets the target-mask scores: for each visible object of each view, the
     IoU of its mask against the object's true visible pixels (``target_iou``, the mean;
@@ -793,10 +842,18 @@ def evaluate_detector(
         if scenes < 1:
             raise InvalidValueError(f"scenes must be >= 1, got {scenes}")
         res = tuple(getattr(detector, "resolution", resolution))
-        views = _fresh_views(scenes, seed, res, view_stride)  # type: ignore[arg-type]
-        source = {"scenes": scenes, "seed": seed, "randomization": "on", "resolution": list(res)}
+        views = _fresh_views(scenes, seed, res, view_stride, two_of_a_kind)  # type: ignore[arg-type]
+        source = {
+            "scenes": scenes,
+            "seed": seed,
+            "randomization": "on",
+            "resolution": list(res),
+            "two_of_a_kind": two_of_a_kind,
+        }
     else:
         raise InvalidValueError("give data=DIR or scenes=N")
+    if two_of_a_kind and scenes is None:
+        raise InvalidValueError("two_of_a_kind applies to fresh scenes (scenes=N), not to data")
     if progress:
         from tqdm import tqdm
 
