@@ -298,35 +298,60 @@ class PanopticDetector(SegmentationDetector):
     fusion: ClassVar[str] = "feature"
     weights_name: ClassVar[str] = "panoptic-deeplab"
 
-    def __init__(self, weights: str | os.PathLike[str] | None = None, threads: int = 0) -> None:
+    def __init__(
+        self,
+        weights: str | os.PathLike[str] | None = None,
+        threads: int = 0,
+        grouping: str = "class",
+    ) -> None:
         super().__init__(weights, threads)
+        if grouping not in GROUPINGS:
+            raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
+        self.grouping = grouping
         if not self.net.config.instance:
             raise InvalidValueError(
                 f"detector {self.name!r} needs an instance network (redsim train detector "
                 "--model panoptic); these weights are a semantic segmenter"
             )
 
-    def instances(
+    def analyse(
         self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
-    ) -> list[Instance]:
-        """The view's instances, masks at the image's own size, highest score first."""
+    ) -> tuple[NDArray[np.uint8], list[Instance]]:
+        """One forward pass: the class map and the instances (highest score first), both
+        at the image's own size."""
         import cv2
 
         logits, centre, offset = self._outputs(rgb, depth_m)
         assert centre is not None and offset is not None
-        found = group_instances(logits[0], centre[0], offset[0])
+        found = group_instances(logits[0], centre[0], offset[0], grouping=self.grouping)
+        classes = class_map(logits[0]).numpy()
         h, w = rgb.shape[:2]
         if (h, w) != tuple(self.resolution):
+            classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
             for inst in found:
                 small = inst.mask.astype(np.uint8)
                 inst.mask = cv2.resize(small, (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        return found
+        return classes, found
+
+    def instances(
+        self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
+    ) -> list[Instance]:
+        """The view's instances, masks at the image's own size, highest score first."""
+        return self.analyse(rgb, depth_m)[1]
 
     def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
         class_id = _class_id(view.target_class, self.net.config.classes, self.name)
         if view.rgb is None:
             raise InvalidValueError(f"detector {self.name!r} needs the RGB image")
-        for inst in self.instances(view.rgb, view.depth_m):
-            if inst.class_id == class_id:
-                return inst.mask
-        return self.segment(view.rgb, view.depth_m) == class_id
+        return target_mask(*self.analyse(view.rgb, view.depth_m), class_id)
+
+
+def target_mask(
+    classes: NDArray[np.uint8], found: list[Instance], class_id: int
+) -> NDArray[np.bool_]:
+    """The best-scoring instance of ``class_id`` (``found`` is sorted), else the class
+    map's pixels of it."""
+    for inst in found:
+        if inst.class_id == class_id:
+            return inst.mask
+    return np.asarray(classes) == class_id

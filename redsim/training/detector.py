@@ -811,6 +811,8 @@ def evaluate_detector(
     resolution: tuple[int, int] = (240, 320),
     progress: bool = True,
     two_of_a_kind: bool = False,
+    detector_options: dict[str, Any] | None = None,
+    instances_out: list[Any] | None = None,
 ) -> dict[str, Any]:
     """Score detector ``name`` on a dataset split (``data``) or on ``scenes`` fresh scenes
     rendered with randomisation on (at ``resolution``; ``two_of_a_kind``: each holds one
@@ -824,7 +826,11 @@ def evaluate_detector(
     ``ap75``: COCO mask AP over the visible objects, ``pycocotools``) come from an
     instance model's instances (``instance_source`` ``instances``) or, for a semantic
     segmenter, from its class map with each class's pixels as one object of score 1
-    (``class regions``).
+    (``class regions``). An instance model's target mask is what its ``detect`` returns
+    (the best instance of the class). ``detector_options``: keyword arguments of the
+    detector (e.g. ``grouping``), recorded. ``instances_out``: a list that receives, per
+    view, (its true objects as (mask, class id), the detected instances), e.g. for a
+    bootstrap of AP.
     """
     from torchmetrics.functional.classification import multiclass_confusion_matrix
 
@@ -832,9 +838,12 @@ def evaluate_detector(
 
     if view_stride < 1:
         raise InvalidValueError(f"view_stride must be >= 1, got {view_stride}")
-    detector = make_detector(name, **({"weights": weights} if weights is not None else {}))
+    options = dict(detector_options or {})
+    if weights is not None:
+        options["weights"] = weights
+    detector = make_detector(name, **options)
     segment = getattr(detector, "segment", None)
-    instances = getattr(detector, "instances", None)
+    analyse = getattr(detector, "analyse", None)
     if data is not None:
         views = _dataset_views(data, split, view_stride)
         source: dict[str, Any] = {"data": str(data), "split": split}
@@ -869,15 +878,15 @@ def evaluate_detector(
         visible = [o for o in ev.objects if np.any(ev.modal == o[0])]
         t0 = time.perf_counter()
         if segment is not None:
-            from redsim.detection.instance import class_region_instances
+            from redsim.detection.instance import class_region_instances, target_mask
 
-            pred = segment(ev.rgb, ev.depth_m)
+            if analyse is not None:
+                pred, view_found = analyse(ev.rgb, ev.depth_m)
+            else:
+                pred = segment(ev.rgb, ev.depth_m)
+                view_found = class_region_instances(pred)
             seconds += time.perf_counter() - t0
-            found.append(
-                instances(ev.rgb, ev.depth_m)
-                if instances is not None
-                else class_region_instances(pred)
-            )
+            found.append(view_found)
             truths.append([(ev.modal == iid, c) for iid, c, _ in visible])
             label = view_labels(ev.modal, *zip(*[(o[0], o[1]) for o in ev.objects], strict=True))
             per_image.append(
@@ -887,7 +896,13 @@ def evaluate_detector(
                     num_classes=classes,
                 ).numpy()
             )
-            ious += [_mask_iou(pred == c, ev.modal == iid) for iid, c, _ in visible]
+            ious += [
+                _mask_iou(
+                    target_mask(pred, view_found, c) if analyse is not None else pred == c,
+                    ev.modal == iid,
+                )
+                for iid, c, _ in visible
+            ]
         else:
             for iid, _, obj in visible:
                 mask = detector.detect(
@@ -903,6 +918,7 @@ def evaluate_detector(
     result: dict[str, Any] = {
         "detector": name,
         "weights": str(weights) if weights is not None else "shipped",
+        "detector_options": {k: v for k, v in options.items() if k != "weights"},
         **source,
         "view_stride": view_stride,
         "images": n_views,
@@ -925,11 +941,13 @@ def evaluate_detector(
             intervals_95=bootstrap_intervals(stack, seed=seed),
             class_iu=[float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
         )
+        if instances_out is not None:
+            instances_out.extend(zip(truths, found, strict=True))
         if any(truths):
             from redsim.detection.instance import coco_instance_metrics
 
             result.update(coco_instance_metrics(truths, found, classes - 1))
-            result["instance_source"] = "instances" if instances is not None else "class regions"
+            result["instance_source"] = "instances" if analyse is not None else "class regions"
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(out / "metrics.json", result)
