@@ -119,6 +119,64 @@ def test_coco_metrics_score_perfect_partial_and_empty_predictions() -> None:
         coco_instance_metrics(truths, [])
 
 
+def test_coco_metrics_equal_cocos_own_summary() -> None:
+    """The shortened evaluation (all areas, 100 detections) gives COCO's AP, AP50, AP75."""
+    import contextlib
+    import io
+
+    from pycocotools import mask as mask_utils
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    rng = np.random.default_rng(1)
+    truths, preds = [], []
+    for _ in range(40):
+        gt, pr = [], []
+        for cls in rng.choice(17, size=3, replace=False) + 1:
+            m = np.zeros((40, 60), bool)
+            r, c = rng.integers(0, 25), rng.integers(0, 40)
+            m[r : r + int(rng.integers(5, 15)), c : c + int(rng.integers(5, 20))] = True
+            gt.append((m, int(cls)))
+            if rng.random() < 0.85:
+                shifted = np.roll(m, int(rng.integers(-3, 4)), int(rng.integers(0, 2)))
+                wrong = rng.random() < 0.1
+                pr.append(Instance(shifted, int(cls) % 17 + 1 if wrong else int(cls), rng.random()))
+        truths.append(gt)
+        preds.append(pr)
+    ours = coco_instance_metrics(truths, preds)
+
+    def enc(m: np.ndarray) -> dict:  # type: ignore[type-arg]
+        return mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))  # type: ignore[no-any-return]
+
+    anns = [
+        {"id": k, "image_id": i, "category_id": c, "segmentation": enc(m),
+         "area": float(m.sum()), "bbox": [float(v) for v in mask_utils.toBbox(enc(m))],
+         "iscrowd": 0}
+        for k, (i, (m, c)) in enumerate(
+            ((i, t) for i, gt in enumerate(truths) for t in gt), start=1
+        )
+    ]  # fmt: skip
+    res = [
+        {"image_id": i, "category_id": p.class_id, "segmentation": enc(p.mask), "score": p.score}
+        for i, pr in enumerate(preds)
+        for p in pr
+    ]
+    gt_api = COCO()
+    gt_api.dataset = {
+        "images": [{"id": i, "height": 40, "width": 60} for i in range(len(truths))],
+        "annotations": anns,
+        "categories": [{"id": c} for c in range(1, 18)],
+    }
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt_api.createIndex()
+        ev = COCOeval(gt_api, gt_api.loadRes(res), "segm")
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    assert 0.2 < ours["ap"] < 0.95
+    assert [ours["ap"], ours["ap50"], ours["ap75"]] == pytest.approx(list(ev.stats[:3]), abs=1e-12)
+
+
 def test_two_of_a_kind_scenes_repeat_one_red_class(tmp_path) -> None:  # type: ignore[no-untyped-def]
     from redsim.assets import catalog
 

@@ -1,7 +1,7 @@
 """Reading detector weights files (writing lives with training: :mod:`redsim.training.detector`).
 
 A weights file is one torch dict: ``format`` ``redsim-detector``, ``model``
-(``deeplabv3`` or ``pointnet-seg``), ``network`` (the network config), ``state_dict``,
+(``deeplabv3``, ``panoptic`` or ``pointnet-seg``), ``network`` (the network config), ``state_dict``,
 ``train`` (the training config), ``step``, ``val`` (its validation metrics) and
 ``provenance`` (git commit, library versions). It is read with ``weights_only=True``.
 """

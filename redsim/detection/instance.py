@@ -280,10 +280,23 @@ def coco_instance_metrics(
         gt_api.createIndex()
         dt_api = gt_api.loadRes(results)
         ev = COCOeval(gt_api, dt_api, "segm")
+        # only what AP, AP50 and AP75 read (all areas, 100 detections per image): the
+        # same numbers as COCO's summary, about four times faster
+        ev.params.areaRng, ev.params.areaRngLbl, ev.params.maxDets = [[0, 1e10]], ["all"], [100]
         ev.evaluate()
         ev.accumulate()
-        ev.summarize()
-    return {"ap": float(ev.stats[0]), "ap50": float(ev.stats[1]), "ap75": float(ev.stats[2])}
+    precision = ev.eval["precision"][:, :, :, 0, 0]  # (IoU thresholds, recalls, classes)
+
+    def mean(p: NDArray[np.float64]) -> float:
+        valid = p[p > -1]
+        return float(valid.mean()) if valid.size else 0.0
+
+    iou = ev.params.iouThrs
+    return {
+        "ap": mean(precision),
+        "ap50": mean(precision[np.isclose(iou, 0.5)]),
+        "ap75": mean(precision[np.isclose(iou, 0.75)]),
+    }
 
 
 @DETECTORS.register
