@@ -13,7 +13,10 @@ Rows, each scored on the same views:
 * ``learned``, the shipped semantic segmenter, its class map read as instances (each
   class's pixels one object, score 1: ``class regions``).
 
-Two sets of views: every ``--view-stride``-th view of the dataset's test scenes (RED:
+First the grouping's two settings, the centre threshold and the NMS window, are chosen
+on validation views only: every 9th view of the dataset's validation scenes and every
+9th view of 6 fresh two-of-a-kind scenes from seed 9200, by the mean of the two APs
+(``--thresholds``, ``--kernels``). Then two sets of test views: every ``--view-stride``-th view of the dataset's test scenes (RED:
 each class at most once per scene, so class equals instance) and every 9th view of
 ``--pairs-scenes`` fresh randomised scenes from seed 9100 in which one class appears
 twice (``redsim eval detector --two-of-a-kind``). AP, AP50 and AP75 with
@@ -39,6 +42,85 @@ sys.path.insert(0, str(HERE))
 from _common import git_commit, machine, write_section  # noqa: E402
 
 KEYS = ("ap", "ap50", "ap75")
+VAL_PAIRS_SEED = 9200
+TEST_PAIRS_SEED = 9100
+
+
+def _outputs(net: Any, views: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
+    """The network's outputs (logits in float16 to save memory) for (rgb, depth_m) views."""
+    import torch
+
+    from redsim.detection.segnet import to_tensors
+
+    out = []
+    with torch.inference_mode():
+        for rgb, depth in views:
+            mm = np.rint(np.asarray(depth) * 1000.0).clip(0, 65535).astype(np.uint16)
+            x, d = to_tensors(np.asarray(rgb)[None], mm[None])
+            logits, centre, offset = net.forward_all(x, d)
+            out.append((logits[0].half(), centre[0].clone(), offset[0].clone()))
+    return out
+
+
+def choose_grouping(
+    weights: Path, data: Path, thresholds: list[float], kernels: list[int]
+) -> dict[str, Any]:
+    """AP of each (threshold, kernel) on the validation views; the best by the mean AP."""
+    from redsim.dataset.readers import open_dataset
+    from redsim.detection.checkpoint import load_weights
+    from redsim.detection.instance import (
+        class_region_instances,
+        coco_instance_metrics,
+        group_instances,
+    )
+    from redsim.detection.segnet import class_map, fold_batch_norms
+    from redsim.training.detector import _fresh_views
+
+    net, _ = load_weights(weights)
+    fold_batch_norms(net)
+    reader = open_dataset(data)
+    sets: dict[str, tuple[list[Any], list[Any]]] = {}
+    red_views, red_truth = [], []
+    for sid in reader.split("val"):
+        info = reader.scene_info(sid)
+        for v in range(0, 180, 9):
+            view = reader.view(sid, v, rgb=True, depth=True, modal=True)
+            modal = view.need("modal")
+            red_views.append((view.rgb, view.need("depth_m")))
+            red_truth.append(
+                [(modal == i, c) for i, c in zip(info.instance_ids, info.class_ids, strict=True)
+                 if np.any(modal == i)]
+            )  # fmt: skip
+    sets["red_val"] = (_outputs(net, red_views), red_truth)
+    pair_views, pair_truth = [], []
+    for ev in _fresh_views(6, VAL_PAIRS_SEED, (240, 320), 9, two_of_a_kind=True):
+        pair_views.append((ev.rgb, ev.depth_m))
+        pair_truth.append([(ev.modal == i, c) for i, c, _ in ev.objects if np.any(ev.modal == i)])
+    sets["two_of_a_kind_val"] = (_outputs(net, pair_views), pair_truth)
+    table: list[dict[str, Any]] = []
+    for name, (outs, truths) in sets.items():
+        regions = [class_region_instances(class_map(o[0].float()).numpy()) for o in outs]
+        table.append({"set": name, "class_regions": coco_instance_metrics(truths, regions)})
+    rows = []
+    for thr in thresholds:
+        for kernel in kernels:
+            row: dict[str, Any] = {"threshold": thr, "nms_kernel": kernel}
+            for name, (outs, truths) in sets.items():
+                preds = [
+                    group_instances(o[0].float(), o[1], o[2], threshold=thr, nms_kernel=kernel)
+                    for o in outs
+                ]
+                row[name] = coco_instance_metrics(truths, preds)
+            row["mean_ap"] = float(np.mean([row[n]["ap"] for n in sets]))
+            rows.append(row)
+            print(f"threshold {thr}, kernel {kernel}: mean AP {row['mean_ap']:.4f}", flush=True)
+    best = max(rows, key=lambda r: r["mean_ap"])
+    return {
+        "rows": rows,
+        "class_regions": table,
+        "views": {n: len(v[1]) for n, v in sets.items()},
+        "best": {"threshold": best["threshold"], "nms_kernel": best["nms_kernel"]},
+    }
 
 
 def _bootstrap_difference(
@@ -74,18 +156,36 @@ def main() -> None:
     ap.add_argument("--pairs-scenes", type=int, default=8)
     ap.add_argument("--resamples", type=int, default=200)
     ap.add_argument("--out", type=Path, default=Path("runs/det/eval-instance"))
+    ap.add_argument("--thresholds", default="0.1,0.2,0.3,0.4")
+    ap.add_argument("--kernels", default="7,15,25,35")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    chosen = choose_grouping(
+        args.weights,
+        args.data,
+        [float(x) for x in args.thresholds.split(",")],
+        [int(x) for x in args.kernels.split(",")],
+    )
+    best = chosen["best"]
+    print(f"chosen on validation: {best}", flush=True)
     rows = [
-        ("panoptic-deeplab, class-aware grouping", "panoptic-deeplab", {"grouping": "class"}),
-        ("panoptic-deeplab, class-agnostic grouping", "panoptic-deeplab", {"grouping": "agnostic"}),
+        (
+            "panoptic-deeplab, class-aware grouping",
+            "panoptic-deeplab",
+            {"grouping": "class", **best},
+        ),
+        (
+            "panoptic-deeplab, class-agnostic grouping",
+            "panoptic-deeplab",
+            {"grouping": "agnostic", **best},
+        ),
         ("learned (shipped), class regions", "learned", {}),
     ]
     sets = {
         "red_test": {"data": args.data, "view_stride": args.view_stride},
         "two_of_a_kind": {
             "scenes": args.pairs_scenes,
-            "seed": 9100,
+            "seed": TEST_PAIRS_SEED,
             "view_stride": 9,
             "two_of_a_kind": True,
         },
@@ -118,8 +218,9 @@ def main() -> None:
             results[set_name][label]["ap_minus_learned_95"] = _bootstrap_difference(
                 per_view[set_name][label], per_view[set_name][base], args.resamples, seed=0
             )
-    md = _markdown(results, args)
+    md = _markdown(results, chosen, args)
     payload = {
+        "grouping_choice": chosen,
         "results": results,
         "git_commit": git_commit(),
         "machine": machine(),
@@ -129,7 +230,9 @@ def main() -> None:
     print(md)
 
 
-def _markdown(results: dict[str, dict[str, Any]], args: argparse.Namespace) -> str:
+def _markdown(
+    results: dict[str, dict[str, Any]], chosen: dict[str, Any], args: argparse.Namespace
+) -> str:
     m = machine()
     lines = [
         "## Detectors: instance segmentation, COCO mask AP (`benchmarks/instance_table.py`)",
@@ -143,6 +246,23 @@ def _markdown(results: dict[str, dict[str, Any]], args: argparse.Namespace) -> s
         f"of the difference from `learned` ({args.resamples} resamples of the views). "
         "Target IoU: each visible object's mask from `detect` (the best instance of its "
         "class; `learned`: the class's pixels).",
+        "",
+        "Grouping chosen on validation (mean of the two validation APs; views: "
+        + ", ".join(f"{k} {v}" for k, v in chosen["views"].items())
+        + f"): threshold {chosen['best']['threshold']}, NMS window {chosen['best']['nms_kernel']}. "
+        "Class regions on the same validation views: "
+        + ", ".join(
+            f"{t['set']} AP {100 * t['class_regions']['ap']:.2f}" for t in chosen["class_regions"]
+        )
+        + ".",
+        "",
+        "| threshold | NMS window | red val AP | two of a kind val AP | mean |",
+        "|---:|---:|---:|---:|---:|",
+        *(
+            f"| {r['threshold']} | {r['nms_kernel']} | {100 * r['red_val']['ap']:.2f} | "
+            f"{100 * r['two_of_a_kind_val']['ap']:.2f} | {100 * r['mean_ap']:.2f} |"
+            for r in chosen["rows"]
+        ),
         "",
         "| views | detector | AP | AP50 | AP75 | AP - learned | mean IU | target IoU | misses | ms / view |",
         "|---|---|---:|---:|---:|---|---:|---:|---:|---:|",

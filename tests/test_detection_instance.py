@@ -106,6 +106,15 @@ def test_grouping_separates_two_objects_of_one_class() -> None:
         group_instances(logits, heat, offset, grouping="nearest")
 
 
+def test_separable_max_filter_equals_max_pooling() -> None:
+    from redsim.detection.instance import _max_filter
+
+    x = torch.rand(37, 53)
+    for k in (1, 3, 7, 25):
+        want = torch.nn.functional.max_pool2d(x[None, None], k, 1, k // 2)[0, 0]
+        assert torch.equal(_max_filter(x, k), want)
+
+
 def test_coco_metrics_score_perfect_partial_and_empty_predictions() -> None:
     inst = _two_blobs()
     truths = [[(inst[0] == 1, 3), (inst[0] == 2, 5)]]

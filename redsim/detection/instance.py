@@ -151,14 +151,17 @@ def group_instances(
     top_k: int = TOP_K,
     min_pixels: int = MIN_PIXELS,
     grouping: str = "class",
+    classes: NDArray[np.uint8] | None = None,
 ) -> list[Instance]:
     """Instances of one view from its (C, H, W) logits, (1, H, W) heatmap and (2, H, W)
-    offsets (see the module doc and :data:`GROUPINGS`), highest score first."""
+    offsets (see the module doc and :data:`GROUPINGS`), highest score first.
+    ``classes``: the logits' class map, if already computed."""
     if grouping not in GROUPINGS:
         raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
-    classes = class_map(logits).numpy()
+    if classes is None:
+        classes = class_map(logits).numpy()
     heat = centre[0]
-    pooled = F.max_pool2d(heat[None, None], nms_kernel, 1, nms_kernel // 2)[0, 0]
+    pooled = _max_filter(heat, nms_kernel)
     peaks = torch.nonzero((heat == pooled) & (heat > threshold))
     heat_at = heat[peaks[:, 0], peaks[:, 1]]
     order = torch.argsort(heat_at, descending=True, stable=True)[:top_k]
@@ -166,7 +169,12 @@ def group_instances(
     values = heat_at[order].numpy()
     off = offset.numpy()
     heat_np = heat.numpy()
-    prob = torch.softmax(logits, dim=0).numpy()
+    # class probabilities at the object pixels only (the instance scores read no others)
+    thing_r, thing_c = np.nonzero(classes > 0)
+    rows_t, cols_t = torch.from_numpy(thing_r), torch.from_numpy(thing_c)
+    thing_prob = torch.softmax(logits[:, rows_t, cols_t].float(), dim=0).numpy()
+    slot = np.full(classes.shape, -1, dtype=np.intp)
+    slot[thing_r, thing_c] = np.arange(len(thing_r))
     h, w = classes.shape
 
     def split(r: NDArray[np.intp], c: NDArray[np.intp], k: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -180,7 +188,7 @@ def group_instances(
             return
         mask = np.zeros((h, w), dtype=bool)
         mask[rk, ck] = True
-        score = heat_value * float(prob[cls, rk, ck].mean())
+        score = heat_value * float(thing_prob[cls, slot[rk, ck]].mean())
         out.append(Instance(mask, cls, min(max(score, 0.0), 1.0)))
 
     out: list[Instance] = []
@@ -209,6 +217,15 @@ def group_instances(
                 make(r[sel], c[sel], int(cls), float(values[kc]))
     out.sort(key=lambda i: -i.score)
     return out
+
+
+def _max_filter(image: torch.Tensor, kernel: int) -> torch.Tensor:
+    """The maximum over the ``kernel`` x ``kernel`` window around each pixel of (H, W)
+    ``image`` (``max_pool2d`` with stride 1), as a row pass then a column pass: the same
+    values, in time linear in the window's side instead of quadratic."""
+    half = kernel // 2
+    x = F.max_pool2d(image[None, None], (1, kernel), 1, (0, half))
+    return F.max_pool2d(x, (kernel, 1), 1, (half, 0))[0, 0]
 
 
 def class_region_instances(classes: NDArray[np.integer]) -> list[Instance]:
@@ -316,11 +333,17 @@ class PanopticDetector(SegmentationDetector):
         weights: str | os.PathLike[str] | None = None,
         threads: int = 0,
         grouping: str = "class",
+        threshold: float = CENTRE_THRESHOLD,
+        nms_kernel: int = NMS_KERNEL,
     ) -> None:
         super().__init__(weights, threads)
         if grouping not in GROUPINGS:
             raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
-        self.grouping = grouping
+        if not 0.0 <= threshold < 1.0 or nms_kernel < 1 or nms_kernel % 2 == 0:
+            raise InvalidValueError(
+                f"threshold {threshold} must be in [0, 1) and nms_kernel {nms_kernel} odd and >= 1"
+            )
+        self.grouping, self.threshold, self.nms_kernel = grouping, threshold, nms_kernel
         if not self.net.config.instance:
             raise InvalidValueError(
                 f"detector {self.name!r} needs an instance network (redsim train detector "
@@ -336,8 +359,16 @@ class PanopticDetector(SegmentationDetector):
 
         logits, centre, offset = self._outputs(rgb, depth_m)
         assert centre is not None and offset is not None
-        found = group_instances(logits[0], centre[0], offset[0], grouping=self.grouping)
         classes = class_map(logits[0]).numpy()
+        found = group_instances(
+            logits[0],
+            centre[0],
+            offset[0],
+            grouping=self.grouping,
+            threshold=self.threshold,
+            nms_kernel=self.nms_kernel,
+            classes=classes,
+        )
         h, w = rgb.shape[:2]
         if (h, w) != tuple(self.resolution):
             classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
