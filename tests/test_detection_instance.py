@@ -305,3 +305,30 @@ def test_panoptic_trains_from_semantic_weights_and_detects(dataset_dir, tmp_path
         view_stride=60, progress=False,
     )  # fmt: skip
     assert s["instance_source"] == "class regions" and 0.0 <= s["ap"] <= 1.0
+
+
+def test_shipped_panoptic_separates_two_cubes() -> None:
+    """The shipped instance weights split two objects of one class, which the class map
+    cannot, in randomised renders of a scene they never saw."""
+    from redsim import geometry as geo
+    from redsim import render, scene
+    from redsim.randomization import ON, scene_rng, view_rng
+
+    det = make_detector("panoptic-deeplab")
+    sc = scene.sample_scene(3, names=["cube", "orange", "cube"], allow_repeats=True)
+    sm = scene.build_model(sc, with_robot=False, textured=True)
+    data = sm.make_data()
+    with render.SceneRenderer(sm, 240, 320, randomization=ON) as r:
+        r.randomize_scene(scene_rng(79, 0))
+        for v in (0, 60, 120):
+            view = r.render_viewpoint(
+                data, geo.viewpoint_from_index(v), amodal=False, rng=view_rng(79, 0, v)
+            )
+            cubes = [i.mask for i in det.instances(view.rgb, view.depth_m) if i.class_id == 1]  # type: ignore[attr-defined]
+            picks = []
+            for k in (1, 3):  # each true cube has its own instance, with IoU > 0.7
+                truth = view.modal == k
+                ious = [(m & truth).sum() / (m | truth).sum() for m in cubes]
+                assert max(ious) > 0.7
+                picks.append(int(np.argmax(ious)))
+            assert picks[0] != picks[1]
