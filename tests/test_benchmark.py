@@ -340,7 +340,9 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
 
     calls: list[tuple[int, tuple[str, ...]]] = []
 
-    def fake(seed: int, *, names: list[str], config: object = None) -> Scene:
+    def fake(
+        seed: int, *, names: list[str], config: object = None, allow_repeats: bool = False
+    ) -> Scene:
         calls.append((seed, tuple(names)))
         if len(calls) < 3:
             raise SceneError("object 1 touches table_top")
@@ -356,7 +358,9 @@ def test_a_scene_that_cannot_settle_is_resampled_with_derived_seeds(
     sampling.sample_scene_with_retries(123, names=["cola", "cup"])
     assert calls == first
 
-    def never(seed: int, *, names: list[str], config: object = None) -> Scene:
+    def never(
+        seed: int, *, names: list[str], config: object = None, allow_repeats: bool = False
+    ) -> Scene:
         raise SceneError("object 1 touches table_top")
 
     monkeypatch.setattr(sampling, "sample_scene", never)
