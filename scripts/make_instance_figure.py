@@ -71,7 +71,7 @@ def main() -> None:
             rows.append(
                 np.concatenate(
                     [
-                        _caption(rgb.copy(), f"view {v}: two {names[0]}"),
+                        _caption(rgb.copy(), f"view {v}: 2 x {names[0]}"),
                         _caption(_paint(truth, shape, palette), f"true: {len(truth)} objects"),
                         _caption(
                             _paint([i.mask for i in regions], shape, palette),
