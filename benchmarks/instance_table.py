@@ -11,7 +11,8 @@ Rows, each scored on the same views:
 * ``panoptic-deeplab`` with ``--weights`` (a ``redsim train detector --model panoptic``
   run), class-aware grouping (the default) and Panoptic-DeepLab's class-agnostic one;
 * ``learned``, the shipped semantic segmenter, its class map read as instances (each
-  class's pixels one object, score 1: ``class regions``).
+  class's pixels one object, scored by the mean probability of its class there:
+  ``class regions``).
 
 First the grouping's two settings, the centre threshold and the NMS window, are chosen
 on validation views only: every 9th view of the dataset's validation scenes and every
@@ -99,7 +100,9 @@ def choose_grouping(
     sets["two_of_a_kind_val"] = (_outputs(net, pair_views), pair_truth)
     table: list[dict[str, Any]] = []
     for name, (outs, truths) in sets.items():
-        regions = [class_region_instances(class_map(o[0].float()).numpy()) for o in outs]
+        regions = [
+            class_region_instances(class_map(o[0].float()).numpy(), o[0].float()) for o in outs
+        ]
         table.append({"set": name, "class_regions": coco_instance_metrics(truths, regions)})
     rows = []
     for thr in thresholds:
@@ -244,6 +247,8 @@ def _markdown(
         "randomised scenes (seed 9100), each holding one class twice. AP over IoU 0.50:0.95, "
         "AP50, AP75 (`pycocotools`, masks); in brackets the paired 95 % bootstrap interval "
         f"of the difference from `learned` ({args.resamples} resamples of the views). "
+        "Class regions: each class's pixels of the class map as one object, scored by the "
+        "mean softmax probability of the class over them. "
         "Target IoU: each visible object's mask from `detect` (the best instance of its "
         "class; `learned`: the class's pixels).",
         "",

@@ -84,6 +84,25 @@ def _outputs_for(inst: np.ndarray, classes: dict[int, int]) -> tuple[torch.Tenso
     return logits, torch.from_numpy(heat[0]), torch.from_numpy(offset[0])
 
 
+def test_class_regions_scored_by_class_probability() -> None:
+    classes = np.zeros((6, 8), np.uint8)
+    classes[:, :4], classes[:3, 4:] = 2, 5
+    logits = torch.zeros(18, 6, 8)
+    logits[2, :, :4] = torch.linspace(1.0, 4.0, 4)  # confidence grows along the rows
+    logits[5, :3, 4:] = 0.5
+    found = class_region_instances(classes, logits)
+    assert [i.class_id for i in found] == [2, 5]  # highest score first
+    probs = torch.softmax(logits, dim=0)
+    for inst in found:
+        assert np.array_equal(inst.mask, classes == inst.class_id)
+        expected = probs[inst.class_id][torch.from_numpy(inst.mask)].double().mean()
+        assert inst.score == pytest.approx(float(expected), rel=1e-6)
+    # without probabilities: score 1; logits of another size are refused
+    assert [i.score for i in class_region_instances(classes)] == [1.0, 1.0]
+    with pytest.raises(InvalidValueError, match="differ in size"):
+        class_region_instances(classes, logits[:, :5])
+
+
 def test_grouping_separates_two_objects_of_one_class() -> None:
     inst = _two_blobs()
     logits, heat, offset = _outputs_for(inst, {1: 3, 2: 3})

@@ -233,10 +233,33 @@ def _max_filter(image: torch.Tensor, kernel: int) -> torch.Tensor:
     return F.max_pool2d(x, (kernel, 1), 1, (half, 0))[0, 0]
 
 
-def class_region_instances(classes: NDArray[np.integer]) -> list[Instance]:
-    """A semantic class map read as instances: each class's pixels are one object, with
-    score 1 (a semantic segmenter has no per-object confidence)."""
-    return [Instance(np.asarray(classes) == c, int(c), 1.0) for c in np.unique(classes) if c > 0]
+def class_region_instances(
+    classes: NDArray[np.integer], logits: torch.Tensor | None = None
+) -> list[Instance]:
+    """A semantic class map read as instances: each class's pixels are one object.
+
+    Its score is the mean softmax probability of its class over its pixels, from the
+    (C, H, W) ``logits`` that made the map (the segmenter's own confidence, which ranks
+    its detections for COCO AP); without ``logits`` every score is 1, so AP then depends
+    on the order of ties. Highest score first."""
+    classes = np.asarray(classes)
+    ids = [int(c) for c in np.unique(classes) if c > 0]
+    if logits is None:
+        return [Instance(classes == c, c, 1.0) for c in ids]
+    if tuple(logits.shape[-2:]) != classes.shape:
+        raise InvalidValueError(
+            f"class map {classes.shape} and logits {tuple(logits.shape)} differ in size"
+        )
+    flat = torch.from_numpy(classes.astype(np.int64).reshape(-1))
+    logits = logits.float().reshape(logits.shape[0], -1)
+    # log-softmax of each pixel's own class only: logit minus the log-sum-exp over classes
+    own = logits.gather(0, flat[None])[0] - torch.logsumexp(logits, dim=0)
+    prob = torch.exp(own).double()
+    total = torch.zeros(logits.shape[0], dtype=torch.float64).index_add_(0, flat, prob)
+    count = torch.bincount(flat, minlength=logits.shape[0]).double()
+    out = [Instance(classes == c, c, float(total[c] / count[c])) for c in ids]
+    out.sort(key=lambda i: -i.score)
+    return out
 
 
 def coco_instance_metrics(

@@ -107,6 +107,28 @@ class SegmentationDetector(Detector):
             classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
         return classes
 
+    def class_regions(
+        self, rgb: NDArray[np.uint8], depth_m: NDArray[np.floating] | None
+    ) -> tuple[NDArray[np.uint8], list[Any]]:
+        """One forward pass: the class map and its classes read as instances (each
+        class's pixels one object, scored by the mean probability of its class:
+        :func:`~redsim.detection.instance.class_region_instances`), both at the image's
+        own size. How a semantic segmenter is scored for COCO AP."""
+        import cv2
+
+        from redsim.detection.instance import class_region_instances
+
+        logits = self._outputs(rgb, depth_m)[0][0]
+        classes = class_map(logits).numpy()
+        found = class_region_instances(classes, logits)
+        h, w = rgb.shape[:2]
+        if (h, w) != tuple(self.resolution):
+            classes = cv2.resize(classes, (w, h), interpolation=cv2.INTER_NEAREST)
+            for inst in found:
+                inst.mask = classes == inst.class_id
+            found = [inst for inst in found if inst.mask.any()]
+        return classes, found
+
     def detect(self, view: DetectionInput) -> NDArray[np.bool_]:
         class_id = _class_id(view.target_class, self.net.config.classes, self.name)
         if view.rgb is None:

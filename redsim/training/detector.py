@@ -825,8 +825,9 @@ def evaluate_detector(
     map, with 95 % bootstrap intervals over views. Instance scores (``ap``, ``ap50``,
     ``ap75``: COCO mask AP over the visible objects, ``pycocotools``) come from an
     instance model's instances (``instance_source`` ``instances``) or, for a semantic
-    segmenter, from its class map with each class's pixels as one object of score 1
-    (``class regions``). An instance model's target mask is what its ``detect`` returns
+    segmenter, from its class map with each class's pixels as one object, scored by the
+    mean probability of its class there (``class regions``; ``class regions, score 1``
+    for a segmenter that gives no probabilities). An instance model's target mask is what its ``detect`` returns
     (the best instance of the class). ``detector_options``: keyword arguments of the
     detector (e.g. ``grouping``), recorded. ``instances_out``: a list that receives, per
     view, (its true objects as (mask, class id), the detected instances), e.g. for a
@@ -844,6 +845,7 @@ def evaluate_detector(
     detector = make_detector(name, **options)
     segment = getattr(detector, "segment", None)
     analyse = getattr(detector, "analyse", None)
+    regions = getattr(detector, "class_regions", None)
     if data is not None:
         views = _dataset_views(data, split, view_stride)
         source: dict[str, Any] = {"data": str(data), "split": split}
@@ -882,6 +884,8 @@ def evaluate_detector(
 
             if analyse is not None:
                 pred, view_found = analyse(ev.rgb, ev.depth_m)
+            elif regions is not None:
+                pred, view_found = regions(ev.rgb, ev.depth_m)
             else:
                 pred = segment(ev.rgb, ev.depth_m)
                 view_found = class_region_instances(pred)
@@ -947,7 +951,11 @@ def evaluate_detector(
             from redsim.detection.instance import coco_instance_metrics
 
             result.update(coco_instance_metrics(truths, found, classes - 1))
-            result["instance_source"] = "instances" if analyse is not None else "class regions"
+            result["instance_source"] = (
+                "instances"
+                if analyse is not None
+                else "class regions" if regions is not None else "class regions, score 1"
+            )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     io.atomic_write_json(out / "metrics.json", result)
