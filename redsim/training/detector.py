@@ -954,7 +954,9 @@ def evaluate_detector(
             result["instance_source"] = (
                 "instances"
                 if analyse is not None
-                else "class regions" if regions is not None else "class regions, score 1"
+                else "class regions"
+                if regions is not None
+                else "class regions, score 1"
             )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
