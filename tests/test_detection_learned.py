@@ -284,6 +284,10 @@ def test_eval_detector_cli(trained, dataset_dir, tmp_path) -> None:  # type: ign
         assert lo <= m["metrics"][k] + 1e-9 and m["metrics"][k] <= hi + 1e-9
     assert m["git_commit"] and m["ms_per_view"] > 0
     assert 0.0 <= m["target_iou"] <= 1.0 and m["target_masks"] > 0
+    # the summed confusion matrix: every labelled pixel once, its diagonal the correct ones
+    cm = np.array(m["confusion"])
+    assert cm.shape == (18, 18) and cm.sum() == m["images"] * 120 * 160
+    assert np.trace(cm) / cm.sum() == pytest.approx(m["metrics"]["pixel_acc"])
     # the oracle detector has no class map: target masks only, and they are exact
     o = dt.evaluate_detector(
         "oracle", tmp_path / "o", data=dataset_dir, view_stride=60, progress=False
@@ -477,3 +481,12 @@ def test_class_map_equals_argmax_ties_included() -> None:
     assert ids.dtype == torch.uint8 and ids.shape == (2, 24, 32)
     assert torch.equal(ids.long(), logits.argmax(1))
     assert torch.equal(class_map(logits[1]).long(), logits[1].argmax(0))
+
+
+@pytest.mark.parametrize("shape", [(2, 3, 8, 12), (1, 4, 7, 9), (1, 1, 1, 2)])
+def test_inference_max_pool_equals_max_pool2d(shape: tuple[int, ...]) -> None:
+    from redsim.detection.segnet import _max_pool_3x3_s2
+
+    torch.manual_seed(4)
+    x = torch.randn(shape)  # negatives too: the padding must not win
+    assert torch.equal(_max_pool_3x3_s2(x), torch.nn.functional.max_pool2d(x, 3, 2, 1))

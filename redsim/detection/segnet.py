@@ -141,9 +141,25 @@ class Encoder(nn.Module):
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The stride-2 (the stem's first convolution), stride-4 and stride-8 features."""
         fine = self.stem[0](x)
-        low = self.stage1(self.stem[2](self.stem[1](fine)))
+        stem = self.stem[1](fine)
+        # inference: the same max as MaxPool2d(3, 2, 1), from strided slices (about 5x
+        # faster on a CPU, where max_pool2d also computes the indices)
+        pooled = self.stem[2](stem) if self.training else _max_pool_3x3_s2(stem)
+        low = self.stage1(pooled)
         high = self.stage4(self.stage3(self.stage2(low)))
         return fine, low, high
+
+
+def _max_pool_3x3_s2(x: torch.Tensor) -> torch.Tensor:
+    """``max_pool2d(x, 3, 2, 1)`` as the maximum of strided slices (max is exact, so the
+    values are equal): rows first, then columns."""
+    h, w = x.shape[-2:]
+    ho, wo = (h - 1) // 2 + 1, (w - 1) // 2 + 1
+    p = F.pad(x, (1, 1, 1, 1), value=float("-inf"))
+    r = torch.maximum(p[..., 0 : 2 * ho : 2, :], p[..., 1 : 2 * ho + 1 : 2, :])
+    r = torch.maximum(r, p[..., 2 : 2 * ho + 2 : 2, :])
+    c = torch.maximum(r[..., 0 : 2 * wo : 2], r[..., 1 : 2 * wo + 1 : 2])
+    return torch.maximum(c, r[..., 2 : 2 * wo + 2 : 2])
 
 
 def _separable(cin: int, cout: int, dilation: int = 1) -> nn.Sequential:
@@ -298,3 +314,4 @@ def fold_batch_norms(net: nn.Module) -> nn.Module:
 
     fold(net)
     return net
+

@@ -822,7 +822,8 @@ def evaluate_detector(
     IoU of its mask against the object's true visible pixels (``target_iou``, the mean;
     ``target_miss``, the fraction below 0.5, the benchmark's ``detector_miss``). A
     semantic segmenter also gets pixel acc, mean acc, mean IU and f.w. IU over its class
-    map, with 95 % bootstrap intervals over views. Instance scores (``ap``, ``ap50``,
+    map, with 95 % bootstrap intervals over views, per-class IU (``class_iu``) and the
+    summed confusion matrix (``confusion``: rows truth, columns prediction). Instance scores (``ap``, ``ap50``,
     ``ap75``: COCO mask AP over the visible objects, ``pycocotools``) come from an
     instance model's instances (``instance_source`` ``instances``) or, for a semantic
     segmenter, from its class map with each class's pixels as one object, scored by the
@@ -944,6 +945,7 @@ def evaluate_detector(
             metrics=segmentation_metrics(total),
             intervals_95=bootstrap_intervals(stack, seed=seed),
             class_iu=[float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
+            confusion=total.astype(np.int64).tolist(),
         )
         if instances_out is not None:
             instances_out.extend(zip(truths, found, strict=True))
