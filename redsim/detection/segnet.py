@@ -314,4 +314,3 @@ def fold_batch_norms(net: nn.Module) -> nn.Module:
 
     fold(net)
     return net
-
