@@ -14,10 +14,10 @@ Rows, each scored on the same views:
   class's pixels one object, scored by the mean probability of its class there:
   ``class regions``).
 
-First the grouping's two settings, the centre threshold and the NMS window, are chosen
-on validation views only: every 9th view of the dataset's validation scenes and every
-9th view of 6 fresh two-of-a-kind scenes from seed 9200, by the mean of the two APs
-(``--thresholds``, ``--kernels``). Then two sets of test views: every ``--view-stride``-th view of the dataset's test scenes (RED:
+First the grouping's three settings, the scoring, the centre threshold and the NMS
+window, are chosen on validation views only: every 9th view of the dataset's validation
+scenes and every 9th view of 6 fresh two-of-a-kind scenes from seed 9200, by the mean of
+the two APs (``--thresholds``, ``--kernels``; both scorings). Then two sets of test views: every ``--view-stride``-th view of the dataset's test scenes (RED:
 each class at most once per scene, so class equals instance) and every 9th view of
 ``--pairs-scenes`` fresh randomised scenes from seed 9100 in which one class appears
 twice (``redsim eval detector --two-of-a-kind``). AP, AP50 and AP75 with
@@ -43,6 +43,7 @@ sys.path.insert(0, str(HERE))
 from _common import git_commit, machine, write_section  # noqa: E402
 
 KEYS = ("ap", "ap50", "ap75")
+SCORINGS = ("heat", "class")  # redsim.detection.instance.SCORINGS
 VAL_PAIRS_SEED = 9200
 TEST_PAIRS_SEED = 9100
 
@@ -64,9 +65,14 @@ def _outputs(net: Any, views: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
 
 
 def choose_grouping(
-    weights: Path, data: Path, thresholds: list[float], kernels: list[int]
+    weights: Path,
+    data: Path,
+    thresholds: list[float],
+    kernels: list[int],
+    scorings: tuple[str, ...] = SCORINGS,
 ) -> dict[str, Any]:
-    """AP of each (threshold, kernel) on the validation views; the best by the mean AP."""
+    """AP of each (scoring, threshold, kernel) on the validation views; the best by the
+    mean AP."""
     from redsim.dataset.readers import open_dataset
     from redsim.detection.checkpoint import load_weights
     from redsim.detection.instance import (
@@ -105,24 +111,32 @@ def choose_grouping(
         ]
         table.append({"set": name, "class_regions": coco_instance_metrics(truths, regions)})
     rows = []
-    for thr in thresholds:
-        for kernel in kernels:
-            row: dict[str, Any] = {"threshold": thr, "nms_kernel": kernel}
-            for name, (outs, truths) in sets.items():
-                preds = [
-                    group_instances(o[0].float(), o[1], o[2], threshold=thr, nms_kernel=kernel)
-                    for o in outs
-                ]
-                row[name] = coco_instance_metrics(truths, preds)
-            row["mean_ap"] = float(np.mean([row[n]["ap"] for n in sets]))
-            rows.append(row)
-            print(f"threshold {thr}, kernel {kernel}: mean AP {row['mean_ap']:.4f}", flush=True)
+    for scoring in scorings:
+        for thr in thresholds:
+            for kernel in kernels:
+                row: dict[str, Any] = {"scoring": scoring, "threshold": thr, "nms_kernel": kernel}
+                for name, (outs, truths) in sets.items():
+                    preds = [
+                        group_instances(
+                            o[0].float(), o[1], o[2], threshold=thr, nms_kernel=kernel,
+                            scoring=scoring,
+                        )
+                        for o in outs
+                    ]  # fmt: skip
+                    row[name] = coco_instance_metrics(truths, preds)
+                row["mean_ap"] = float(np.mean([row[n]["ap"] for n in sets]))
+                rows.append(row)
+                print(
+                    f"scoring {scoring}, threshold {thr}, kernel {kernel}: "
+                    f"mean AP {row['mean_ap']:.4f}",
+                    flush=True,
+                )
     best = max(rows, key=lambda r: r["mean_ap"])
     return {
         "rows": rows,
         "class_regions": table,
         "views": {n: len(v[1]) for n, v in sets.items()},
-        "best": {"threshold": best["threshold"], "nms_kernel": best["nms_kernel"]},
+        "best": {k: best[k] for k in ("scoring", "threshold", "nms_kernel")},
     }
 
 
@@ -254,17 +268,22 @@ def _markdown(
         "",
         "Grouping chosen on validation (mean of the two validation APs; views: "
         + ", ".join(f"{k} {v}" for k, v in chosen["views"].items())
-        + f"): threshold {chosen['best']['threshold']}, NMS window {chosen['best']['nms_kernel']}. "
+        + f"): scoring `{chosen['best']['scoring']}`, threshold {chosen['best']['threshold']}, "
+        f"NMS window {chosen['best']['nms_kernel']}. "
         "Class regions on the same validation views: "
         + ", ".join(
             f"{t['set']} AP {100 * t['class_regions']['ap']:.2f}" for t in chosen["class_regions"]
         )
         + ".",
         "",
-        "| threshold | NMS window | red val AP | two of a kind val AP | mean |",
-        "|---:|---:|---:|---:|---:|",
+        "Scoring `class`: an instance's score is the mean probability of its class over its "
+        "pixels; `heat`: that times its centre's heat.",
+        "",
+        "| scoring | threshold | NMS window | red val AP | two of a kind val AP | mean |",
+        "|---|---:|---:|---:|---:|---:|",
         *(
-            f"| {r['threshold']} | {r['nms_kernel']} | {100 * r['red_val']['ap']:.2f} | "
+            f"| {r['scoring']} | {r['threshold']} | {r['nms_kernel']} | "
+            f"{100 * r['red_val']['ap']:.2f} | "
             f"{100 * r['two_of_a_kind_val']['ap']:.2f} | {100 * r['mean_ap']:.2f} |"
             for r in chosen["rows"]
         ),

@@ -119,10 +119,33 @@ def test_grouping_separates_two_objects_of_one_class() -> None:
     assert sorted(int(i.mask.sum()) for i in agnostic) == sorted(int(m.sum()) for m in masks)
     # no centre above the threshold: the class is one object (agnostic: nothing)
     (whole,) = group_instances(logits, heat * 0.05, offset)
-    assert np.array_equal(whole.mask, inst[0] > 0) and whole.score < 0.1
+    assert np.array_equal(whole.mask, inst[0] > 0) and whole.score > 0.9  # its class is sure
+    (weak,) = group_instances(logits, heat * 0.05, offset, scoring="heat")
+    assert np.array_equal(weak.mask, whole.mask) and weak.score < 0.1  # its centre is not
     assert group_instances(logits, heat * 0.05, offset, grouping="agnostic") == []
     with pytest.raises(InvalidValueError, match="grouping"):
         group_instances(logits, heat, offset, grouping="nearest")
+
+
+def test_grouping_scoring_and_split_ratio() -> None:
+    inst = _two_blobs()
+    logits, heat, offset = _outputs_for(inst, {1: 3, 2: 3})
+    r, c = np.nonzero(inst[0] == 1)
+    heat[0][torch.from_numpy(inst[0] == 1)] *= 0.4  # the first object's centre is weak
+    two = group_instances(logits, heat, offset, scoring="heat")
+    assert len(two) == 2 and two[1].score < 0.5 * two[0].score
+    # a weak second centre of the class is dropped: the class is one instance
+    (one,) = group_instances(logits, heat, offset, split_ratio=0.5)
+    assert np.array_equal(one.mask, inst[0] > 0)
+    assert len(group_instances(logits, heat, offset, split_ratio=0.3)) == 2
+    # scored by the class probability alone (the default), both objects score the same
+    by_class = group_instances(logits, heat, offset)
+    prob = float(torch.softmax(logits[:, r[0], c[0]], 0)[3])
+    assert [i.score for i in by_class] == pytest.approx([prob, prob])
+    with pytest.raises(InvalidValueError, match="scoring"):
+        group_instances(logits, heat, offset, scoring="area")
+    with pytest.raises(InvalidValueError, match="split_ratio"):
+        group_instances(logits, heat, offset, split_ratio=1.5)
 
 
 def test_separable_max_filter_equals_max_pooling() -> None:
@@ -334,6 +357,9 @@ def test_shipped_panoptic_separates_two_cubes() -> None:
     from redsim.randomization import ON, scene_rng, view_rng
 
     det = make_detector("panoptic-deeplab")
+    assert det.scoring == "class"  # type: ignore[attr-defined]
+    with pytest.raises(InvalidValueError, match="scoring"):
+        make_detector("panoptic-deeplab", scoring="area")
     sc = scene.sample_scene(3, names=["cube", "orange", "cube"], allow_repeats=True)
     sm = scene.build_model(sc, with_robot=False, textured=True)
     data = sm.make_data()

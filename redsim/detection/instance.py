@@ -7,8 +7,9 @@ offset from the pixel to the centre of its object (Cheng et al., "Panoptic-DeepL
 CVPR 2020). Grouping (:func:`group_instances`): the heatmap's local maxima above a
 threshold are the instances' centres; every object pixel of the class map votes for
 the centre nearest to where its offset points, among the centres on its own class (a
-class without a centre is one instance); an instance's score is its centre's heat
-times the mean class probability over its pixels. Panoptic-DeepLab's class-agnostic
+class without a centre is one instance); an instance's score is the mean probability
+of its class over its pixels (``scoring="heat"`` multiplies it by its centre's heat,
+closer to Panoptic-DeepLab). Panoptic-DeepLab's class-agnostic
 rule (every pixel to the nearest centre, then the majority class) is
 ``grouping="agnostic"``.
 
@@ -22,8 +23,8 @@ Metrics (:func:`coco_instance_metrics`): COCO mask AP, AP50 and AP75 with
 ``pycocotools``, one image per view, the 17 object classes as categories.
 
 RED holds each class at most once per scene, so there the class map already separates
-the objects; the instance model adds a score per object and separates two objects of
-one class, which a custom scene can hold.
+the objects (read as instances by :func:`class_region_instances`); the instance model
+separates two objects of one class, which a custom scene can hold.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ class Instance:
     class_id: int
     """Its class (1..17, the catalog's ids)."""
     score: float
-    """Confidence in [0, 1]: the centre's heat times the mean class probability."""
+    """Confidence in [0, 1] (see :data:`SCORINGS`)."""
 
 
 def object_centres(instance: NDArray[np.integer]) -> dict[int, tuple[float, float]]:
@@ -139,6 +140,15 @@ def instance_loss(
     return loss
 
 
+SCORINGS = ("heat", "class")
+"""How an instance is scored (:func:`group_instances`): ``heat``, its centre's heat times
+the mean probability of its class over its pixels (Panoptic-DeepLab's way, roughly), or
+``class``, that probability alone."""
+SCORING = "class"
+"""The default scoring, chosen for the shipped weights on validation views with the
+threshold and window (``benchmarks/instance_table.py``): the heat of a centre says how
+sure the network is that an object is centred there, which ranks detections worse than
+how sure it is of their class."""
 GROUPINGS = ("class", "agnostic")
 """How pixels join centres: ``class`` (the default here), within each class of the class
 map, among the centres that lie on that class, and a class with no centre is one
@@ -157,12 +167,22 @@ def group_instances(
     min_pixels: int = MIN_PIXELS,
     grouping: str = "class",
     classes: NDArray[np.uint8] | None = None,
+    scoring: str = SCORING,
+    split_ratio: float = 0.0,
 ) -> list[Instance]:
     """Instances of one view from its (C, H, W) logits, (1, H, W) heatmap and (2, H, W)
     offsets (see the module doc and :data:`GROUPINGS`), highest score first.
-    ``classes``: the logits' class map, if already computed."""
+    ``classes``: the logits' class map, if already computed. ``scoring`` (:data:`SCORINGS`):
+    an instance's score is its centre's heat times the mean probability of its class over
+    its pixels (``heat``), or that probability alone (``class``). ``split_ratio``
+    (class-aware grouping): a class's centres other than its strongest are used only if
+    their heat is at least this fraction of the strongest's (0: all of them)."""
     if grouping not in GROUPINGS:
         raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
+    if scoring not in SCORINGS:
+        raise InvalidValueError(f"scoring {scoring!r}: allowed {', '.join(SCORINGS)}")
+    if not 0.0 <= split_ratio <= 1.0:
+        raise InvalidValueError(f"split_ratio must be in [0, 1], got {split_ratio}")
     if classes is None:
         classes = class_map(logits).numpy()
     heat = centre[0]
@@ -193,7 +213,9 @@ def group_instances(
             return
         mask = np.zeros((h, w), dtype=bool)
         mask[rk, ck] = True
-        score = heat_value * float(thing_prob[cls, slot[rk, ck]].mean())
+        score = float(thing_prob[cls, slot[rk, ck]].mean())
+        if scoring == "heat":
+            score *= heat_value
         out.append(Instance(mask, cls, min(max(score, 0.0), 1.0)))
 
     out: list[Instance] = []
@@ -213,6 +235,8 @@ def group_instances(
                 continue
             r, c = np.nonzero(classes == cls)
             mine_k = np.flatnonzero(on_class == cls)
+            if len(mine_k) > 1 and split_ratio > 0:  # centres are in falling heat order
+                mine_k = mine_k[values[mine_k] >= split_ratio * values[mine_k[0]]]
             if len(mine_k) == 0:  # no centre found on it: the class's pixels are one object
                 make(r, c, int(cls), float(heat_np[r, c].max()))
                 continue
@@ -363,10 +387,14 @@ class PanopticDetector(SegmentationDetector):
         grouping: str = "class",
         threshold: float = CENTRE_THRESHOLD,
         nms_kernel: int = NMS_KERNEL,
+        scoring: str = SCORING,
     ) -> None:
         super().__init__(weights, threads)
         if grouping not in GROUPINGS:
             raise InvalidValueError(f"grouping {grouping!r}: allowed {', '.join(GROUPINGS)}")
+        if scoring not in SCORINGS:
+            raise InvalidValueError(f"scoring {scoring!r}: allowed {', '.join(SCORINGS)}")
+        self.scoring = scoring
         if not 0.0 <= threshold < 1.0 or nms_kernel < 1 or nms_kernel % 2 == 0:
             raise InvalidValueError(
                 f"threshold {threshold} must be in [0, 1) and nms_kernel {nms_kernel} odd and >= 1"
@@ -396,6 +424,7 @@ class PanopticDetector(SegmentationDetector):
             threshold=self.threshold,
             nms_kernel=self.nms_kernel,
             classes=classes,
+            scoring=self.scoring,
         )
         h, w = rgb.shape[:2]
         if (h, w) != tuple(self.resolution):
