@@ -49,11 +49,12 @@ CENTRE_SIGMA_PX = 4.0
 """Standard deviation of the Gaussian around each centre in the heatmap target [pixels
 at the network's resolution] (Panoptic-DeepLab: 8 at 1024 x 2048; RED's objects are
 30-100 pixels across at 240 x 320)."""
-CENTRE_THRESHOLD = 0.2
-"""A heatmap maximum below this is no centre (Panoptic-DeepLab: 0.1). This value and
-:data:`NMS_KERNEL` were chosen for the shipped weights on validation views only, RED's
-and fresh two-of-a-kind scenes' (``benchmarks/instance_table.py``: mean AP 65.6 against
-58.2 with Panoptic-DeepLab's 0.1 and 7)."""
+CENTRE_THRESHOLD = 0.3
+"""A heatmap maximum below this is no centre (Panoptic-DeepLab: 0.1). This value,
+:data:`NMS_KERNEL` and :data:`SCORING` were chosen together for the shipped weights on
+validation views only, RED's and fresh two-of-a-kind scenes' (``benchmarks/
+instance_table.py``: mean AP 69.5, against 65.6 for the best setting with ``heat``
+scoring and 58.2 with Panoptic-DeepLab's 0.1 and 7)."""
 NMS_KERNEL = 35
 """Side of the window in which a centre must be the maximum [pixels at the network's
 resolution] (Panoptic-DeepLab: 7): two centres of one class lie at least 18 pixels
