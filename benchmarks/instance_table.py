@@ -264,7 +264,9 @@ def _markdown(
         "Class regions: each class's pixels of the class map as one object, scored by the "
         "mean softmax probability of the class over them. "
         "Target IoU: each visible object's mask from `detect` (the best instance of its "
-        "class; `learned`: the class's pixels).",
+        "class; `learned`: the class's pixels). ms / view: the evaluation's own timing of "
+        "each call, with whatever else ran on the machine (`bench_detector.py` times "
+        "inference alone).",
         "",
         "Grouping chosen on validation (mean of the two validation APs; views: "
         + ", ".join(f"{k} {v}" for k, v in chosen["views"].items())
