@@ -823,13 +823,14 @@ def evaluate_detector(
     ``target_miss``, the fraction below 0.5, the benchmark's ``detector_miss``). A
     semantic segmenter also gets pixel acc, mean acc, mean IU and f.w. IU over its class
     map, with 95 % bootstrap intervals over views, per-class IU (``class_iu``) and the
-    summed confusion matrix (``confusion``: rows truth, columns prediction). Instance scores (``ap``, ``ap50``,
-    ``ap75``: COCO mask AP over the visible objects, ``pycocotools``) come from an
-    instance model's instances (``instance_source`` ``instances``) or, for a semantic
-    segmenter, from its class map with each class's pixels as one object, scored by the
-    mean probability of its class there (``class regions``; ``class regions, score 1``
-    for a segmenter that gives no probabilities). An instance model's target mask is what its ``detect`` returns
-    (the best instance of the class). ``detector_options``: keyword arguments of the
+    summed confusion matrix (``confusion``: rows truth, columns prediction). Instance
+    scores (``ap``, ``ap50``, ``ap75``: COCO mask AP over the visible objects,
+    ``pycocotools``) come from an instance model's instances (``instance_source``
+    ``instances``) or, for a semantic segmenter, from its class map with each class's
+    pixels as one object, scored by the mean probability of its class there (``class
+    regions``; ``class regions, score 1`` for a segmenter that gives no probabilities).
+    An instance model's target mask is what its ``detect`` returns (the best instance
+    of the class). ``detector_options``: keyword arguments of the
     detector (e.g. ``grouping``), recorded. ``instances_out``: a list that receives, per
     view, (its true objects as (mask, class id), the detected instances), e.g. for a
     bootstrap of AP.
