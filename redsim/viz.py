@@ -71,6 +71,14 @@ def view_panels(view: View, labels: dict[int, str] | None = None) -> NDArray[np.
     return np.concatenate(panels, axis=1)
 
 
+def caption(img: NDArray[np.uint8], text: str) -> NDArray[np.uint8]:
+    """Write ``text`` in the top-left corner of ``img`` (in place; returned), dark on a
+    white outline so it reads on any background."""
+    for colour, width in (((255, 255, 255), 3), ((20, 20, 20), 1)):
+        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, width, cv2.LINE_AA)
+    return img
+
+
 def save_png(path: str | Path, rgb: NDArray[np.uint8]) -> Path:
     """Write an RGB image as PNG (creates the folder)."""
     path = Path(path)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from redsim import geometry, render, scene, viz
@@ -24,12 +23,6 @@ from redsim.training.detector import view_labels
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "detection.png"
 SEED = 9001
 VIEWS = (40, 100, 160)
-
-
-def _caption(img: np.ndarray, text: str) -> np.ndarray:
-    for colour, width in (((255, 255, 255), 3), ((20, 20, 20), 1)):
-        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, width, cv2.LINE_AA)
-    return img
 
 
 def main() -> None:
@@ -65,10 +58,10 @@ def main() -> None:
             rows.append(
                 np.concatenate(
                     [
-                        _caption(view.need("rgb").copy(), f"view {v}"),
-                        _caption(palette[truth], "true classes"),
-                        _caption(palette[pred], "learned"),
-                        _caption(overlay, f"{name}: IoU {iou:.2f}"),
+                        viz.caption(view.need("rgb").copy(), f"view {v}"),
+                        viz.caption(palette[truth], "true classes"),
+                        viz.caption(palette[pred], "learned"),
+                        viz.caption(overlay, f"{name}: IoU {iou:.2f}"),
                     ],
                     axis=1,
                 )

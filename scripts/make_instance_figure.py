@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from redsim import geometry, render, scene, viz
@@ -26,12 +25,6 @@ from redsim.training.detector import two_of_a_kind_names
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "instances.png"
 SEED = 9100
 VIEWS = (40, 100, 160)
-
-
-def _caption(img: np.ndarray, text: str) -> np.ndarray:
-    for colour, width in (((255, 255, 255), 3), ((20, 20, 20), 1)):
-        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, width, cv2.LINE_AA)
-    return img
 
 
 def _paint(masks: list[np.ndarray], shape: tuple[int, int], palette: np.ndarray) -> np.ndarray:
@@ -71,13 +64,13 @@ def main() -> None:
             rows.append(
                 np.concatenate(
                     [
-                        _caption(rgb.copy(), f"view {v}: 2 x {names[0]}"),
-                        _caption(_paint(truth, shape, palette), f"true: {len(truth)} objects"),
-                        _caption(
+                        viz.caption(rgb.copy(), f"view {v}: 2 x {names[0]}"),
+                        viz.caption(_paint(truth, shape, palette), f"true: {len(truth)} objects"),
+                        viz.caption(
                             _paint([i.mask for i in regions], shape, palette),
                             f"learned classes: {len(regions)}",
                         ),
-                        _caption(
+                        viz.caption(
                             _paint([i.mask for i in found], shape, palette),
                             f"panoptic: {len(found)}",
                         ),
