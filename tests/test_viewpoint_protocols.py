@@ -607,18 +607,66 @@ def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: 
         net(obs_to_tensors({"points": obs["points"][None]}, False))
 
 
-def test_dagger_refuses_recurrent_students_and_il_options(
+def test_recurrent_dagger_trains_on_whole_episodes_and_resumes_exactly(
     dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
 ) -> None:
+    """A DAgger student with an LSTM: it trains on stored whole episodes (the unrolled
+    trunk equals stepping the LSTM through each episode), the loss falls, a stopped run
+    resumes to the same weights, and the checkpoint acts as a recurrent policy."""
+    from redsim.policies.networks import obs_to_tensors
+    from redsim.training.dagger import DAggerConfig, DAggerLearner
+
     with pytest.raises(InvalidValueError, match="--expert"):
         make_config("pointnet-dagger", data=str(dataset_dir), expert="x.pt")
-    cfg = make_config(
-        "pointnet-dagger", data=str(dataset_dir), lstm=16, protocol="released",
-        num_points=NUM_POINTS,
+
+    def config(steps: int, every: int):  # type: ignore[no-untyped-def]
+        return make_config(
+            "pointnet-dagger", data=str(dataset_dir), lstm=32, protocol="released",
+            num_points=NUM_POINTS, steps=steps, eval_every=every, eval_episodes=10,
+            threads=1, num_envs=16, teacher="oracle-path", labels="set",
+        )  # fmt: skip
+
+    cfg = config(80, 80)
+    assert cfg.episode.reward == "released" and cfg.network().lstm_hidden == 32
+    run = train(cfg, tmp_path / "run", progress=False, simulator=sim)
+    assert run.summary["complete"]
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
+    assert np.mean(loss[-2:]) < np.mean(loss[:2]), loss
+    policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
+    net = policy.net  # type: ignore[attr-defined]
+    assert net.recurrent
+    # the sequence trunk of a batch of stored episodes equals stepping through each
+    learner = DAggerLearner(
+        net, sim, DAggerConfig(teacher="oracle-path", num_envs=8, batch_size=64),
+        cfg.task("train"), seed=3,
     )  # fmt: skip
-    assert cfg.episode.reward == "released" and cfg.dagger.teacher == "oracle-greedy"
-    with pytest.raises(InvalidValueError, match="feed-forward"):
-        train(cfg, tmp_path, progress=False, simulator=sim)
+    learner.update()
+    assert learner.episodes_stored > 0
+    episode_rows, lengths = learner._sample()
+    assert lengths is not None and len(episode_rows) == int(lengths.sum())
+    obs = obs_to_tensors(
+        sim.observe_batch(*episode_rows[:, :3].T, np.random.default_rng(0), poses=False), False
+    )
+    net.eval()
+    with torch.no_grad():
+        unrolled = net.sequence_trunk(obs, lengths)
+        stepped, start = [], 0
+        for n in lengths.tolist():
+            state = None
+            for t in range(start, start + n):
+                x, state = net.trunk({"points": obs["points"][t : t + 1]}, state)
+                stepped.append(x)
+            start += n
+    torch.testing.assert_close(unrolled, torch.cat(stepped), rtol=1e-5, atol=1e-5)
+    # the policy carries its state: the same observation twice gives new logits
+    one = {"points": sim.observe_batch(*episode_rows[:1, :3].T, np.random.default_rng(1),
+                                       poses=False)["points"][0]}  # fmt: skip
+    policy.reset(one)
+    policy.act(one)
+    assert policy._state is not None and float(policy._state[0].abs().sum()) > 0  # type: ignore[attr-defined]
+    _assert_resumes_exactly(config(20, 10), tmp_path, sim)
 
 
 # ---------------------------------------------------------------- info-gain

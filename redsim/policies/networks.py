@@ -301,6 +301,29 @@ class ActorCritic(nn.Module):
             state, x = (h, c), h
         return x, state
 
+    def sequence_trunk(
+        self, obs: Mapping[str, torch.Tensor], lengths: torch.Tensor
+    ) -> torch.Tensor:
+        """The trunk over whole episodes from a zero state, for training on sequences.
+
+        ``obs`` holds the observations of ``len(lengths)`` episodes back to back (episode
+        0's steps in order, then episode 1's, ...; ``lengths.sum()`` rows); returns the
+        trunk's output at each of those rows, as stepping :meth:`trunk` through each
+        episode would give it. A feed-forward network reads each row alone."""
+        x = self.features(obs)
+        if self.lstm is None:
+            return x
+        k, longest = len(lengths), int(lengths.max())
+        valid = torch.arange(longest)[None, :] < lengths[:, None]  # (k, T), episode-major
+        steps = x.new_zeros(k, longest, x.shape[-1])
+        steps[valid] = x
+        state = self.initial_state(k)
+        out = []
+        for t in range(longest):  # rows past an episode's end are computed and dropped
+            state = self.lstm(steps[:, t], state)
+            out.append(state[0])
+        return torch.stack(out, dim=1)[valid]
+
     def forward(
         self, obs: Mapping[str, torch.Tensor], state: Hidden | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, Hidden | None]:

@@ -27,8 +27,17 @@ student never sees. ``oracle-greedy`` (:func:`redsim.policies.baselines.greedy_a
 moves to the best neighbour and grasps at a local maximum of psi; ``oracle-path``
 (:func:`redsim.policies.baselines.path_actions`) walks the shortest path to the
 nearest view with psi > delta, so its grasp label means "psi > delta here" and its
-moves are not stopped by local maxima. Students are feed-forward (no LSTM): a state's
-label does not depend on the path that led there.
+moves are not stopped by local maxima.
+
+A state's label does not depend on the path that led there, but what the student can
+tell about the scene does: one view shows little of where the target becomes visible,
+and the views before it show more (whether the last move helped). A recurrent student
+(an LSTM after the pooled features, ``--lstm N``) is trained on whole episodes: each
+finished collection episode is stored as the sequence of its states and labels (the
+latest ``buffer_size // max_steps`` episodes), and a gradient step re-observes a batch of
+them (whole episodes, about ``batch_size`` states in all) and unrolls the LSTM over each
+from a zero state, as it acts (back-propagation through the whole episode). During
+collection the student carries its LSTM state through each episode.
 """
 
 from __future__ import annotations
@@ -127,11 +136,6 @@ class DAggerLearner:
         task: ViewpointTaskConfig,
         seed: int,
     ) -> None:
-        if net.recurrent:
-            raise InvalidValueError(
-                "DAgger trains feed-forward students: use --lstm 0 (a state's teacher label "
-                "does not depend on the path that led to it)"
-            )
         self.net, self.sim, self.config = net, sim, config
         self.uses_images = net.config.uses_images
         task = dataclasses.replace(task, images=self.uses_images)
@@ -151,6 +155,17 @@ class DAggerLearner:
         # bit mask of its optimal actions (bit a for action a)
         self.buffer = np.zeros((n, 4), dtype=np.int64)
         self.stored = 0  # rows written so far (the ring's write position is stored % n)
+        # recurrent students: whole episodes (rows padded to the step cap) and the
+        # collection episodes in progress
+        self.recurrent = net.recurrent
+        cap, t_max = max(1, n // task.episode.max_steps), task.episode.max_steps
+        shape = (cap, t_max, 4) if self.recurrent else (0, t_max, 4)
+        self.episodes = np.zeros(shape, dtype=np.int64)
+        self.episode_length = np.zeros(len(self.episodes), dtype=np.int64)
+        self.episodes_stored = 0
+        self.partial = np.zeros((config.num_envs if self.recurrent else 0, t_max, 4), np.int64)
+        self.partial_length = np.zeros(len(self.partial), dtype=np.int64)
+        self.hidden = net.initial_state(config.num_envs)
         self.steps = 0
         self.env_steps = 0
         self._episodes = {"n": 0, "success": 0, "length": 0}
@@ -188,9 +203,16 @@ class DAggerLearner:
         net.eval()
         for _ in range(c.rollout_steps):
             label, stored = self._teacher()
-            self._store(np.stack([env.scene, env.view, env.target, stored], axis=1))
+            rows = np.stack([env.scene, env.view, env.target, stored], axis=1)
+            if self.recurrent:
+                self.partial[np.arange(len(rows)), self.partial_length] = rows
+                self.partial_length += 1
+            else:
+                self._store(rows)
             with torch.no_grad():
-                logits, _, _ = net(obs_to_tensors(self.obs, self.uses_images))
+                logits, _, self.hidden = net(
+                    obs_to_tensors(self.obs, self.uses_images), self.hidden
+                )
             if c.sample_student:
                 own = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator)
                 student = own.squeeze(1).numpy()
@@ -200,6 +222,8 @@ class DAggerLearner:
             actions = np.where(use_teacher, label, student)
             self.obs, _, done, info = env.step(actions)
             self.env_steps += len(actions)
+            if self.recurrent:
+                self._store_episodes(np.flatnonzero(done))
             ep = self._episodes
             ep["n"] += int(done.sum())
             ep["success"] += int(info["success"][done].sum())
@@ -211,18 +235,50 @@ class DAggerLearner:
         self.buffer[at] = rows
         self.stored += len(rows)
 
+    def _store_episodes(self, ended: NDArray[np.int64]) -> None:
+        """Store the finished collection episodes ``ended`` and restart their LSTM state."""
+        if not len(ended):
+            return
+        cap = len(self.episodes)
+        at = (self.episodes_stored + np.arange(len(ended))) % cap
+        self.episodes[at] = self.partial[ended]
+        self.episode_length[at] = self.partial_length[ended]
+        self.episodes_stored += len(ended)
+        self.partial_length[ended] = 0
+        assert self.hidden is not None
+        for h in self.hidden:
+            h[torch.from_numpy(ended)] = 0.0
+
+    def _sample(self) -> tuple[NDArray[np.int64], torch.Tensor | None]:
+        """Training rows: ``batch_size`` stored states, or (recurrent) whole stored
+        episodes, about ``batch_size`` states in all, and their lengths."""
+        c = self.config
+        if not self.recurrent:
+            size = min(self.stored, c.buffer_size)
+            return self.buffer[self.rng.integers(0, size, size=c.batch_size)], None
+        size = min(self.episodes_stored, len(self.episodes))
+        assert size > 0, "update() collects until an episode has finished"
+        pick = self.rng.integers(0, size, size=c.batch_size)
+        lengths = self.episode_length[pick]
+        keep = max(1, int(np.searchsorted(np.cumsum(lengths), c.batch_size, side="right")))
+        pick, lengths = pick[:keep], lengths[:keep]
+        valid = np.arange(self.episodes.shape[1])[None, :] < lengths[:, None]
+        return self.episodes[pick][valid], torch.from_numpy(lengths)
+
     def update(self) -> dict[str, Any]:
         """Collect (every ``collect_every`` steps), then one gradient step."""
         c, net = self.config, self.net
         if self.steps % c.collect_every == 0:
             self.collect()
-        size = min(self.stored, c.buffer_size)
-        rows = self.buffer[self.rng.integers(0, size, size=c.batch_size)]
+            while self.recurrent and self.episodes_stored == 0:
+                self.collect()  # the first update waits for a finished episode
+        rows, lengths = self._sample()
         obs = self.sim.observe_batch(
             rows[:, 0], rows[:, 1], rows[:, 2], self.rng, images=self.uses_images, poses=False
         )
         net.train()
-        x, _ = net.trunk(obs_to_tensors(obs, self.uses_images))
+        tensors = obs_to_tensors(obs, self.uses_images)
+        x = net.trunk(tensors)[0] if lengths is None else net.sequence_trunk(tensors, lengths)
         logits = net.policy_head(x)
         if c.labels == "set":
             bits = torch.from_numpy(rows[:, 3])[:, None] >> torch.arange(logits.shape[1])
@@ -286,9 +342,24 @@ class DAggerLearner:
                 k: torch.from_numpy(np.ascontiguousarray(v).copy()) for k, v in self.obs.items()
             },
             "buffer": torch.from_numpy(self.buffer[:size].copy()),
+            **self._recurrent_state(),
             "stored": self.stored,
             "steps": self.steps,
             "env_steps": self.env_steps,
+        }
+
+    def _recurrent_state(self) -> dict[str, Any]:
+        if not self.recurrent:
+            return {}
+        assert self.hidden is not None
+        n = min(self.episodes_stored, len(self.episodes))
+        return {
+            "episodes": torch.from_numpy(self.episodes[:n].copy()),
+            "episode_length": torch.from_numpy(self.episode_length[:n].copy()),
+            "episodes_stored": self.episodes_stored,
+            "partial": torch.from_numpy(self.partial.copy()),
+            "partial_length": torch.from_numpy(self.partial_length.copy()),
+            "hidden": (self.hidden[0].clone(), self.hidden[1].clone()),
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -302,5 +373,13 @@ class DAggerLearner:
         buf = state["buffer"].numpy()
         self.buffer[: len(buf)] = buf
         self.stored = int(state["stored"])
+        if self.recurrent:
+            n = min(int(state["episodes_stored"]), len(self.episodes))
+            self.episodes[:n] = state["episodes"].numpy()
+            self.episode_length[:n] = state["episode_length"].numpy()
+            self.episodes_stored = int(state["episodes_stored"])
+            self.partial[:] = state["partial"].numpy()
+            self.partial_length[:] = state["partial_length"].numpy()
+            self.hidden = (state["hidden"][0].clone(), state["hidden"][1].clone())
         self.steps = int(state["steps"])
         self.env_steps = int(state["env_steps"])
