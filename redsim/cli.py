@@ -350,7 +350,6 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         focus_points=args.focus_points,
         teacher=args.teacher,
         labels=args.labels,
-        grasp_cost=args.grasp_cost,
         beta_steps=args.beta_steps,
         aux_visibility=args.aux_visibility,
         goal_margin=args.goal_margin,
@@ -859,16 +858,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument(
         "--labels",
         default=None,
-        choices=("one", "set", "cost"),
-        help="DAgger: learn the teacher's action (one, the default), the set of all the "
-        "actions it counts as optimal (set), or its steps to go after each action (cost; "
-        "oracle-path only)",
-    )
-    p.add_argument(
-        "--grasp-cost",
-        type=float,
-        default=None,
-        help="DAgger --labels cost: the cost of a failed grasp in steps (10)",
+        choices=("one", "set"),
+        help="DAgger: learn the teacher's action (one, the default) or the set of all the "
+        "actions it counts as optimal (set)",
     )
     p.add_argument(
         "--init",

@@ -607,40 +607,6 @@ def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: 
         net(obs_to_tensors({"points": obs["points"][None]}, False))
 
 
-def test_cost_labels_are_the_teachers_steps_to_go(sim: EmbodiedSimulator) -> None:
-    """Cost-to-go labels: each move costs 1 + the goal distance it leads to (an invalid
-    move stays put), a grasp 0 where it succeeds and the failure cost elsewhere; the
-    student learns them (the loss falls) and acts by the smallest predicted cost."""
-    from redsim.envs.viewpoint import ViewpointTaskConfig
-    from redsim.policies.baselines import UNREACHABLE
-    from redsim.policies.networks import build_network, network_config
-    from redsim.training.dagger import DAggerConfig, DAggerLearner, _pack_costs, unpack_costs
-
-    dist = np.array([[3, UNREACHABLE, 1, 300, 2], [0, 0, 0, 0, 0]], dtype=np.int64)
-    cost = unpack_costs(_pack_costs(dist, np.array([False, True])), 10.0)
-    assert cost.tolist() == [[4.0, 3.0, 2.0, 10.0, 10.0], [1.0, 1.0, 1.0, 1.0, 0.0]]
-    with pytest.raises(InvalidValueError, match="oracle-path"):
-        DAggerConfig(labels="cost")
-    with pytest.raises(InvalidValueError, match="grasp_failure_cost"):
-        DAggerConfig(teacher="oracle-path", labels="cost", grasp_failure_cost=0.5)
-    torch.manual_seed(0)
-    config = DAggerConfig(teacher="oracle-path", labels="cost", num_envs=16, batch_size=128)
-    learner = DAggerLearner(
-        build_network(network_config("pointnet")), sim, config, ViewpointTaskConfig(), seed=0
-    )
-    # the stored labels are the environment's goal distances, packed
-    env = learner.env
-    _, labels = learner._teacher()
-    dist = env.neighbour_goal_distance()
-    here = dist[:, 4:5]
-    expect = 1 + np.where(dist[:, :4] >= UNREACHABLE, here, dist[:, :4])
-    got = unpack_costs(labels, 1000.0).numpy()
-    assert (got[:, :4] == np.minimum(expect, 255)).all()
-    assert (got[:, 4] == np.where(env.psi > env.config.delta, 0.0, 1000.0)).all()
-    losses = [learner.update()["loss"] for _ in range(60)]
-    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
-
-
 def test_recurrent_dagger_trains_on_whole_episodes_and_resumes_exactly(
     dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
 ) -> None:

@@ -22,19 +22,6 @@ on that set: the student is free to prefer whichever optimal move its observatio
 predicts best, instead of fitting the teacher's random tie-break. ``one`` (the
 default) is the plain cross-entropy on the action the teacher took.
 
-``labels = "cost"`` (``oracle-path`` only) is cost-to-go imitation in the manner of
-AggreVaTe (Ross and Bagnell, 2014): the student regresses, for each of the 5 actions,
-the number of steps the teacher would still need after taking it, and acts by the
-smallest predicted cost (its policy outputs are minus the costs, so the greedy action
-is the same argmax). A move costs 1 plus the goal distance of the view it leads to (a
-move off the grid or into a missing view stays put: 1 plus the current view's); a grasp
-costs 0 where it succeeds (psi > delta) and ``grasp_failure_cost`` where it fails; costs
-are clipped at that value. Where one observation cannot tell which move is shortest,
-set labels teach the move most often optimal, while the cost teaches the move with the
-fewest expected steps, which is what a success within the step cap needs; and the
-grasp is taken only where the predicted risk of failing, times its cost, is below the
-steps a move would still take.
-
 The teacher (``teacher``) is privileged: it reads the true visibility, which the
 student never sees. ``oracle-greedy`` (:func:`redsim.policies.baselines.greedy_actions`)
 moves to the best neighbour and grasps at a local maximum of psi; ``oracle-path``
@@ -68,7 +55,6 @@ from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError, UnknownNameError
 from redsim.policies.baselines import (
-    UNREACHABLE,
     greedy_actions,
     greedy_optimal,
     path_actions,
@@ -77,7 +63,7 @@ from redsim.policies.baselines import (
 from redsim.policies.networks import ActorCritic, obs_to_tensors
 
 TEACHERS = ("oracle-greedy", "oracle-path")
-LABELS = ("one", "set", "cost")
+LABELS = ("one", "set")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,11 +72,7 @@ class DAggerConfig:
 
     teacher: str = "oracle-greedy"
     labels: str = "one"
-    """``one`` (the teacher's action), ``set`` (every action it counts as optimal) or
-    ``cost`` (the teacher's steps to go after each action, ``oracle-path`` only)."""
-    grasp_failure_cost: float = 10.0
-    """``labels = "cost"``: the cost of a failed grasp, in steps (also the clip of every
-    cost); the larger, the surer the student must be before it grasps."""
+    """``one`` (the teacher's action) or ``set`` (every action it counts as optimal)."""
     num_envs: int = 64
     rollout_steps: int = 4
     collect_every: int = 1
@@ -137,42 +119,10 @@ class DAggerConfig:
             raise InvalidValueError(f"goal_margin must be in [0, 1), got {self.goal_margin}")
         if self.goal_margin and self.teacher != "oracle-path":
             raise InvalidValueError("goal_margin is for the oracle-path teacher")
-        if self.labels == "cost" and self.teacher != "oracle-path":
-            raise InvalidValueError(
-                "labels 'cost' need the oracle-path teacher (its goal distances are the costs)"
-            )
-        if not (np.isfinite(self.grasp_failure_cost) and self.grasp_failure_cost >= 1):
-            raise InvalidValueError(
-                f"grasp_failure_cost must be >= 1 (steps), got {self.grasp_failure_cost}"
-            )
         if not (np.isfinite(self.aux_visibility_coef) and self.aux_visibility_coef >= 0):
             raise InvalidValueError(
                 f"aux_visibility_coef must be >= 0, got {self.aux_visibility_coef}"
             )
-
-
-_COST_BITS = 8  # per action in a packed cost label
-
-
-def _pack_costs(distance: NDArray[np.int64], success: NDArray[np.bool_]) -> NDArray[np.int64]:
-    """The cost labels of a batch as one int64 each: 8 bits per move (1 + the goal
-    distance it leads to, staying put where it is invalid, at most 255), then 1 bit that
-    says whether a grasp here fails."""
-    here = distance[:, GRASP : GRASP + 1]
-    moves = distance[:, :GRASP]
-    steps = 1 + np.minimum(np.where(moves >= UNREACHABLE, here, moves), 254)
-    packed = (steps << (_COST_BITS * np.arange(GRASP))).sum(axis=1)
-    return packed | ((~success).astype(np.int64) << (_COST_BITS * GRASP))
-
-
-def unpack_costs(labels: NDArray[np.int64], grasp_failure_cost: float) -> torch.Tensor:
-    """(n, 5) float costs of packed cost labels, each clipped at ``grasp_failure_cost``
-    (the grasp's: 0 or that cost)."""
-    shift = torch.arange(NUM_ACTIONS) * _COST_BITS
-    raw = (torch.from_numpy(labels)[:, None] >> shift) & ((1 << _COST_BITS) - 1)
-    cost = raw.float()
-    cost[:, GRASP] *= grasp_failure_cost
-    return cost.clamp(max=grasp_failure_cost)
 
 
 class DAggerLearner:
@@ -244,8 +194,6 @@ class DAggerLearner:
             optimal = greedy_optimal(actions, nb_psi)
         if self.config.labels == "one":
             return actions, actions
-        if self.config.labels == "cost":
-            return actions, _pack_costs(dist, env.psi > self.delta)
         optimal[np.arange(len(actions)), actions] = True  # the taken action is always in it
         return actions, (optimal * (1 << np.arange(optimal.shape[1]))).sum(axis=1)
 
@@ -332,13 +280,7 @@ class DAggerLearner:
         tensors = obs_to_tensors(obs, self.uses_images)
         x = net.trunk(tensors)[0] if lengths is None else net.sequence_trunk(tensors, lengths)
         logits = net.policy_head(x)
-        if c.labels == "cost":
-            cost = unpack_costs(rows[:, 3], c.grasp_failure_cost)
-            loss = F.smooth_l1_loss(-logits, cost)
-            best = cost.min(dim=-1, keepdim=True).values
-            hit = cost.gather(1, logits.argmax(-1, keepdim=True)) == best
-            accuracy = float(hit.float().mean())
-        elif c.labels == "set":
+        if c.labels == "set":
             bits = torch.from_numpy(rows[:, 3])[:, None] >> torch.arange(logits.shape[1])
             optimal = (bits & 1).bool()
             in_set = torch.logsumexp(logits.masked_fill(~optimal, -torch.inf), dim=-1)

@@ -198,7 +198,6 @@ def make_config(
     focus_points: int = 0,
     teacher: str | None = None,
     labels: str | None = None,
-    grasp_cost: float | None = None,
     beta_steps: int | None = None,
     aux_visibility: float | None = None,
     goal_margin: float | None = None,
@@ -237,10 +236,10 @@ def make_config(
     if hparams not in HPARAMS:
         raise UnknownNameError("A2C hyper-parameter set", hparams, HPARAMS)
     a2c, il, dagger = HPARAMS[hparams], base.il, base.dagger
-    if algo != "dagger" and (teacher, labels, beta_steps, goal_margin, grasp_cost) != (None,) * 5:
+    if algo != "dagger" and (teacher, labels, beta_steps, goal_margin) != (None,) * 4:
         raise InvalidValueError(
-            "--teacher, --labels, --beta-steps, --goal-margin and --grasp-cost are for the "
-            "DAgger methods (*-dagger)"
+            "--teacher, --labels, --beta-steps and --goal-margin are for the DAgger methods "
+            "(*-dagger)"
         )
     if algo != "il" and (expert or trajectories is not None):
         raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
@@ -253,7 +252,6 @@ def make_config(
             "beta_steps": beta_steps,
             "aux_visibility_coef": aux_visibility,
             "goal_margin": goal_margin,
-            "grasp_failure_cost": grasp_cost,
         }
         dagger = dataclasses.replace(
             dagger, **{k: v for k, v in dagger_over.items() if v is not None}
