@@ -45,6 +45,10 @@ BASELINES = (
     "info-gain",
     "info-gain-blind",
 )
+SHIPPED = ("pointnet-a2c", "pointnet-dagger", "pointnet-dagger-a2c")
+"""The shipped learned policies, evaluated beside the students (each with its own
+grasp-at-cap setting; pointnet-a2c with the run's)."""
+SHIPPED_ROWS = tuple(f"{name} (shipped)" for name in SHIPPED)
 VARIANTS = {
     "pre": "before fine-tuning (the same seeds)",
     "nocap": "without grasping at the cap (the same checkpoints)",
@@ -66,6 +70,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-f{args.focus_points}" if args.focus_points else ""
     out += f"-aux{args.aux_visibility:g}" if args.aux_visibility is not None else ""
     out += f"-m{args.goal_margin:g}" if args.goal_margin is not None else ""
+    out += f"-l{args.lstm}" if args.lstm else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -79,6 +84,7 @@ def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
         ("--num-points", args.num_points),
         ("--focus-points", args.focus_points),
         ("--crop", args.crop),
+        ("--lstm", args.lstm),
     ]
 
 
@@ -299,14 +305,16 @@ def cmd_report(args: argparse.Namespace) -> None:
                 out[f"nocap{seed}"] = cached(
                     tag, run["dir"].name, lambda b=best: learned_eval(b, rule=False), stamp
                 )
-        if not args.only:
-            shipped = make_policy("pointnet-a2c")
-            out["pointnet-a2c (shipped)"] = cached(
+        for name in SHIPPED if not args.only else ():
+            shipped = make_policy(name)
+            # pointnet-a2c follows the run's rule; the DAgger policies carry their own
+            rule = gac if name == "pointnet-a2c" else bool(shipped.grasp_at_cap)
+            out[f"{name} (shipped)"] = cached(
                 tag,
-                f"pointnet-a2c-shipped{sfx}",
-                lambda cfg=cfg, shipped=shipped, gac=gac: evaluate_network(
+                f"{name}-shipped{'-gac' if rule else ''}",
+                lambda cfg=cfg, shipped=shipped, rule=rule: evaluate_network(
                     shipped.net, sim_for(shipped.observation_config.num_points), cfg,
-                    grasp_at_cap=gac,
+                    grasp_at_cap=rule,
                 ),
             )  # fmt: skip
         for b in BASELINES:
@@ -378,7 +386,7 @@ def cmd_report(args: argparse.Namespace) -> None:
                 "mean_steps": float(np.mean([out[k].steps.mean() for k in seeds])),
             }
             row["paired"] = {}
-            for b in (*BASELINES, "pointnet-a2c (shipped)"):
+            for b in (*BASELINES, *SHIPPED_ROWS):
                 if b not in out:
                     continue
                 ps, wins = [], []
@@ -454,15 +462,15 @@ def cmd_report(args: argparse.Namespace) -> None:
             f"(the students were trained under `{_tag(*own)}`):",
             "",
             "| setting | "
-            + " | ".join(["student (mean over seeds)", *BASELINES, "pointnet-a2c (shipped)"])
+            + " | ".join(["student (mean over seeds)", *BASELINES, *SHIPPED_ROWS])
             + " |",
-            "|---|" + "---:|" * (len(BASELINES) + 2),
+            "|---|" + "---:|" * (len(BASELINES) + 1 + len(SHIPPED_ROWS)),
         ]
         for tag, row in summary.items():
             cells = [f"{row['dagger']['mean']:.3f}" if "dagger" in row else "-"]
             cells += [
                 f"{row['baselines'][b]['success']:.3f}" if b in row["baselines"] else "-"
-                for b in (*BASELINES, "pointnet-a2c (shipped)")
+                for b in (*BASELINES, *SHIPPED_ROWS)
             ]
             lines.append(f"| {tag} | " + " | ".join(cells) + " |")
     if ig_ms:
@@ -526,6 +534,7 @@ def main() -> None:
         )  # fmt: skip
         p.add_argument("--num-points", type=int, default=None, help="student points per view")
         p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
+        p.add_argument("--lstm", type=int, default=0, help="the student's LSTM units (0: none)")
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
         p.add_argument("--crop", type=int, default=0, help="the student's target crop (0: none)")
         p.add_argument("--focus-points", type=int, default=0, help="the student's focus points")
