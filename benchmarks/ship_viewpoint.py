@@ -41,6 +41,10 @@ def main() -> None:
     )
     parser.add_argument("--seed-choice", default="", help="why this seed, for the model card")
     parser.add_argument("--grasp-at-cap", action="store_true", help="grasp at the last step")
+    parser.add_argument(
+        "--grasp-threshold", type=float, default=None,
+        help="grasp only above this grasp probability, else the most probable move",
+    )  # fmt: skip
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
     from _common import git_commit
@@ -74,11 +78,15 @@ def main() -> None:
     metrics = {}
     for split in ("val", "test"):
         cfg = EvalConfig(split=split, episodes=args.episodes, seed=args.eval_seed, episode=rules)
-        metrics[split] = evaluate_network(net, sim, cfg, grasp_at_cap=args.grasp_at_cap).summary()
+        metrics[split] = evaluate_network(
+            net, sim, cfg, grasp_at_cap=args.grasp_at_cap, grasp_threshold=args.grasp_threshold
+        ).summary()
         print(split, metrics[split])
     dst = SHIPPED[name]
     payload["train_state"] = None
     payload["act"] = {"grasp_at_cap": bool(args.grasp_at_cap)}
+    if args.grasp_threshold is not None:
+        payload["act"]["grasp_threshold"] = float(args.grasp_threshold)
     payload["metrics"] = {
         **metrics,
         "selected_at_step": summary["best_val"]["step"],
@@ -115,10 +123,13 @@ def main() -> None:
     unit = "environment steps" if method.endswith("a2c") else "gradient steps"
     algo = "a2c" if method.endswith("a2c") else "dagger"
     act = (
-        "greedy (argmax) in evaluation mode; grasps with its last allowed action (step cap)"
-        if args.grasp_at_cap
-        else "greedy (argmax) in evaluation mode"
+        "greedy (argmax) in evaluation mode"
+        if args.grasp_threshold is None
+        else f"greedy in evaluation mode: grasps only where its grasp probability exceeds "
+        f"{args.grasp_threshold:g}, else its most probable move"
     )
+    if args.grasp_at_cap:
+        act += "; grasps with its last allowed action (step cap)"
     card = f"""# Model card: `{name}` (shipped weights)
 
 `make_policy("{name}")` loads `{dst.name}` from this folder; no training step.

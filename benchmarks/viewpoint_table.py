@@ -52,6 +52,7 @@ SHIPPED_ROWS = tuple(f"{name} (shipped)" for name in SHIPPED)
 VARIANTS = {
     "pre": "before fine-tuning (the same seeds)",
     "nocap": "without grasping at the cap (the same checkpoints)",
+    "argmax": "without the grasp threshold, argmax (the same checkpoints)",
 }
 """Other evaluations of the student, each paired seed with seed against it."""
 SETTINGS = (("paper", True), ("paper", False), ("released", True), ("released", False))
@@ -275,11 +276,14 @@ def cmd_report(args: argparse.Namespace) -> None:
             episode=protocol_rules(protocol, achievable_only=achievable),
         )
         out: dict[str, Any] = {}
-        gac = args.grasp_at_cap
+        gac, thr = args.grasp_at_cap, args.grasp_threshold
         sfx = "-gac" if gac else ""
+        tsfx = f"-g{thr:g}" if thr is not None else ""
         for run in learned if not args.only else []:
 
-            def learned_eval(best: Path, cfg: Any = cfg, rule: bool = gac) -> EvalResult:
+            def learned_eval(
+                best: Path, cfg: Any = cfg, rule: bool = gac, thr: float | None = thr
+            ) -> EvalResult:
                 payload = ckpt.load(best)
                 net = ckpt.network_from_payload(payload)
                 obs = payload["observation"]
@@ -288,23 +292,28 @@ def cmd_report(args: argparse.Namespace) -> None:
                     obs.get("sampling", "window"),
                     int(obs.get("focus_points", 0)),
                 )
-                return evaluate_network(net, sim, cfg, grasp_at_cap=rule)
+                return evaluate_network(net, sim, cfg, grasp_at_cap=rule, grasp_threshold=thr)
 
             seed, best = run["seed"], run["dir"] / "best.pt"
             stamp = best.stat().st_mtime
             out[f"seed{seed}"] = cached(
-                tag, f"{run['dir'].name}{sfx}", lambda b=best: learned_eval(b), stamp
+                tag, f"{run['dir'].name}{sfx}{tsfx}", lambda b=best: learned_eval(b), stamp
             )
+            if thr is not None:  # the same checkpoint, argmax
+                out[f"argmax{seed}"] = cached(
+                    tag, f"{run['dir'].name}{sfx}", lambda b=best: learned_eval(b, thr=None), stamp
+                )
             if "pre_dir" in run:  # the student before fine-tuning
                 pre = run["pre_dir"] / "best.pt"
                 out[f"pre{seed}"] = cached(
-                    tag, f"{run['pre_dir'].name}{sfx}", lambda b=pre: learned_eval(b),
+                    tag, f"{run['pre_dir'].name}{sfx}{tsfx}", lambda b=pre: learned_eval(b),
                     pre.stat().st_mtime,
                 )  # fmt: skip
             if gac:  # the same checkpoint without the rule
                 out[f"nocap{seed}"] = cached(
-                    tag, run["dir"].name, lambda b=best: learned_eval(b, rule=False), stamp
-                )
+                    tag, f"{run['dir'].name}{tsfx}", lambda b=best: learned_eval(b, rule=False),
+                    stamp,
+                )  # fmt: skip
         for name in SHIPPED if not args.only else ():
             shipped = make_policy(name)
             # pointnet-a2c follows the run's rule; the DAgger policies carry their own
@@ -432,6 +441,11 @@ def cmd_report(args: argparse.Namespace) -> None:
                 f"{args.method}{_variant(args)}"
                 + (f" + A2C fine-tuning ({args.finetune} steps)" if args.finetune else "")
                 + (", grasping at the cap" if args.grasp_at_cap else "")
+                + (
+                    f", grasp threshold {args.grasp_threshold:g}"
+                    if args.grasp_threshold is not None
+                    else ""
+                )
             )
             lines.append(
                 f"| {name} ({len(d['per_seed'])} seeds; {wall:.1f} min wall of training each, one torch thread) | "
@@ -495,6 +509,11 @@ def cmd_report(args: argparse.Namespace) -> None:
         f"--protocol {args.protocol}"
         + (" --all-targets" if args.all_targets else "")
         + (" --grasp-at-cap" if args.grasp_at_cap else "")
+        + (
+            f" --grasp-threshold {args.grasp_threshold:g}"
+            if args.grasp_threshold is not None
+            else ""
+        )
         + _student_flags(args),
         "```",
     ]
@@ -510,6 +529,7 @@ def cmd_report(args: argparse.Namespace) -> None:
     }
     ft = f"-ft{args.finetune}" if args.finetune else ""
     ft += "-gac" if args.grasp_at_cap else ""
+    ft += f"-g{args.grasp_threshold:g}" if args.grasp_threshold is not None else ""
     write_section(f"viewpoint_{_tag(*own)}{_variant(args)}{ft}", "\n".join(lines), payload)
     print("\n".join(lines))
 
@@ -547,6 +567,11 @@ def main() -> None:
         p.add_argument(
             "--grasp-at-cap", action="store_true",
             help="report: the learned policies grasp with their last allowed action",
+        )  # fmt: skip
+        p.add_argument(
+            "--grasp-threshold", type=float, default=None,
+            help="report: the students grasp only above this grasp probability "
+            "(else their most probable move); the argmax rule is reported beside it",
         )  # fmt: skip
         p.add_argument(
             "--finetune", type=int, default=0,

@@ -178,6 +178,37 @@ def test_recurrent_policy_resets_its_state(sim: EmbodiedSimulator, tmp_path: Pat
     assert np.allclose(policy.probabilities(obs[0]), p0)  # type: ignore[attr-defined]
 
 
+def test_grasp_threshold_walks_on_until_the_policy_is_sure(
+    sim: EmbodiedSimulator, tmp_path: Path
+) -> None:
+    """With a grasp threshold the greedy action is a grasp only above that grasp
+    probability, else the most probable move; a checkpoint's ``act`` settings carry it
+    and the argument overrides it; values outside (0, 1) are refused."""
+    logits = torch.log(
+        torch.tensor([[0.1, 0.2, 0.1, 0.1, 0.5], [0.05, 0.05, 0.05, 0.05, 0.8]])
+    )  # fmt: skip
+    assert nets.greedy_actions(logits).tolist() == [4, 4]
+    assert nets.greedy_actions(logits, 0.6).tolist() == [1, 4]
+    assert nets.greedy_actions(logits, 0.9).tolist() == [1, 0]
+    for bad in (0.0, 1.0, float("nan")):
+        with pytest.raises(InvalidValueError, match="grasp_threshold"):
+            nets.check_grasp_threshold(bad)
+    path = _checkpoint(tmp_path / "g.pt", "pointnet-dagger", "pointnet", seed=2)
+    payload = ckpt.load(path)
+    payload["act"] = {"grasp_at_cap": True, "grasp_threshold": 0.99}
+    ckpt.save(path, payload)
+    sure = make_policy("pointnet-dagger", checkpoint=path)
+    assert sure.grasp_threshold == 0.99 and sure.grasp_at_cap  # type: ignore[attr-defined]
+    plain = make_policy("pointnet-dagger", checkpoint=path, grasp_threshold=0.5)
+    for o in _observations(sim, images=False):
+        p = plain.probabilities(o)  # type: ignore[attr-defined]
+        expect = 4 if p[4] > 0.5 else int(np.argmax(p[:4]))
+        assert plain.act(o) == expect
+        assert sure.act(o) != 4  # an untrained network is never 99 % sure
+    with pytest.raises(InvalidValueError, match="grasp_threshold"):
+        make_policy("pointnet-dagger", checkpoint=path, grasp_threshold=1.5)
+
+
 def test_checkpoint_round_trip(sim: EmbodiedSimulator, tmp_path: Path) -> None:
     """save -> load gives the same weights, config, metadata and the same logits."""
     torch.manual_seed(1)

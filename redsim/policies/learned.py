@@ -16,7 +16,9 @@ generator. With ``grasp_at_cap`` the policy knows its step budget (``max_steps``
 actions, the episode's cap) and grasps with its last action instead of moving: an
 episode that reaches the cap fails, a grasp there may not. A checkpoint may set it
 (``"act": {"grasp_at_cap": true}`` in its payload, as the shipped ``pointnet-dagger``
-does); the argument overrides it. Observations are those of :class:`~redsim.envs.ViewpointEnv`:
+does); the argument overrides it. ``grasp_threshold`` (a checkpoint may set it too):
+the policy grasps only where its grasp probability exceeds it, else takes its most
+probable move (:func:`redsim.policies.networks.greedy_actions`). Observations are those of :class:`~redsim.envs.ViewpointEnv`:
 ``points`` (N, 4) camera-frame xyz [m] and the target flag (+1 / -1), and for the
 CNN policies ``depth`` and ``mask`` (build the env with ``images=True``). PointNet
 takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
@@ -36,7 +38,13 @@ from redsim.envs.rewards import DEFAULT_MAX_STEPS, GRASP
 from redsim.observation import ObservationConfig
 from redsim.policies import checkpoint as ckpt
 from redsim.policies.base import POLICIES, Observation, PolicyContext, ViewpointPolicy
-from redsim.policies.networks import ActorCritic, Hidden, obs_to_tensors
+from redsim.policies.networks import (
+    ActorCritic,
+    Hidden,
+    check_grasp_threshold,
+    greedy_actions,
+    obs_to_tensors,
+)
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Checkpoints shipped inside the package (they travel in the wheel)."""
@@ -62,6 +70,7 @@ class LearnedPolicy(ViewpointPolicy):
         deterministic: bool = True,
         grasp_at_cap: bool | None = None,
         max_steps: int = DEFAULT_MAX_STEPS,
+        grasp_threshold: float | None = None,
     ) -> None:
         from redsim.errors import InvalidValueError
 
@@ -107,6 +116,9 @@ class LearnedPolicy(ViewpointPolicy):
         self.grasp_at_cap = bool(
             act.get("grasp_at_cap", False) if grasp_at_cap is None else grasp_at_cap
         )
+        self.grasp_threshold = check_grasp_threshold(
+            act.get("grasp_threshold") if grasp_threshold is None else grasp_threshold
+        )
         self.max_steps = int(max_steps)
         """The episode's step cap (the live benchmark sets its task's)."""
         self._gen = torch.Generator().manual_seed(int(seed))
@@ -138,7 +150,7 @@ class LearnedPolicy(ViewpointPolicy):
         if self.net.recurrent:
             self._state = state
         if self.deterministic:
-            return logits.argmax(-1).numpy().astype(np.int64)
+            return greedy_actions(logits, self.grasp_threshold).numpy().astype(np.int64)
         probs = torch.softmax(logits, -1)
         return torch.multinomial(probs, 1, generator=self._gen).squeeze(1).numpy().astype(np.int64)
 

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from torch import nn
 from torch.nn import functional as F
 
-from redsim.envs.rewards import NUM_ACTIONS
+from redsim.envs.rewards import GRASP, NUM_ACTIONS
 from redsim.errors import InvalidValueError, UnknownNameError
 
 POOLINGS = ("max", "max+mean")
@@ -485,6 +485,28 @@ def build_network(config: NetworkConfig) -> ActorCritic:
 
 def num_parameters(net: nn.Module) -> int:
     return sum(p.numel() for p in net.parameters())
+
+
+def greedy_actions(logits: torch.Tensor, grasp_threshold: float | None = None) -> torch.Tensor:
+    """The greedy actions of a batch of policy logits (B, 5).
+
+    ``grasp_threshold`` None: the most probable action. A number in (0, 1): grasp only
+    where the policy's grasp probability exceeds it, else the most probable move, so a
+    policy unsure whether the view is good enough walks on (a higher threshold trades
+    premature grasps for longer episodes; with grasping at the cap, the episode still
+    ends in a grasp)."""
+    if grasp_threshold is None:
+        return logits.argmax(dim=-1)
+    probs = torch.softmax(logits, dim=-1)
+    move = probs[:, :GRASP].argmax(dim=-1)
+    return torch.where(probs[:, GRASP] > grasp_threshold, GRASP, move)
+
+
+def check_grasp_threshold(value: float | None) -> float | None:
+    """``value`` if it is None or in (0, 1), else an :class:`InvalidValueError`."""
+    if value is not None and not (np.isfinite(value) and 0.0 < value < 1.0):
+        raise InvalidValueError(f"grasp_threshold must be in (0, 1) or None, got {value}")
+    return None if value is None else float(value)
 
 
 def obs_to_tensors(obs: Mapping[str, NDArray[Any]], uses_images: bool) -> dict[str, torch.Tensor]:

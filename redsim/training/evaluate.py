@@ -135,13 +135,22 @@ def evaluate_network(
     deterministic: bool = True,
     generator: torch.Generator | None = None,
     grasp_at_cap: bool = False,
+    grasp_threshold: float | None = None,
 ) -> EvalResult:
     """Evaluate an actor-critic batched: greedy actions (or sampled with ``generator``).
 
     ``grasp_at_cap``: the policy grasps with its last allowed action (the one that would
     reach the step cap) instead of moving, as :class:`~redsim.policies.learned.LearnedPolicy`
-    does with ``grasp_at_cap``."""
-    from redsim.policies.networks import ActorCritic, obs_to_tensors
+    does with ``grasp_at_cap``. ``grasp_threshold``: greedy actions grasp only above this
+    grasp probability (:func:`redsim.policies.networks.greedy_actions`)."""
+    from redsim.policies.networks import (
+        ActorCritic,
+        check_grasp_threshold,
+        greedy_actions,
+        obs_to_tensors,
+    )
+
+    grasp_threshold = check_grasp_threshold(grasp_threshold)
 
     if not isinstance(net, ActorCritic):
         raise InvalidValueError(f"not an actor-critic network: {type(net).__name__}")
@@ -160,7 +169,7 @@ def evaluate_network(
         if state is not None and new is not None:
             state[0][idx], state[1][idx] = new
         if deterministic:
-            actions = logits.argmax(dim=-1).numpy()
+            actions = greedy_actions(logits, grasp_threshold).numpy()
         else:
             probs = torch.softmax(logits, dim=-1)
             actions = torch.multinomial(probs, 1, generator=generator).squeeze(-1).numpy()
