@@ -217,6 +217,7 @@ def cmd_report(args: argparse.Namespace) -> None:
     from redsim.episode.rules import protocol_rules
     from redsim.observation import ObservationConfig
     from redsim.policies import make_policy
+    from redsim.policies.learned import SHIPPED as SHIPPED_WEIGHTS
     from redsim.training import checkpoint as ckpt
     from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy
 
@@ -318,13 +319,15 @@ def cmd_report(args: argparse.Namespace) -> None:
             shipped = make_policy(name)
             # pointnet-a2c follows the run's rule; the DAgger policies carry their own
             rule = gac if name == "pointnet-a2c" else bool(shipped.grasp_at_cap)
+            g = None if name == "pointnet-a2c" else shipped.grasp_threshold
             out[f"{name} (shipped)"] = cached(
                 tag,
-                f"{name}-shipped{'-gac' if rule else ''}",
-                lambda cfg=cfg, shipped=shipped, rule=rule: evaluate_network(
+                f"{name}-shipped{'-gac' if rule else ''}{f'-g{g:g}' if g is not None else ''}",
+                lambda cfg=cfg, shipped=shipped, rule=rule, g=g: evaluate_network(
                     shipped.net, sim_for(shipped.observation_config.num_points), cfg,
-                    grasp_at_cap=rule,
+                    grasp_at_cap=rule, grasp_threshold=g,
                 ),
+                stamp=SHIPPED_WEIGHTS[name].stat().st_mtime,
             )  # fmt: skip
         for b in BASELINES:
             if args.only and b not in args.only:
