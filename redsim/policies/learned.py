@@ -16,12 +16,13 @@ generator. With ``grasp_at_cap`` the policy knows its step budget (``max_steps``
 actions, the episode's cap) and grasps with its last action instead of moving: an
 episode that reaches the cap fails, a grasp there may not. A checkpoint may set it
 (``"act": {"grasp_at_cap": true}`` in its payload, as the shipped ``pointnet-dagger``
-does); the argument overrides it. ``grasp_threshold`` (a checkpoint may set it too):
-the policy grasps only where its grasp probability exceeds it, else takes its most
-probable move (:func:`redsim.policies.networks.greedy_actions`). Observations are those of :class:`~redsim.envs.ViewpointEnv`:
-``points`` (N, 4) camera-frame xyz [m] and the target flag (+1 / -1), and for the
-CNN policies ``depth`` and ``mask`` (build the env with ``images=True``). PointNet
-takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
+does); the argument overrides it. ``grasp_threshold`` (a checkpoint may set it too,
+as the shipped ``pointnet-dagger`` does): the policy grasps only where its grasp
+probability exceeds it, else takes its most probable move
+(:func:`redsim.policies.networks.greedy_actions`). Observations are those of
+:class:`~redsim.envs.ViewpointEnv`: ``points`` (N, 4) camera-frame xyz [m] and the
+target flag (+1 / -1), and for the CNN policies ``depth`` and ``mask`` (build the env
+with ``images=True``). PointNet takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
 """
 
 from __future__ import annotations
