@@ -317,9 +317,9 @@ def cmd_report(args: argparse.Namespace) -> None:
                 )  # fmt: skip
         for name in SHIPPED if not args.only else ():
             shipped = make_policy(name)
-            # pointnet-a2c follows the run's rule; the DAgger policies carry their own
+            # pointnet-a2c follows the run's cap rule; the DAgger policies carry their own
             rule = gac if name == "pointnet-a2c" else bool(shipped.grasp_at_cap)
-            g = None if name == "pointnet-a2c" else shipped.grasp_threshold
+            g = shipped.grasp_threshold
             out[f"{name} (shipped)"] = cached(
                 tag,
                 f"{name}-shipped{'-gac' if rule else ''}{f'-g{g:g}' if g is not None else ''}",
