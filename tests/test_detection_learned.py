@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
 from redsim import geometry as geo
 from redsim import render, scene
+from redsim.assets import catalog
 from redsim.dataset import generate as gen
 from redsim.detection import DETECTORS, DetectionInput, make_detector
 from redsim.detection.checkpoint import load_weights
@@ -259,6 +261,18 @@ def test_learned_detector_interface(trained, dataset_dir) -> None:  # type: igno
     assert mask.shape == (120, 160) and mask.dtype == bool
     classes = det.segment(view.rgb, view.depth_m)  # type: ignore[attr-defined]
     assert classes.max() < 18
+    # detect (the target's plane against the others) is the class map's target pixels,
+    # at the network's resolution and at another size (nearest, as the class map)
+    for name in info.names:
+        cid = catalog.load_catalog()[name].class_id
+        got = det.detect(DetectionInput(view.rgb, view.depth_m, name))
+        assert np.array_equal(got, classes == cid)
+    big_rgb = cv2.resize(view.rgb, (320, 240), interpolation=cv2.INTER_LINEAR)
+    big_depth = cv2.resize(view.need("depth_m"), (320, 240), interpolation=cv2.INTER_NEAREST)
+    big = det.detect(DetectionInput(big_rgb, big_depth, info.names[0]))
+    cid = catalog.load_catalog()[info.names[0]].class_id
+    assert big.shape == (240, 320)
+    assert np.array_equal(big, det.segment(big_rgb, big_depth) == cid)  # type: ignore[attr-defined]
     with pytest.raises(InvalidValueError, match="fusion"):
         make_detector("deeplab-none", weights=trained / "best.pt")
     with pytest.raises(InvalidValueError, match="cannot find"):
@@ -481,6 +495,22 @@ def test_class_map_equals_argmax_ties_included() -> None:
     assert ids.dtype == torch.uint8 and ids.shape == (2, 24, 32)
     assert torch.equal(ids.long(), logits.argmax(1))
     assert torch.equal(class_map(logits[1]).long(), logits[1].argmax(0))
+
+
+def test_target_mask_equals_the_class_maps_target_pixels() -> None:
+    from redsim.detection.segnet import class_map, target_mask
+
+    torch.manual_seed(5)
+    logits = torch.randn(2, 18, 24, 32)
+    logits[:, 7] = logits[:, 2]  # exact ties: the lower class wins
+    logits[:, 9, :4] = logits[:, 11, :4]
+    logits[0, :, 0, 0] = 1.0  # all tied: class 0
+    ids = class_map(logits)
+    for c in range(18):
+        assert torch.equal(target_mask(logits, c), ids == c), c
+        assert torch.equal(target_mask(logits[1], c), ids[1] == c), c
+    with pytest.raises(InvalidValueError, match="not in"):
+        target_mask(logits, 18)
 
 
 @pytest.mark.parametrize("shape", [(2, 3, 8, 12), (1, 4, 7, 9), (1, 1, 1, 2)])

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from redsim.detection.base import DETECTORS, DetectionInput, Detector
-from redsim.detection.segnet import DeepLabV3Plus, class_map, fold_batch_norms
+from redsim.detection.segnet import DeepLabV3Plus, class_map, fold_batch_norms, target_mask
 from redsim.errors import InvalidValueError, RedsimError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -133,7 +133,14 @@ class SegmentationDetector(Detector):
         class_id = _class_id(view.target_class, self.net.config.classes, self.name)
         if view.rgb is None:
             raise InvalidValueError(f"detector {self.name!r} needs the RGB image")
-        return self.segment(view.rgb, view.depth_m) == class_id
+        import cv2
+
+        # the target's pixels of the class map (segment), without building the whole map
+        mask = target_mask(self._outputs(view.rgb, view.depth_m)[0][0], class_id).numpy()
+        h, w = view.rgb.shape[:2]
+        if (h, w) != tuple(self.resolution):  # nearest, as segment resizes the class map
+            mask = cv2.resize(mask.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        return mask
 
 
 def weights_path(name: str, weights: str | os.PathLike[str] | None = None) -> Path:
