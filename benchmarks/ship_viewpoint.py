@@ -34,7 +34,14 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--eval-seed", type=int, default=2020)
-    parser.add_argument("--command", default="", help="the training command, for the card")
+    parser.add_argument(
+        "--command", default="",
+        help="the training commands, for the card, as Markdown (default: the run's command)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--data-label", default="",
+        help="how the card names the dataset, as Markdown (default: the run's data path)",
+    )  # fmt: skip
     parser.add_argument("--name", default=None, help="the shipped policy (default: the method)")
     parser.add_argument(
         "--section", default="train_viewpoint", help="the RESULTS.md section of the comparison"
@@ -93,11 +100,14 @@ def main() -> None:
         "eval_episodes": args.episodes,
         "eval_seed": args.eval_seed,
     }
-    command = args.command or (
+    default_command = (
         f"redsim train viewpoint --policy {method} --data {config['data']} "
         f"--seed {config['seed']} --steps {config['steps']} --out {args.run}"
         + (f" --hparams finetune --init {config['init']}" if config.get("init") else "")
     )
+    command = args.command or default_command
+    command_md = args.command or f"`{default_command}`"
+    data_label = args.data_label or f"`{config['data']}` ({len(sim.scene_ids)} scenes, 480 x 640)"
     payload["run"] = {**payload.get("run", {}), "command": command, "shipped_commit": git_commit()}
     ckpt.save(dst, payload)
     size = dst.stat().st_size
@@ -141,12 +151,12 @@ def main() -> None:
 | parameters | {num_parameters(net):,} ({size / 2**20:.2f} MB file) |
 | observation | {config["num_points"]} points of the stride-3 view cloud: camera-frame xyz [m] + target flag (+1 / -1), as the Real Embodied Simulator gives them |
 | actions | redsim encoding L R U D GRASP = 0..4; {act} |
-| data | generated RED-format dataset `{config["data"]}` ({len(sim.scene_ids)} scenes, 480 x 640), train split for training, val split for model selection |
+| data | generated RED-format dataset {data_label}, train split for training, val split for model selection |
 | task | {json.dumps(config["episode"])} (delta {rules.delta}, step cap {rules.max_steps}, start view uniform) |
 | seed | {config["seed"]}{f" ({args.seed_choice})" if args.seed_choice else ""} |
 {stages}| training | {summary["steps"]:,} {unit} in {summary["wall_s"] / 60:.1f} min wall with one torch thread; selected at step {summary["best_val"]["step"]:,} (best validation success) |
 | {algo} settings | {json.dumps(config[algo])} |
-| command | `{command}` |
+| command | {command_md} |
 | training commit | `{payload["provenance"]["git_commit"]}` |
 
 ## Metrics ({args.episodes} seeded episodes per split, seed {args.eval_seed})
