@@ -91,3 +91,23 @@ def write_section(name: str, markdown: str, payload: dict[str, Any]) -> None:
         else text.rstrip() + "\n\n" + block + "\n"
     )
     RESULTS_MD.write_text(text)
+
+
+def cached_eval(path: Path, evaluate: Callable[[], Any], newer_than: float = 0.0) -> Any:
+    """An :class:`~redsim.training.evaluate.EvalResult` kept in ``path`` (.npz): read if
+    the file is there and not older than ``newer_than`` (e.g. the weights' mtime), else
+    ``evaluate()``d and written atomically. Evaluations are deterministic (the same
+    episodes and weights give the same outcomes), so the viewpoint benchmarks share them."""
+    import numpy as np
+
+    from redsim.training.evaluate import EvalResult
+
+    if path.is_file() and path.stat().st_mtime >= newer_than:
+        with np.load(path) as z:
+            return EvalResult(**{k: z[k] for k in z.files})
+    r = evaluate()
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, success=r.success, steps=r.steps, returns=r.returns,
+             final_psi=r.final_psi, grasped=r.grasped)  # fmt: skip
+    os.replace(tmp, path)
+    return r

@@ -79,6 +79,7 @@ def _time(
     (``before``, run with the baseline pool), alternating; and how many views' outputs
     differ between the two."""
     ms: dict[str, list[float]] = {"now": [], "base": [], "now_cpu": [], "base_cpu": []}
+    differ = 0
     call(*views[0])  # warm-up
     with _baseline_pool():
         before(*views[0])
@@ -97,9 +98,8 @@ def _time(
                 ms[key].append(1000.0 * dt)
                 ms[key + "_cpu"].append(1000.0 * dc)
             if r == 0:
-                differ = not np.array_equal(outs[False], outs[True])
-                ms.setdefault("differ", []).append(float(differ))
-    return ms, int(sum(ms.pop("differ", [])))
+                differ += int(not np.array_equal(outs[False], outs[True]))
+    return ms, differ
 
 
 def main() -> None:

@@ -210,7 +210,7 @@ def _t_interval(values: list[float]) -> tuple[float, float]:
 def cmd_report(args: argparse.Namespace) -> None:
     sys.path.insert(0, str(HERE))
     import numpy as np
-    from _common import git_commit, machine, write_section
+    from _common import cached_eval, git_commit, machine, write_section
 
     from redsim.benchmark.report import mcnemar_exact
     from redsim.envs.simulator import EmbodiedSimulator
@@ -242,16 +242,7 @@ def cmd_report(args: argparse.Namespace) -> None:
     def cached(tag: str, name: str, fn: Any, stamp: float = 0.0) -> EvalResult:
         """Per-episode outcomes, kept in ``runs/eval`` (deterministic: same episodes, same
         weights; a newer checkpoint than the file makes it stale)."""
-        path = cache_path(tag, name)
-        if path.is_file() and path.stat().st_mtime >= stamp:
-            with np.load(path) as z:
-                return EvalResult(**{k: z[k] for k in z.files})
-        r = fn()
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, success=r.success, steps=r.steps, returns=r.returns,
-                 final_psi=r.final_psi, grasped=r.grasped)  # fmt: skip
-        os.replace(tmp, path)
-        return r
+        return cached_eval(cache_path(tag, name), fn, stamp)  # type: ignore[no-any-return]
 
     own = (args.protocol, not args.all_targets)
     results: dict[str, dict[str, Any]] = {}  # setting tag -> method -> per-episode outcome

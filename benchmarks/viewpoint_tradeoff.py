@@ -24,7 +24,6 @@ results/viewpoint_tradeoff.json.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -50,9 +49,8 @@ def main() -> None:
     args = ap.parse_args()
 
     sys.path.insert(0, str(HERE))
-    import numpy as np
     import torch
-    from _common import git_commit, machine, write_section
+    from _common import cached_eval, git_commit, machine, write_section
 
     from redsim.benchmark.report import mcnemar_exact, wilson_interval
     from redsim.envs.simulator import EmbodiedSimulator
@@ -82,17 +80,8 @@ def main() -> None:
     def cached(split: str, name: str, fn: Any, newer_than: float = 0.0) -> EvalResult:
         tag = "paper" if split == "test" else f"paper-{split}"
         path = args.cache / f"{tag}_{name}_{args.episodes}_{args.eval_seed}.npz"
-        if path.is_file() and path.stat().st_mtime >= newer_than:
-            with np.load(path) as z:
-                return EvalResult(**{k: z[k] for k in z.files})
-        t0 = time.perf_counter()
-        r = fn()
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, success=r.success, steps=r.steps, returns=r.returns,
-                 final_psi=r.final_psi, grasped=r.grasped)  # fmt: skip
-        os.replace(tmp, path)
-        print(f"{split} {name}: {r.success_rate:.3f} in {r.steps.mean():.2f} steps "
-              f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+        r: EvalResult = cached_eval(path, fn, newer_than)
+        print(f"{split} {name}: {r.success_rate:.3f} in {r.steps.mean():.2f} steps", flush=True)
         return r
 
     def config(split: str) -> EvalConfig:
