@@ -1,6 +1,6 @@
-"""Where the grasp execution's time goes in 8-object clutter, and what sleeping would change.
+"""Where the grasp execution's time goes in 8-object clutter, and what other physics settings would change.
 
-Usage: python benchmarks/profile_execution.py [--trials 8] [--no-write]
+Usage: python benchmarks/profile_execution.py [--trials 8] [--variants sleep,dt4,...] [--no-write]
 
 On the first ``--trials`` red_clutter trials whose scene holds 8 objects (policy
 ``initial``, planner ``gpd``, warm scene cache), in one process:
@@ -11,9 +11,12 @@ On the first ``--trials`` red_clutter trials whose scene holds 8 objects (policy
    observer, for the per-step counts and the share of a step spent in collision
    detection, in building the constraints and in the solver (both cost time, so this
    pass's rate is not reported);
-3. **sleeping islands** (``mjENBL_SLEEP``, MuJoCo's default tolerance): the real-time
-   factor and how many trials end with the same record as shipped (a change of
-   physics settings is only adopted if outcomes do not change).
+3. **other physics settings** (``--variants``, each alone): sleeping islands
+   (``mjENBL_SLEEP``, MuJoCo's default tolerance), a 4 ms timestep, pyramidal friction
+   cones, the CG solver, and 4 ms with pyramidal cones. For each: the real-time factor,
+   how many trials end with the same record as shipped, and how many with the same
+   outcome. A change of physics settings is only adopted if outcomes do not change; the
+   table says what each would buy and what it would cost.
 """
 
 from __future__ import annotations
@@ -25,11 +28,42 @@ import time
 from pathlib import Path
 from typing import Any
 
+VARIANTS: dict[str, str] = {
+    "sleep": "sleeping islands (mjENBL_SLEEP)",
+    "dt4": "timestep 4 ms",
+    "pyramidal": "pyramidal friction cones",
+    "cg": "CG solver",
+    "dt4-pyramidal": "timestep 4 ms, pyramidal cones",
+}
+"""The physics settings ``--variants`` can compare with the shipped ones."""
+
+
+def _apply(variant: str, model: Any) -> None:
+    """Change ``model``'s options to ``variant`` (before the physics reads them)."""
+    import mujoco
+
+    if variant not in VARIANTS and variant != "shipped":
+        raise SystemExit(f"unknown variant {variant!r}; allowed: {', '.join(VARIANTS)}")
+    for part in variant.split("-"):
+        if part == "sleep":
+            model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        elif part == "dt4":
+            model.opt.timestep = 0.004
+        elif part == "pyramidal":
+            model.opt.cone = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
+        elif part == "cg":
+            model.opt.solver = int(mujoco.mjtSolver.mjSOL_CG)
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=8)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--variants",
+        default="sleep,dt4,pyramidal,cg,dt4-pyramidal",
+        help=f"comma-separated physics settings to compare with the shipped ones ({', '.join(VARIANTS)})",
+    )
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -61,11 +95,10 @@ def main() -> None:
         stats.setdefault("niter", []).append(int(d.solver_niter[: max(1, d.nisland)].max()))
         stats.setdefault("nisland", []).append(d.nisland)
 
-    def run(sleep: bool, watch: bool) -> tuple[list[dict[str, Any]], float, float, int]:
-        def init(self: Any, *a: Any, **k: Any) -> None:
-            original_init(self, *a, **k)
-            if sleep:
-                self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    def run(variant: str, watch: bool) -> tuple[list[dict[str, Any]], float, float, int]:
+        def init(self: Any, scene_model: Any, *a: Any, **k: Any) -> None:
+            _apply(variant, scene_model.model)  # before ScenePhysics reads the timestep
+            original_init(self, scene_model, *a, **k)
             if watch:
                 self.step_observer = observe
 
@@ -77,7 +110,9 @@ def main() -> None:
                 ex = rec.execution or {}
                 sim_s += float(ex.get("sim_seconds", 0.0))
                 wall_s += float(rec.timing.get("execute", 0.0))
-                steps += round(float(ex.get("sim_seconds", 0.0)) / 0.002)
+                steps += round(
+                    float(ex.get("sim_seconds", 0.0)) / (0.004 if "dt4" in variant else 0.002)
+                )
                 d = rec.to_dict()
                 d.pop("timing")
                 if isinstance(d.get("execution"), dict):
@@ -87,7 +122,7 @@ def main() -> None:
         finally:
             phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
 
-    shipped, sim_a, wall_a, steps_a = run(sleep=False, watch=False)
+    shipped, sim_a, wall_a, steps_a = run("shipped", watch=False)
     # MuJoCo's timers (a Python callback: slower, used for shares only)
     timers = ("mjTIMER_POS_COLLISION", "mjTIMER_POS_MAKE", "mjTIMER_CONSTRAINT", "mjTIMER_STEP")
     totals = dict.fromkeys(timers, 0.0)
@@ -112,12 +147,24 @@ def main() -> None:
     finally:
         phys.ScenePhysics.__init__ = original_init  # type: ignore[method-assign]
         mujoco.set_mjcb_time(None)
-    sleeping, sim_b, wall_b, _ = run(sleep=True, watch=False)
-    same = sum(a == b for a, b in zip(shipped, sleeping, strict=True))
-    same_outcome = sum(
-        (a["physical_success"], a["failure"]) == (b["physical_success"], b["failure"])
-        for a, b in zip(shipped, sleeping, strict=True)
-    )
+    variants = [v for v in args.variants.split(",") if v]
+    rows = []
+    for v in variants:
+        recs, sim_v, wall_v, steps_v = run(v, watch=False)
+        rows.append(
+            {
+                "variant": v,
+                "rtf": sim_v / wall_v,
+                "ms_per_step": 1000 * wall_v / max(steps_v, 1),
+                "identical": sum(a == b for a, b in zip(shipped, recs, strict=True)),
+                "same_outcome": sum(
+                    (a["physical_success"], a["failure"]) == (b["physical_success"], b["failure"])
+                    for a, b in zip(shipped, recs, strict=True)
+                ),
+                "successes": sum(bool(r["physical_success"]) for r in recs),
+            }
+        )
+    fastest = max(rows, key=lambda r: r["rtf"]) if rows else None
     step = totals["mjTIMER_STEP"] or 1.0
     info, commit = machine(), git_commit()
     mean = {k: float(np.mean(v)) for k, v in stats.items()}
@@ -128,11 +175,16 @@ def main() -> None:
         f"{indices} (8 objects each), policy `initial`, planner `gpd`, warm cache; MuJoCo "
         f"{info['mujoco']}, timestep 2 ms, implicitfast, elliptic cones.",
         "",
-        "| run | real-time factor (sim / wall of the execute stage) | ms per step (execute wall / steps) | records as shipped |",
-        "|---|---:|---:|---:|",
-        f"| as shipped | {sim_a / wall_a:.1f}x | {1000 * wall_a / max(steps_a, 1):.3f} | - |",
-        f"| sleeping islands (mjENBL_SLEEP) | {sim_b / wall_b:.1f}x | {1000 * wall_b / max(steps_a, 1):.3f} | "
-        f"{same} of {len(specs)} identical, {same_outcome} of {len(specs)} with the same outcome |",
+        "| run | real-time factor (sim / wall of the execute stage) | ms per step (execute wall / steps) | records as shipped | physical successes |",
+        "|---|---:|---:|---:|---:|",
+        f"| as shipped | {sim_a / wall_a:.1f}x | {1000 * wall_a / max(steps_a, 1):.3f} | - | "
+        f"{sum(bool(r['physical_success']) for r in shipped)} of {len(specs)} |",
+        *(
+            f"| {VARIANTS[r['variant']]} | {r['rtf']:.1f}x | {r['ms_per_step']:.3f} | "
+            f"{r['identical']} of {len(specs)} identical, {r['same_outcome']} of {len(specs)} "
+            f"with the same outcome | {r['successes']} of {len(specs)} |"
+            for r in rows
+        ),
         "",
         f"Per step (the profiled pass; means): {mean.get('ncon', 0):.1f} contacts, {mean.get('nefc', 0):.0f} "
         f"constraint rows, {mean.get('niter', 0):.1f} solver iterations (the largest island's), "
@@ -146,6 +198,18 @@ def main() -> None:
         f"it at all, the execution could run at most {sim_p / step:.1f}x real time, so the "
         "goal below needs a change of the physics itself (timestep, solver, contacts), "
         "which changes the records.",
+        *(
+            [
+                "",
+                f"Of the settings tried, the fastest ({VARIANTS[fastest['variant']]}) runs at "
+                f"{fastest['rtf']:.1f}x and changes the outcome of "
+                f"{len(specs) - fastest['same_outcome']} of {len(specs)} trials "
+                f"(physical successes: {fastest['successes']}, against "
+                f"{sum(bool(r['physical_success']) for r in shipped)} as shipped).",
+            ]
+            if fastest
+            else []
+        ),
         "",
         "Goal (issue 15): >= 15x real time in 8-object clutter with outcomes unchanged: "
         + (
@@ -162,9 +226,8 @@ def main() -> None:
             "execution_profile",
             markdown,
             {"machine": info, "commit": commit, "trials": indices, "stats": mean,
-             "timers_s": totals, "rtf": {"shipped": sim_a / wall_a, "sleep": sim_b / wall_b,
-                                         "mj_step_only": sim_p / step},
-             "identical_with_sleep": same, "same_outcome_with_sleep": same_outcome},
+             "timers_s": totals, "rtf": {"shipped": sim_a / wall_a, "mj_step_only": sim_p / step},
+             "variants": rows},
         )  # fmt: skip
 
 
