@@ -8,7 +8,9 @@
 on one kind of CPU, rewritten by ``python tests/test_equivalence.py --regenerate``
 whenever a change is meant to alter outcomes (the commit says why; the last: the GPD
 classifier retrained on four times the data, issue 11; only the AMD EPYC file could be
-rewritten then, so the Intel Xeon file was removed). Rerunning the same trials must
+rewritten then, so the Intel Xeon file was removed; the AMD EPYC with AVX-512 file
+was added at commit 1f8e98a's code, its records the same as the AVX2 file's in every
+outcome and different in the last digits). Rerunning the same trials must
 give the same records, wall times aside: the same scenes, start views, targets,
 visited viewpoints, psi, planner output and physical outcome.
 
@@ -73,14 +75,17 @@ def _assert_same(a: Any, b: Any, where: str) -> None:
         assert isinstance(a, int | float) and isinstance(b, int | float), where
         assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{where}: {a} != {b}"
     elif isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) - set(NEW_FIELDS) == set(b), (
-            f"{where}: {set(a) ^ set(b)}"
-        )
-        for k in set(a) - set(b):
-            assert a[k] == NEW_FIELDS[k], (
-                f"{where}.{k}: {a[k]} (the golden records' {NEW_FIELDS[k]})"
+        # a field added since the golden file was written may be on one side only (the
+        # new records'), with the value that keeps the old behaviour; where both runs
+        # are new (no golden file for this CPU), both have it
+        assert isinstance(b, dict), f"{where}: {a!r} != {b!r}"
+        assert set(a) - set(NEW_FIELDS) == set(b) - set(NEW_FIELDS), f"{where}: {set(a) ^ set(b)}"
+        for k in set(a) ^ set(b):
+            value = a[k] if k in a else b[k]
+            assert value == NEW_FIELDS[k], (
+                f"{where}.{k}: {value} (the old behaviour's {NEW_FIELDS[k]})"
             )
-        for k in b:
+        for k in set(a) & set(b):
             _assert_same(a[k], b[k], f"{where}.{k}")
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{where}: {a} != {b}"
