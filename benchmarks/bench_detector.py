@@ -16,12 +16,7 @@ the strided-slice pool) and, for ``detect``, the target's mask read from the who
 map (``segment(...) == class id``, before :func:`~redsim.detection.segnet.target_mask`).
 It is timed in the same process, alternating view by view with the current code, so the
 ratio compares like with like on a shared, drifting machine. Both give the same mask and
-class map (checked on every timed view).
-
-The allocator setting (:mod:`redsim.memory`) is process-wide, so each round runs one
-child process with ``REDSIM_MALLOC=retain`` (redsim's default) and one with ``system``
-(glibc's defaults), in alternating order, and the report compares them on the same
-views; the outputs of both are checked to be the same (by digest). Wall and CPU time are both recorded: other jobs
+class map (checked on every timed view). Wall and CPU time are both recorded: other jobs
 may share the machine, and CPU time is what the one core spends. Writes the
 ``detector_inference`` section of RESULTS.md and results/detector_inference.json.
 """
@@ -30,10 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
-import json
 import os
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -48,8 +40,6 @@ sys.path.insert(0, str(HERE))
 from _common import git_commit, machine, write_section  # noqa: E402
 
 GOAL_MS = 40.0
-SETTINGS = ("system", "retain")
-"""``REDSIM_MALLOC`` settings (:mod:`redsim.memory`): glibc's defaults, and freed memory kept."""
 
 
 @contextlib.contextmanager
@@ -83,19 +73,19 @@ def _views(data: Path, count: int) -> list[tuple[Any, Any, str]]:
 
 
 def _time(
-    call: Any, before: Any, views: list[tuple[Any, Any, str]], rounds: int, first: int = 0
+    call: Any, before: Any, views: list[tuple[Any, Any, str]], rounds: int
 ) -> tuple[dict[str, list[float]], int]:
     """Per-call wall and CPU ms of the current code (``call``) and of the baseline
     (``before``, run with the baseline pool), alternating; and how many views' outputs
     differ between the two."""
-    ms: dict[str, Any] = {"now": [], "base": [], "now_cpu": [], "base_cpu": [], "digest": []}
+    ms: dict[str, list[float]] = {"now": [], "base": [], "now_cpu": [], "base_cpu": []}
     differ = 0
     call(*views[0])  # warm-up
     with _baseline_pool():
         before(*views[0])
     for r in range(rounds):
         for rgb, depth, name in views:
-            order = (False, True) if (r + first) % 2 == 0 else (True, False)
+            order = (False, True) if r % 2 == 0 else (True, False)
             outs = {}
             for baseline in order:
                 ctx = _baseline_pool() if baseline else contextlib.nullcontext()
@@ -109,19 +99,20 @@ def _time(
                 ms[key + "_cpu"].append(1000.0 * dc)
             if r == 0:
                 differ += int(not np.array_equal(outs[False], outs[True]))
-                ms["digest"].append(hashlib.sha256(np.asarray(outs[False]).tobytes()).hexdigest())
     return ms, differ
 
 
-def _child(args: argparse.Namespace) -> None:
-    """One round in this process: every view once through each call and its baseline;
-    the per-call times as one JSON line on stdout."""
+def main() -> None:
     import torch
 
     from redsim.assets import catalog
     from redsim.detection import DetectionInput, make_detector
-    from redsim.memory import retain_freed_memory
 
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--views", type=int, default=60)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
     torch.set_num_threads(1)
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
@@ -139,97 +130,34 @@ def _child(args: argparse.Namespace) -> None:
     def analyse(rgb: Any, depth: Any, name: str) -> Any:
         return panoptic.analyse(rgb, depth)[0]  # type: ignore[attr-defined]
 
-    out: dict[str, Any] = {"retained": retain_freed_memory(), "calls": {}}
-    for label, call, before in _calls(detect, detect_before, analyse):
-        ms, differ = _time(call, before, views, 1, first=args.child_round)
-        out["calls"][label] = {**ms, "differ": differ}
-    out["views"] = len(views)
-    print(json.dumps(out), flush=True)
-
-
-def _calls(detect: Any, detect_before: Any, analyse: Any) -> tuple[tuple[str, Any, Any], ...]:
-    return (
+    rows = []
+    calls = (
         ("learned: detect", detect, detect_before),
         ("panoptic-deeplab: analyse", analyse, analyse),
     )
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, required=True)
-    ap.add_argument("--views", type=int, default=60)
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--child", choices=SETTINGS, help=argparse.SUPPRESS)
-    ap.add_argument("--child-round", type=int, default=0, help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child:
-        _child(args)
-        return
-    # glibc's allocator settings are process-wide: each round runs one process per
-    # setting, in alternating order
-    per: dict[str, dict[str, dict[str, list[float]]]] = {s: {} for s in SETTINGS}
-    differ: dict[str, int] = {}
-    digests: dict[str, set[tuple[int, str]]] = {}  # (view, output digest) over all rounds
-    views = 0
-    for r in range(args.rounds):
-        for setting in SETTINGS if r % 2 == 0 else SETTINGS[::-1]:
-            cmd = [
-                sys.executable,
-                __file__,
-                "--data",
-                str(args.data),
-                "--views",
-                str(args.views),
-                "--child",
-                setting,
-                "--child-round",
-                str(r),
-            ]
-            env = {**os.environ, "REDSIM_MALLOC": setting}
-            done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
-            got = json.loads(done.stdout.strip().splitlines()[-1])
-            if got["retained"] != (setting == "retain"):
-                raise SystemExit(f"REDSIM_MALLOC={setting} did not take effect here (not glibc?)")
-            views = got["views"]
-            for label, ms in got["calls"].items():
-                acc = per[setting].setdefault(label, {})
-                for k, v in ms.items():
-                    if k == "differ":
-                        differ[label] = max(differ.get(label, 0), int(v))
-                    elif k == "digest":
-                        digests.setdefault(label, set()).update(enumerate(v))
-                    else:
-                        acc.setdefault(k, []).extend(v)
-            print(f"round {r + 1} / {args.rounds}: {setting} done", flush=True)
-    rows = []
-    for label in per["retain"]:
-        sys_ms, kept_ms = (np.asarray(per[s][label]["now"]) for s in SETTINGS)
-        for setting in SETTINGS:
-            ms = per[setting][label]
-            ratio = np.asarray(ms["base"]) / np.asarray(ms["now"])
-            rows.append(
-                {
-                    "call": label,
-                    "malloc": setting,
-                    "ms_median": float(np.median(ms["now"])),
-                    "ms_p90": float(np.percentile(ms["now"], 90)),
-                    "cpu_ms_median": float(np.median(ms["now_cpu"])),
-                    "baseline_ms_median": float(np.median(ms["base"])),
-                    "baseline_cpu_ms_median": float(np.median(ms["base_cpu"])),
-                    "ratio_median": float(np.median(ratio)),
-                    "views_differing": differ[label],
-                    "timed_calls": len(ms["now"]),
-                    "system_over_retain_median": float(np.median(sys_ms / kept_ms)),
-                    "outputs_same_across_settings": len(digests[label]) == views,
-                }
-            )
-            print(rows[-1], flush=True)
-    md = _markdown(rows, args, views)
+    for label, call, before in calls:
+        ms, differ = _time(call, before, views, args.rounds)
+        ratio = np.asarray(ms["base"]) / np.asarray(ms["now"])
+        rows.append(
+            {
+                "call": label,
+                "ms_median": float(np.median(ms["now"])),
+                "ms_p90": float(np.percentile(ms["now"], 90)),
+                "cpu_ms_median": float(np.median(ms["now_cpu"])),
+                "baseline_ms_median": float(np.median(ms["base"])),
+                "baseline_cpu_ms_median": float(np.median(ms["base_cpu"])),
+                "ratio_median": float(np.median(ratio)),
+                "views_differing": differ,
+                "timed_calls": len(ms["now"]),
+            }
+        )
+        print(rows[-1], flush=True)
+    md = _markdown(rows, args, len(views))
     payload = {
         "rows": rows,
         "git_commit": git_commit(),
         "machine": machine(),
-        "args": {k: str(v) for k, v in vars(args).items() if not k.startswith("child")},
+        "args": {k: str(v) for k, v in vars(args).items()},
     }
     write_section("detector_inference", md, payload)
     print(md)
@@ -238,40 +166,32 @@ def main() -> None:
 def _markdown(rows: list[dict[str, Any]], args: argparse.Namespace, n_views: int) -> str:
     m = machine()
     load = " / ".join(f"{x:.1f}" for x in os.getloadavg())
-    shipped = next(r for r in rows if r["malloc"] == "retain")
+    shipped, shipped_cpu = rows[0]["ms_median"], rows[0]["cpu_ms_median"]
     lines = [
         "## Detector inference time (`benchmarks/bench_detector.py`)",
         "",
         f"Commit `{git_commit()}`, {m.get('cpu', 'unknown CPU')}, {time.strftime('%Y-%m-%d')}; "
         f"one torch thread, pinned to one core; load average {load} (1 / 5 / 15 min) at the end. "
-        f"{n_views} test views of `{args.data}` (240 x 320), {args.rounds} rounds. Each round "
-        "runs one process per allocator setting (`REDSIM_MALLOC`: `retain`, the default, "
-        "keeps freed memory in the process, `redsim.memory`; `system` leaves glibc's "
-        "defaults), in alternating order; in each, the current code and the baseline (the "
-        "code before: the stem's max-pool as `max_pool2d`, and for `detect` the whole class "
-        "map) alternate view by view.",
+        f"{n_views} test views of `{args.data}` (240 x 320), {args.rounds} rounds, the "
+        "current code and the baseline (as before: the stem's max-pool as `max_pool2d`, and "
+        "for `detect` the whole class map) alternating view by view in one process.",
         "",
-        "| call | malloc | wall median [ms] | wall p90 [ms] | CPU median [ms] | baseline wall / CPU median [ms] | baseline / current, wall (median of pairs) | views with a different output |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| call | wall median [ms] | wall p90 [ms] | CPU median [ms] | baseline wall / CPU median [ms] | baseline / current, wall (median of pairs) | views with a different output |",
+        "|---|---:|---:|---:|---:|---:|---:|",
         *(
-            f"| {r['call']} | {r['malloc']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | "
+            f"| {r['call']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | "
             f"{r['cpu_ms_median']:.1f} | {r['baseline_ms_median']:.1f} / "
             f"{r['baseline_cpu_ms_median']:.1f} | {r['ratio_median']:.3f} | "
             f"{r['views_differing']} |"
             for r in rows
         ),
         "",
-        *(
-            f"{r['call']}: `system` / `retain`, wall, median over the same views and rounds: "
-            f"{r['system_over_retain_median']:.3f}; the same output in both settings on every "
-            f"view: {'**yes**' if r['outputs_same_across_settings'] else '**no**'}."
-            for r in rows
-            if r["malloc"] == "retain"
-        ),
-        "",
         f"Goal (issue 12): <= {GOAL_MS:.0f} ms per view for the shipped model on one core: "
-        + ("**reached**" if shipped["ms_median"] <= GOAL_MS else "**not reached**")
-        + f" ({shipped['ms_median']:.1f} ms wall median, {shipped['cpu_ms_median']:.1f} ms CPU).",
+        + (
+            f"**reached** ({shipped:.1f} ms wall median, {shipped_cpu:.1f} ms CPU)."
+            if shipped <= GOAL_MS
+            else f"**not reached** ({shipped:.1f} ms wall median, {shipped_cpu:.1f} ms CPU)."
+        ),
         "",
     ]
     return "\n".join(lines)

@@ -94,9 +94,6 @@ def load_torch_payload(
     """
     import torch
 
-    from redsim.memory import retain_freed_memory
-
-    retain_freed_memory()  # the model read here will run forward passes (redsim.memory)
     path = Path(path)
     if not path.is_file():
         raise error(missing or f"{what} {path} does not exist")

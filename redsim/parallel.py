@@ -119,13 +119,7 @@ class RayBackend(Backend):
         self.address = address
         self.workers = workers
         self.env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **(env_vars or {})}
-        for key in (
-            "REDSIM_CACHE",
-            "REDSIM_ASSETS",
-            "REDSIM_TASKS",
-            "REDSIM_DATA",
-            "REDSIM_MALLOC",
-        ):
+        for key in ("REDSIM_CACHE", "REDSIM_ASSETS", "REDSIM_TASKS", "REDSIM_DATA"):
             if key in os.environ and key not in self.env_vars:
                 self.env_vars[key] = os.environ[key]
 

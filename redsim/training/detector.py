@@ -38,7 +38,6 @@ from redsim import io, provenance
 from redsim.detection.checkpoint import FORMAT, FORMAT_VERSION
 from redsim.detection.segnet import DeepLabV3Plus, SegNetConfig, class_map, to_tensors
 from redsim.errors import InvalidValueError, RedsimError
-from redsim.memory import retain_freed_memory
 from redsim.training.checkpoint import save
 
 MODELS = ("deeplabv3", "pointnet-seg", "panoptic")
@@ -580,7 +579,6 @@ def train_detector(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    retain_freed_memory()
     if config.threads > 0:
         torch.set_num_threads(config.threads)
     reader = open_dataset(data_dir)

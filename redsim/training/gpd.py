@@ -47,7 +47,6 @@ from redsim.grasping.cloud import CloudConfig
 from redsim.grasping.descriptors import DescriptorConfig, grasp_images, turn_hand_images
 from redsim.grasping.hand import hand_model
 from redsim.grasping.labels import LabelConfig, SceneSurface, antipodal_labels
-from redsim.memory import retain_freed_memory
 
 DEFAULT_TEST_OBJECTS = ("cola", "juice", "knife", "cup")
 
@@ -284,7 +283,6 @@ def _rank(
 def _run_job(args: tuple[SceneJob, TrainConfig, str | None]) -> list[TargetViewData]:
     """Render one scene's views and label candidates for each target (a worker process)."""
     job, cfg, weights = args
-    retain_freed_memory()
     torch.set_num_threads(1)
     from redsim import geometry as geo
     from redsim import render, scene
@@ -382,7 +380,6 @@ def train_lenet(
 ) -> tuple[LeNet, list[dict[str, float]]]:
     """Adam on class-balanced cross-entropy, with the 180 deg turn augmentation; seeded."""
     torch.manual_seed(_seed(cfg.seed, 4))
-    retain_freed_memory()
     torch.set_num_threads(cfg.threads)
     d = cfg.descriptor
     net = LeNet(d.channels, d.image_size)

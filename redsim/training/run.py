@@ -41,7 +41,6 @@ from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.episode.rules import EpisodeRules, protocol_rules
 from redsim.errors import InvalidValueError, UnknownNameError
-from redsim.memory import retain_freed_memory
 from redsim.observation import ObservationConfig
 from redsim.policies.networks import ActorCritic, NetworkConfig, build_network, network_config
 from redsim.training import checkpoint as ckpt
@@ -329,7 +328,6 @@ def train(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     io.remove_stale_temps(out)
-    retain_freed_memory()
     if config.threads:
         torch.set_num_threads(config.threads)
     say = log or (lambda _m: None)
