@@ -44,13 +44,21 @@ def git_commit() -> str:
 
 def machine() -> dict[str, Any]:
     cpu = platform.processor() or "unknown"
+    info: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            key, _, value = line.partition(":")
+            if key.strip() in ("model name", "cpu family", "model", "flags"):
+                info.setdefault(key.strip(), value.strip())
+            if not line.strip() and info:
+                break  # the first processor's block
     except OSError:
         pass
+    if "model name" in info:
+        # virtual machines may name only the vendor ("AMD EPYC"): the family, model and
+        # widest vector unit tell the CPU generations apart
+        vector = "AVX-512" if "avx512f" in info.get("flags", "").split() else "AVX2"
+        cpu = f"{info['model name']} (family {info.get('cpu family', '?')}, model {info.get('model', '?')}, {vector})"
     import mujoco
 
     return {
