@@ -96,8 +96,11 @@ def main() -> None:
         stats.setdefault("nisland", []).append(d.nisland)
 
     def run(variant: str, watch: bool) -> tuple[list[dict[str, Any]], float, float, int]:
+        timestep = [0.0]  # the physics' own, after the variant's settings
+
         def init(self: Any, scene_model: Any, *a: Any, **k: Any) -> None:
             _apply(variant, scene_model.model)  # before ScenePhysics reads the timestep
+            timestep[0] = float(scene_model.model.opt.timestep)
             original_init(self, scene_model, *a, **k)
             if watch:
                 self.step_observer = observe
@@ -110,9 +113,8 @@ def main() -> None:
                 ex = rec.execution or {}
                 sim_s += float(ex.get("sim_seconds", 0.0))
                 wall_s += float(rec.timing.get("execute", 0.0))
-                steps += round(
-                    float(ex.get("sim_seconds", 0.0)) / (0.004 if "dt4" in variant else 0.002)
-                )
+                if timestep[0] > 0:
+                    steps += round(float(ex.get("sim_seconds", 0.0)) / timestep[0])
                 d = rec.to_dict()
                 d.pop("timing")
                 if isinstance(d.get("execution"), dict):
