@@ -411,7 +411,7 @@ def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
         "format_version": FORMAT_VERSION,
         "model": _model_name(net),
         "network": net.config.to_dict(),
-        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "state_dict": {k: v.detach().contiguous().clone() for k, v in net.state_dict().items()},
         "provenance": {"git_commit": provenance.git_commit(), **provenance.versions()},
         **extra,
     }
@@ -585,6 +585,11 @@ def train_detector(
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(config.seed)
     net = build_net(config)
+    if isinstance(net, DeepLabV3Plus):
+        # channels-last weights make every convolution (and so its input and output)
+        # channels-last: the same arithmetic, about 1.2x faster per training step on a
+        # CPU (benchmarks/RESULTS.md, detector_retrain); the files stay contiguous
+        net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xDE7]))
     step, best, log = 0, -1.0, []
