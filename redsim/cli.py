@@ -270,6 +270,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         val_stride=args.val_stride,
         class_weights=args.class_weights,
+        loss=args.loss,
         point_pos_weight=args.point_pos_weight,
         point_dice=not args.no_point_dice,
         threads=args.threads,
@@ -913,6 +914,13 @@ def _add_train(sub: Any) -> None:
         default="none",
         choices=("none", "sqrt"),
         help="cross-entropy class weights (sqrt: 1/sqrt(pixel frequency))",
+    )
+    p.add_argument(
+        "--loss",
+        default="ce",
+        choices=("ce", "ce+dice", "ohem"),
+        help="deeplabv3/panoptic: cross-entropy, plus soft Dice per class, or on the hard "
+        "pixels only",
     )
     p.add_argument(
         "--point-pos-weight",

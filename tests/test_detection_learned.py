@@ -8,6 +8,7 @@ interface and ``redsim eval detector`` hold. Full training is the CLI's job.
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -237,11 +238,14 @@ def test_stopped_run_resumes_to_the_same_weights(trained, dataset_dir, tmp_path)
 def test_fine_skip_trains_and_is_stored_with_the_weights(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "fine"
     dt.train_detector(
-        dataset_dir, out, _cfg(fusion="feature", fine=8, steps=8, eval_every=8), progress=False
+        dataset_dir,
+        out,
+        _cfg(fusion="feature", fine=8, steps=8, eval_every=8, loss="ohem"),
+        progress=False,
     )
     net, meta = load_weights(out / "best.pt")
     assert isinstance(net, DeepLabV3Plus) and net.config.fine == 8 and net.refine is not None
-    assert meta["train"]["fine"] == 8
+    assert meta["train"]["fine"] == 8 and meta["train"]["loss"] == "ohem"
     det = make_detector("deeplab-feature", weights=out / "best.pt")
     rgb = np.zeros((120, 160, 3), np.uint8)
     assert det.segment(rgb, np.full((120, 160), 0.5)).shape == (120, 160)
@@ -357,6 +361,41 @@ def test_point_loss_weights_the_target_and_rewards_overlap() -> None:
     assert 0.9 < float(dice_only) <= 1.0
     with pytest.raises(InvalidValueError, match="point_pos_weight"):
         dt.DetectorTrainConfig(point_pos_weight=0.0)
+
+
+def test_segmentation_losses() -> None:
+    """``ce`` is the cross-entropy; ``ce+dice`` adds a term that is near 0 for confident,
+    correct logits and near 1 for a class that is missed entirely; ``ohem`` averages the
+    pixels whose true class is below probability 0.7, or the hardest eighth of them."""
+    torch.manual_seed(0)
+    labels = torch.randint(0, 3, (2, 8, 8))
+    logits = torch.randn(2, 3, 8, 8)
+    ce = torch.nn.functional.cross_entropy(logits, labels)
+    torch.testing.assert_close(dt.segmentation_loss(logits, labels, "ce"), ce)
+    right = torch.nn.functional.one_hot(labels, 3).permute(0, 3, 1, 2).float() * 20.0
+    assert float(dt.segmentation_loss(right, labels, "ce+dice")) < 1e-3
+    missed = right.clone()
+    missed[:, 0] += 20.0 * (labels == 2)  # class 2 is always taken for class 0
+    missed[:, 2] = -20.0
+    dice_term = dt.segmentation_loss(missed, labels, "ce+dice") - dt.segmentation_loss(
+        missed, labels, "ce"
+    )
+    n0, n2 = int((labels == 0).sum()), int((labels == 2).sum())
+    dice = (2 * n0 / (2 * n0 + n2), 1.0, 0.0)  # per class: 2 |A & B| / (|A| + |B|)
+    assert float(dice_term) == pytest.approx(1.0 - sum(dice) / 3, abs=1e-4)
+    per_pixel = torch.nn.functional.cross_entropy(logits, labels, reduction="none").reshape(-1)
+    hard = per_pixel > -math.log(dt.OHEM_PROBABILITY)
+    assert int(hard.sum()) >= 16  # most pixels are hard for random logits
+    torch.testing.assert_close(dt.segmentation_loss(logits, labels, "ohem"), per_pixel[hard].mean())
+    easy = right.clone()
+    easy[0, :, 0, 0] = 0.0  # one uncertain pixel: fewer hard pixels than an eighth
+    ohem = dt.segmentation_loss(easy, labels, "ohem")
+    per_pixel = torch.nn.functional.cross_entropy(easy, labels, reduction="none").reshape(-1)
+    torch.testing.assert_close(ohem, per_pixel.topk(16).values.mean())
+    with pytest.raises(InvalidValueError, match="ce\\+dice"):
+        dt.DetectorTrainConfig(loss="focal")
+    with pytest.raises(InvalidValueError, match="own loss"):
+        dt.DetectorTrainConfig(model="pointnet-seg", loss="ohem")
 
 
 def open_dataset_split(root, split):  # type: ignore[no-untyped-def]

@@ -47,6 +47,14 @@ MODELS = ("deeplabv3", "pointnet-seg", "panoptic")
 (:mod:`redsim.detection.instance`)."""
 
 
+LOSSES = ("ce", "ce+dice", "ohem")
+"""The semantic losses of :class:`DetectorTrainConfig`'s ``loss``."""
+OHEM_PROBABILITY = 0.7
+"""``ohem``: a pixel is hard while its true class has a probability below this."""
+OHEM_MIN_FRACTION = 0.125
+"""``ohem``: the hardest fraction of the pixels kept at least."""
+
+
 @dataclasses.dataclass(frozen=True)
 class DetectorTrainConfig:
     """A detector training run (stored in its checkpoint)."""
@@ -72,6 +80,12 @@ class DetectorTrainConfig:
     training pixels, normalised to mean 1: thin objects count more, but the background
     counts so little that a first run painted the textured turntable as objects: val
     pixel acc 0.72 after 1,000 steps)."""
+    loss: str = "ce"
+    """The semantic loss (:func:`segmentation_loss`): ``ce`` (cross-entropy), ``ce+dice``
+    (plus one minus the soft Dice overlap of each class present in the batch, so that a
+    thin class counts as much as the background) or ``ohem`` (the cross-entropy of the
+    hard pixels only: those whose true class has probability below 0.7, and at least the
+    hardest eighth of the batch)."""
     point_pos_weight: float = 4.0
     """``pointnet-seg``: weight of the target's points in the binary cross-entropy. About
     5 % of a view's points are the target; unweighted, a first run learned to flag
@@ -101,6 +115,11 @@ class DetectorTrainConfig:
             raise InvalidValueError(
                 "pointnet-seg reads depth as its point cloud: it takes no --depth fusion"
             )
+        if self.loss != "ce" and self.model == "pointnet-seg":
+            raise InvalidValueError(
+                "pointnet-seg has its own loss (point_pos_weight, point_dice); loss is for "
+                "the deeplabv3 and panoptic models"
+            )
         if self.init and self.model == "pointnet-seg":
             raise InvalidValueError(
                 "init (starting weights) is for the deeplabv3 and panoptic models"
@@ -112,6 +131,8 @@ class DetectorTrainConfig:
             raise InvalidValueError(
                 f"class_weights must be none or sqrt, got {self.class_weights!r}"
             )
+        if self.loss not in LOSSES:
+            raise InvalidValueError(f"unknown loss {self.loss!r}; valid: {', '.join(LOSSES)}")
         if self.crop[0] > self.resolution[0] or self.crop[1] > self.resolution[1]:
             raise InvalidValueError(f"crop {self.crop} must fit the resolution {self.resolution}")
 
@@ -469,6 +490,36 @@ def point_loss(
     return loss
 
 
+def segmentation_loss(
+    logits: torch.Tensor, labels: torch.Tensor, kind: str, weight: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The semantic loss ``kind`` (:data:`LOSSES`) of (B, C, H, W) logits against (B, H, W)
+    class ids; ``weight``: the cross-entropy's class weights."""
+    F = torch.nn.functional
+    if kind == "ohem":
+        per_pixel = F.cross_entropy(logits, labels, weight=weight, reduction="none").reshape(-1)
+        # a pixel's loss is -log p(true class) (times its class weight): hard while p < 0.7
+        hard = per_pixel > -math.log(OHEM_PROBABILITY) * (
+            1.0 if weight is None else weight[labels.reshape(-1)]
+        )
+        least = max(1, int(OHEM_MIN_FRACTION * per_pixel.numel()))
+        if int(hard.sum()) >= least:
+            return per_pixel[hard].mean()
+        return torch.topk(per_pixel, least, sorted=False).values.mean()
+    loss = F.cross_entropy(logits, labels, weight=weight)
+    if kind == "ce+dice":
+        classes = logits.shape[1]
+        prob = torch.softmax(logits, dim=1)
+        onehot = F.one_hot(labels, classes).permute(0, 3, 1, 2).to(prob.dtype)
+        inter = (prob * onehot).sum(dim=(0, 2, 3))
+        total = prob.sum(dim=(0, 2, 3)) + onehot.sum(dim=(0, 2, 3))
+        present = onehot.sum(dim=(0, 2, 3)) > 0
+        loss = loss + (1.0 - 2.0 * inter[present] / total[present].clamp_min(1e-6)).mean()
+    elif kind != "ce":
+        raise InvalidValueError(f"unknown loss {kind!r}; valid: {', '.join(LOSSES)}")
+    return loss
+
+
 def target_ious(
     masks_of: Callable[[int, list[int]], list[NDArray[np.bool_]]],
     data: SegmentationData,
@@ -597,7 +648,8 @@ def train_detector(
         state = io.load_torch_payload(
             ckpt_path, FORMAT + "-train", RedsimError, "detector checkpoint"
         )
-        if state["config"] != config.to_dict():
+        # through from_dict: a run written before a setting existed reads its default
+        if DetectorTrainConfig.from_dict(state["config"]) != config:
             raise RedsimError(
                 f"{out} holds a run with config {state['config']}; this run asks for "
                 f"{config.to_dict()}. Resume with the same settings or use another --out"
@@ -666,11 +718,11 @@ def train_detector(
             heat_t, off_t, thing = (
                 torch.from_numpy(a) for a in instance_targets(crops.ids, crops.centres)
             )
-            loss = torch.nn.functional.cross_entropy(logits, y, weight=weight)
+            loss = segmentation_loss(logits, y, config.loss, weight)
             loss = loss + instance_loss(centre, offset, heat_t, off_t, thing)
         else:
             x, d, y, _ = _batch(train, rng, config.batch, config.crop)
-            loss = torch.nn.functional.cross_entropy(net(x, d), y, weight=weight)
+            loss = segmentation_loss(net(x, d), y, config.loss, weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
