@@ -638,8 +638,10 @@ def train_detector(
     net = build_net(config)
     if isinstance(net, DeepLabV3Plus):
         # channels-last weights make every convolution (and so its input and output)
-        # channels-last: the same arithmetic, about 1.2x faster per training step on a
-        # CPU (benchmarks/RESULTS.md, detector_retrain); the files stay contiguous
+        # channels-last: the same functions, about 1.2x faster per training step on a CPU
+        # (benchmarks/RESULTS.md, detector_train_step). Sums run in another order and
+        # dropout draws its mask in memory order, so a run is reproducible from its seed
+        # but not bitwise equal to a contiguous one. The weight files stay contiguous.
         net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xDE7]))
