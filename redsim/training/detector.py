@@ -642,7 +642,7 @@ def train_detector(
         # (benchmarks/RESULTS.md, detector_train_step). Sums run in another order and
         # dropout draws its mask in memory order, so a run is reproducible from its seed
         # but not bitwise equal to a contiguous one. The weight files stay contiguous.
-        net = net.to(memory_format=torch.channels_last)
+        net = net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xDE7]))
     step, best, log = 0, -1.0, []
