@@ -432,7 +432,10 @@ def save_weights(path: Path, net: Any, extra: dict[str, Any]) -> Path:
         "format_version": FORMAT_VERSION,
         "model": _model_name(net),
         "network": net.config.to_dict(),
-        "state_dict": {k: v.detach().contiguous().clone() for k, v in net.state_dict().items()},
+        "state_dict": {
+            k: v.detach().clone(memory_format=torch.contiguous_format)
+            for k, v in net.state_dict().items()
+        },
         "provenance": {"git_commit": provenance.git_commit(), **provenance.versions()},
         **extra,
     }
