@@ -157,6 +157,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _split_fractions(text: str) -> tuple[float, float, float]:
+    """``--split TRAIN,VAL,TEST`` as three fractions (one clear error otherwise)."""
+    from redsim.errors import InvalidValueError
+
+    try:
+        parts = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3:
+        raise InvalidValueError(
+            f"--split takes three fractions TRAIN,VAL,TEST (e.g. 0.7,0.15,0.15), got {text!r}"
+        )
+    return parts[0], parts[1], parts[2]
+
+
 def _cmd_dataset_generate(args: argparse.Namespace) -> int:
     from redsim import geometry
     from redsim.dataset import generate as gen
@@ -169,6 +184,7 @@ def _cmd_dataset_generate(args: argparse.Namespace) -> int:
         seed=args.seed,
         height=height,
         width=width,
+        split=_split_fractions(args.split),
         randomization=Randomization(enabled=args.randomize),
     )
     from redsim.parallel import make_backend
@@ -517,6 +533,12 @@ def _add_dataset(sub: Any) -> None:
         "--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="parallel processes"
     )
     p.add_argument("--resolution", default="480x640", help="ROWSxCOLUMNS (default 480x640)")
+    p.add_argument(
+        "--split",
+        default="0.7,0.15,0.15",
+        help="train, validation and test fractions by scene (default 0.7,0.15,0.15); "
+        "1,0,0 makes a training-only dataset, e.g. extra scenes for `train detector --data`",
+    )
     p.add_argument(
         "--randomize",
         action="store_true",
@@ -895,7 +917,15 @@ def _add_train(sub: Any) -> None:
         choices=("none", "pixel", "feature"),
         help="depth fusion: none (RGB), pixel (RGB-D input) or feature (a depth encoder)",
     )
-    p.add_argument("--data", type=Path, required=True, help="RED-format dataset folder")
+    p.add_argument(
+        "--data",
+        type=Path,
+        required=True,
+        action="append",
+        help="RED-format dataset folder; repeat it to train on the train splits of several "
+        "(and validate on their val splits), e.g. extra scenes made with "
+        "`dataset generate --split 1,0,0`",
+    )
     p.add_argument(
         "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"
     )

@@ -251,6 +251,43 @@ def test_fine_skip_trains_and_is_stored_with_the_weights(dataset_dir, tmp_path) 
     assert det.segment(rgb, np.full((120, 160), 0.5)).shape == (120, 160)
 
 
+def test_training_draws_on_several_datasets(dataset_dir, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A training-only dataset (``--split 1,0,0``) adds its scenes to the train cache; the
+    run records its datasets and refuses to resume on others."""
+    from redsim.cli import main
+    from redsim.dataset.readers import open_dataset
+
+    extra = tmp_path / "extra"
+    assert main(
+        [
+            "dataset", "generate", "--out", str(extra), "--scenes", "1", "--seed", "8",
+            "--resolution", "120x160", "--split", "1,0,0", "--workers", "1", "--quiet",
+        ]
+    ) == 0  # fmt: skip
+    assert open_dataset(extra).splits() == {"train": ("scene_0000",), "val": (), "test": ()}
+    assert main(["dataset", "generate", "--out", str(tmp_path / "x"), "--split", "1,0"]) != 0
+    assert "three fractions TRAIN,VAL,TEST" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    a, b = open_dataset(dataset_dir), open_dataset(extra)
+    one = dt.build_data(a, "train", 30, (120, 160), tmp_path / "one")
+    both = dt.build_data([a, b], "train", 30, (120, 160), tmp_path / "both")
+    assert len(both) == len(one) + 6
+    np.testing.assert_array_equal(both.label[: len(one)], one.label)
+    np.testing.assert_array_equal(both.rgb[len(one) :][0], dt.build_data(
+        b, "train", 30, (120, 160), tmp_path / "b"
+    ).rgb[0])  # fmt: skip
+    # the cache knows its sources: asking for one dataset in the two-dataset folder redoes it
+    assert len(dt.build_data(a, "train", 30, (120, 160), tmp_path / "both")) == len(one)
+    out = tmp_path / "run"
+    cfg = _cfg(steps=4, eval_every=2)
+    summary = dt.train_detector([dataset_dir, extra], out, cfg, progress=False, stop_after=2)
+    assert summary["data"] == [str(dataset_dir), str(extra)]
+    assert len(dt.SegmentationData.load(out / "data" / "train")) == len(one) + 6
+    with pytest.raises(RedsimError, match="trained on"):
+        dt.train_detector(dataset_dir, out, cfg, progress=False)
+    assert dt.train_detector([dataset_dir, extra], out, cfg, progress=False)["steps_done"] == 4
+
+
 def test_learned_detector_interface(trained, dataset_dir) -> None:  # type: ignore[no-untyped-def]
     from redsim.dataset.readers import open_dataset
 

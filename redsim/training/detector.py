@@ -26,7 +26,7 @@ import math
 import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -216,13 +216,27 @@ def build_data(
 ) -> SegmentationData:
     """Decode every ``stride``-th view of a split into ``folder`` (atomically; reused).
 
-    ``instances``: also keep the instance ids (a cache decoded without them is redone)."""
-    if (folder / "done.json").is_file() and (not instances or (folder / "instance.npy").is_file()):
-        return SegmentationData.load(folder)
-    scenes = reader.split(split)
-    if not scenes:
-        raise RedsimError(f"{reader.root} has no {split!r} scenes")
-    views = [(s, v) for s in scenes for v in range(0, 180, stride)]
+    ``reader``: one dataset reader, or a list of them: their ``split`` scenes are decoded
+    one after the other into one cache (e.g. a dataset's train split and the scenes of a
+    training-only dataset made with ``dataset generate --split 1,0,0``). The cache records
+    its sources and is redone when they change. ``instances``: also keep the instance ids
+    (a cache decoded without them is redone)."""
+    readers = list(reader) if isinstance(reader, (list, tuple)) else [reader]
+    sources = [
+        {"root": str(Path(r.root).resolve()), "scenes": list(r.split(split))} for r in readers
+    ]
+    done = folder / "done.json"
+    if done.is_file() and (not instances or (folder / "instance.npy").is_file()):
+        record = json.loads(done.read_text())
+        # a cache written before sources were recorded holds one dataset's split
+        if record.get("sources", sources if len(readers) == 1 else None) == sources and (
+            record.get("stride", stride) == stride
+        ):
+            return SegmentationData.load(folder)
+    views = [(r, s, v) for r in readers for s in r.split(split) for v in range(0, 180, stride)]
+    if not views:
+        roots = ", ".join(str(r.root) for r in readers)
+        raise RedsimError(f"{roots}: no {split!r} scenes")
     h, w = resolution
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -240,12 +254,13 @@ def build_data(
         from tqdm import tqdm
 
         it = tqdm(it, total=len(views), desc=f"decode {split}", unit="view")
-    infos: dict[str, Any] = {}
-    for k, (sid, v) in it:
-        info = infos.get(sid) or infos.setdefault(sid, reader.scene_info(sid))
-        view = reader.view(sid, v, rgb=True, depth=True, modal=True)
+    infos: dict[tuple[int, str], Any] = {}
+    for k, (r, sid, v) in it:
+        key = (id(r), sid)
+        info = infos.get(key) or infos.setdefault(key, r.scene_info(sid))
+        view = r.view(sid, v, rgb=True, depth=True, modal=True)
         if view.rgb is None:
-            raise RedsimError(f"{reader.root}: scene {sid} view {v} has no RGB image")
+            raise RedsimError(f"{r.root}: scene {sid} view {v} has no RGB image")
         rgb[k] = _resize(view.rgb, resolution, nearest=False)
         mm = np.rint(np.asarray(view.depth_m) * 1000.0).clip(0, 65535).astype(np.uint16)
         depth[k] = _resize(mm, resolution, nearest=True)
@@ -258,7 +273,10 @@ def build_data(
         if a is not None:
             a.flush()
     del rgb, depth, label, inst
-    io.atomic_write_json(tmp / "done.json", {"split": split, "stride": stride, "views": len(views)})
+    io.atomic_write_json(
+        tmp / "done.json",
+        {"split": split, "stride": stride, "views": len(views), "sources": sources},
+    )
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
     return SegmentationData.load(folder)
@@ -617,7 +635,7 @@ def _lr_at(step: int, cfg: DetectorTrainConfig) -> float:
 
 
 def train_detector(
-    data_dir: str | os.PathLike[str],
+    data_dir: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str],
     config: DetectorTrainConfig,
     *,
@@ -627,7 +645,10 @@ def train_detector(
 ) -> dict[str, Any]:
     """Train (or resume) in ``out``; returns the summary written to ``out/metrics.json``.
 
-    ``stop_after``: stop once this many steps are done in total (a test's interruption).
+    ``data_dir``: a RED-format dataset, or several: training then draws from all their
+    train splits and validates on all their val splits (a dataset generated with
+    ``--split 1,0,0`` adds training scenes only). ``stop_after``: stop once this many
+    steps are done in total (a test's interruption).
     """
     from redsim.dataset.readers import open_dataset
 
@@ -635,7 +656,11 @@ def train_detector(
     out.mkdir(parents=True, exist_ok=True)
     if config.threads > 0:
         torch.set_num_threads(config.threads)
-    reader = open_dataset(data_dir)
+    dirs = [data_dir] if isinstance(data_dir, (str, os.PathLike)) else [d for d in data_dir]
+    if not dirs:
+        raise InvalidValueError("train_detector needs at least one dataset folder")
+    readers = [open_dataset(d) for d in dirs]
+    roots = [str(Path(r.root).resolve()) for r in readers]
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(config.seed)
     net = build_net(config)
@@ -659,6 +684,12 @@ def train_detector(
                 f"{out} holds a run with config {state['config']}; this run asks for "
                 f"{config.to_dict()}. Resume with the same settings or use another --out"
             )
+        # a checkpoint written before the datasets were recorded names none
+        if state.get("data", roots) != roots:
+            raise RedsimError(
+                f"{out} holds a run trained on {state['data']}; this run asks for {roots}. "
+                "Resume with the same --data folders or use another --out"
+            )
         net.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer"])
         rng.bit_generator.state = json.loads(state["rng"])
@@ -668,7 +699,7 @@ def train_detector(
         init_from(net, config.init)
     panoptic = config.model == "panoptic"
     train = build_data(
-        reader,
+        readers,
         "train",
         config.view_stride,
         config.resolution,
@@ -677,7 +708,7 @@ def train_detector(
         instances=panoptic,
     )
     val = build_data(
-        reader,
+        readers,
         "val",
         config.val_stride,
         config.resolution,
@@ -758,6 +789,7 @@ def train_detector(
                 {
                     "format": FORMAT + "-train",
                     "config": config.to_dict(),
+                    "data": roots,
                     "state_dict": net.state_dict(),
                     "optimizer": opt.state_dict(),
                     "rng": json.dumps(rng.bit_generator.state),
@@ -772,7 +804,7 @@ def train_detector(
         bar.close()
     summary = {
         "config": config.to_dict(),
-        "data": str(data_dir),
+        "data": str(dirs[0]) if len(dirs) == 1 else [str(d) for d in dirs],
         "steps_done": step,
         "best_val_score": best,
         "val_score": {"pointnet-seg": "target_iou", "panoptic": "ap"}.get(config.model, "mean_iu"),
