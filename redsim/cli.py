@@ -159,17 +159,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _split_fractions(text: str) -> tuple[float, float, float]:
     """``--split TRAIN,VAL,TEST`` as three fractions (one clear error otherwise)."""
-    from redsim.errors import InvalidValueError
-
     try:
-        parts = tuple(float(x) for x in text.split(","))
+        train, val, test = (float(x) for x in text.split(","))
     except ValueError:
-        parts = ()
-    if len(parts) != 3:
         raise InvalidValueError(
             f"--split takes three fractions TRAIN,VAL,TEST (e.g. 0.7,0.15,0.15), got {text!r}"
-        )
-    return parts[0], parts[1], parts[2]
+        ) from None
+    return train, val, test
 
 
 def _cmd_dataset_generate(args: argparse.Namespace) -> int:

@@ -656,7 +656,7 @@ def train_detector(
     out.mkdir(parents=True, exist_ok=True)
     if config.threads > 0:
         torch.set_num_threads(config.threads)
-    dirs = [data_dir] if isinstance(data_dir, (str, os.PathLike)) else [d for d in data_dir]
+    dirs = [data_dir] if isinstance(data_dir, (str, os.PathLike)) else list(data_dir)
     if not dirs:
         raise InvalidValueError("train_detector needs at least one dataset folder")
     readers = [open_dataset(d) for d in dirs]
