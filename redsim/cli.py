@@ -288,6 +288,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         threads=args.threads,
         fine=args.fine,
         init=str(args.init) if args.init is not None else "",
+        ema=args.ema,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
     name = args.model if args.model != "deeplabv3" else f"deeplab-{args.depth}"
@@ -966,6 +967,13 @@ def _add_train(sub: Any) -> None:
         type=Path,
         default=None,
         help="start from these detector weights (e.g. a deeplabv3 best.pt for a panoptic run)",
+    )
+    p.add_argument(
+        "--ema",
+        type=float,
+        default=0.0,
+        help="decay of a moving average of the weights that validation scores and best.pt "
+        "keeps (e.g. 0.999; 0: none)",
     )
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -235,6 +235,54 @@ def test_stopped_run_resumes_to_the_same_weights(trained, dataset_dir, tmp_path)
         dt.train_detector(dataset_dir, out, _cfg(lr=1e-3), progress=False)
 
 
+def test_weight_average_follows_the_weights_and_their_statistics() -> None:
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.BatchNorm1d(4))
+    start = {k: v.clone() for k, v in net.state_dict().items()}
+    avg = dt.WeightAverage(net, 0.5)
+    net.train()
+    net(torch.randn(16, 3))  # moves the batch-norm statistics
+    with torch.no_grad():
+        net[0].weight.add_(1.0)
+    avg.update(net, 0)  # the ramp: decay min(0.5, 1 / 10)
+    torch.testing.assert_close(avg.net[0].weight, 0.1 * start["0.weight"] + 0.9 * net[0].weight)
+    bn, mean = avg.net[1], 0.1 * start["1.running_mean"] + 0.9 * net[1].running_mean
+    torch.testing.assert_close(bn.running_mean, mean)
+    assert int(bn.num_batches_tracked) == 1 and not avg.net.training
+    before = avg.net[0].weight.clone()
+    avg.update(net, 100)  # past the ramp: the decay itself
+    torch.testing.assert_close(avg.net[0].weight, 0.5 * before + 0.5 * net[0].weight)
+    assert not any(p.requires_grad for p in avg.net.parameters())
+    with pytest.raises(InvalidValueError, match="ema"):
+        dt.DetectorTrainConfig(ema=1.0)
+
+
+def test_averaged_run_trains_alike_resumes_and_keeps_the_average(
+    trained, dataset_dir, tmp_path
+) -> None:  # type: ignore[no-untyped-def]
+    """``ema``: the raw weights train exactly as without it; validation and best.pt get
+    the average, which survives an interruption bit for bit."""
+    whole, resumed = tmp_path / "whole", tmp_path / "resumed"
+    # one validation, at the end: best.pt is the final average
+    dt.train_detector(dataset_dir, whole, _cfg(ema=0.9, eval_every=24), progress=False)
+    dt.train_detector(dataset_dir, resumed, _cfg(ema=0.9), progress=False, stop_after=13)
+    dt.train_detector(dataset_dir, resumed, _cfg(ema=0.9), progress=False)
+    plain = torch.load(trained / "checkpoint.pt", weights_only=True)
+    a = torch.load(whole / "checkpoint.pt", weights_only=True)
+    b = torch.load(resumed / "checkpoint.pt", weights_only=True)
+    assert "ema_state_dict" not in plain
+    net, meta = load_weights(whole / "best.pt")
+    assert meta["train"]["ema"] == 0.9 and meta["step"] == 24
+    best = net.state_dict()
+    for k in plain["state_dict"]:
+        torch.testing.assert_close(a["state_dict"][k], plain["state_dict"][k], rtol=0, atol=0)
+        torch.testing.assert_close(b["ema_state_dict"][k], a["ema_state_dict"][k], rtol=0, atol=0)
+        torch.testing.assert_close(best[k], a["ema_state_dict"][k], rtol=0, atol=0)
+    assert not torch.equal(
+        a["ema_state_dict"]["classifier.weight"], a["state_dict"]["classifier.weight"]
+    )
+
+
 def test_fine_skip_trains_and_is_stored_with_the_weights(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "fine"
     dt.train_detector(

@@ -98,6 +98,12 @@ class DetectorTrainConfig:
     fine: int = 0
     """``deeplabv3``: channels of the stride-2 decoder skip (:class:`SegNetConfig`'s
     ``fine``; 0: none)."""
+    ema: float = 0.0
+    """Decay of an exponential moving average of the weights and batch-norm statistics
+    (0: none). With it, validation, ``best.pt`` and the shipped weights are the average,
+    not the raw weights; training itself is unchanged. The decay ramps up as
+    ``min(ema, (1 + step) / (10 + step))`` so that early averages do not hold on to the
+    random start."""
     init: str = ""
     """A detector weights file to start from (e.g. the shipped semantic weights for a
     ``panoptic`` run: its new instance heads start fresh); "": random initialisation.
@@ -124,6 +130,8 @@ class DetectorTrainConfig:
             raise InvalidValueError(
                 "init (starting weights) is for the deeplabv3 and panoptic models"
             )
+        if not 0.0 <= self.ema < 1.0:
+            raise InvalidValueError(f"ema (a decay) must be in [0, 1), got {self.ema}")
         for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
             if int(getattr(self, name)) < 1:
                 raise InvalidValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -627,6 +635,33 @@ def _validate(
 # --------------------------------------------------------------------------- training
 
 
+class WeightAverage:
+    """An exponential moving average of a network's weights and floating-point buffers
+    (the batch-norm running statistics; integer buffers such as the batch count are
+    copied). ``net`` is the averaged copy, always in eval mode."""
+
+    def __init__(self, net: torch.nn.Module, decay: float) -> None:
+        import copy
+
+        self.decay = decay
+        self.net = copy.deepcopy(net).eval()
+        for p in self.net.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, net: torch.nn.Module, step: int) -> None:
+        """Fold in ``net`` after optimiser step ``step`` (0-based)."""
+        d = min(self.decay, (1.0 + step) / (10.0 + step))
+        mine = list(self.net.parameters())
+        theirs = [p.detach() for p in net.parameters()]
+        torch._foreach_lerp_(mine, theirs, 1.0 - d)
+        for a, b in zip(self.net.buffers(), net.buffers(), strict=True):
+            if a.dtype.is_floating_point:
+                a.lerp_(b, 1.0 - d)
+            else:
+                a.copy_(b)
+
+
 def _lr_at(step: int, cfg: DetectorTrainConfig) -> float:
     if step < cfg.warmup:
         return cfg.lr * (step + 1) / cfg.warmup
@@ -697,6 +732,11 @@ def train_detector(
         step, best, log = state["step"], state["best"], json.loads(state["log"])
     elif config.init:
         init_from(net, config.init)
+    # the averaged copy is what validation scores and best.pt keeps
+    ema = WeightAverage(net, config.ema) if config.ema > 0 else None
+    if ema is not None and ckpt_path.is_file():
+        ema.net.load_state_dict(state["ema_state_dict"])
+    scored = net if ema is None else ema.net
     panoptic = config.model == "panoptic"
     train = build_data(
         readers,
@@ -762,6 +802,8 @@ def train_detector(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        if ema is not None:
+            ema.update(net, step)
         step += 1
         lv = float(loss.detach())
         running = 0.95 * running + 0.05 * lv if step > 1 else lv
@@ -769,7 +811,7 @@ def train_detector(
             bar.update(1)
             bar.set_postfix_str(f"loss {running:.3f}")
         if step % config.eval_every == 0 or step == config.steps:
-            score, m = _validate(net, val, config)
+            score, m = _validate(scored, val, config)
             entry = {
                 "step": step,
                 "loss": running,
@@ -782,7 +824,7 @@ def train_detector(
             if score > best:
                 best = score
                 save_weights(
-                    out / "best.pt", net, {"train": config.to_dict(), "step": step, "val": m}
+                    out / "best.pt", scored, {"train": config.to_dict(), "step": step, "val": m}
                 )
             save(
                 ckpt_path,
@@ -791,6 +833,7 @@ def train_detector(
                     "config": config.to_dict(),
                     "data": roots,
                     "state_dict": net.state_dict(),
+                    **({} if ema is None else {"ema_state_dict": ema.net.state_dict()}),
                     "optimizer": opt.state_dict(),
                     "rng": json.dumps(rng.bit_generator.state),
                     "torch_rng": torch.get_rng_state(),
