@@ -289,6 +289,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         fine=args.fine,
         init=str(args.init) if args.init is not None else "",
         ema=args.ema,
+        rare_crops=args.rare_crops,
+        rare_temperature=args.rare_temperature,
     )
     summary = train_detector(args.data, args.out, config, progress=not args.quiet)
     name = args.model if args.model != "deeplabv3" else f"deeplab-{args.depth}"
@@ -967,6 +969,19 @@ def _add_train(sub: Any) -> None:
         type=Path,
         default=None,
         help="start from these detector weights (e.g. a deeplabv3 best.pt for a panoptic run)",
+    )
+    p.add_argument(
+        "--rare-crops",
+        type=float,
+        default=0.0,
+        help="fraction of each batch's crops placed on a pixel of a rare class, drawn by "
+        "rare class sampling (0: all crops uniform)",
+    )
+    p.add_argument(
+        "--rare-temperature",
+        type=float,
+        default=0.01,
+        help="temperature of the rare class sampling (lower: the rarest classes more often)",
     )
     p.add_argument(
         "--ema",

@@ -283,6 +283,44 @@ def test_averaged_run_trains_alike_resumes_and_keeps_the_average(
     )
 
 
+def test_rare_class_crops_land_on_rare_classes() -> None:
+    """Rare class sampling: a class of few pixels is drawn far more often than a large
+    one, and a placed crop always holds a pixel of the drawn class."""
+    n, h, w = 6, 40, 60
+    label = np.zeros((n, h, w), np.uint8)
+    label[:, 10:30, 5:35] = 3  # a large object in every view
+    label[4, 37, 58] = 7  # one pixel of a thin one, in view 4, at the corner
+    label[1, 0, 0] = 9
+    data = dt.SegmentationData(
+        np.zeros((n, h, w, 3), np.uint8), np.zeros((n, h, w), np.uint16), label
+    )
+    rare = dt.RareClassCrops.build(data, 18, 0.01)
+    assert list(rare.classes) == [3, 7, 9]
+    assert rare.share[7] == rare.share[9] == 1 / (n * h * w)
+    assert rare.prob[1] > 0.45 and rare.prob[0] < 1e-3  # exp(-0.25 / 0.01) against 1
+    assert [list(v) for v in rare.views] == [list(range(n)), [4], [1]]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        view, y0, x0 = rare.place(data, rng, (16, 24))
+        assert 0 <= y0 <= h - 16 and 0 <= x0 <= w - 24
+        assert np.any(label[view, y0 : y0 + 16, x0 : x0 + 24] > 0)
+    _, _, y, _ = dt._batch(data, np.random.default_rng(1), 8, (16, 24), rare, 8)
+    assert all(bool((yy == 7).any() or (yy == 9).any() or (yy == 3).any()) for yy in y)
+    hits = sum(int((yy == 7).any() or (yy == 9).any()) for yy in y)
+    assert hits >= 6  # the two one-pixel classes hold nearly all the draws
+    with pytest.raises(InvalidValueError, match="rare_crops"):
+        dt.DetectorTrainConfig(rare_crops=1.5)
+    with pytest.raises(InvalidValueError, match="rare_temperature"):
+        dt.DetectorTrainConfig(rare_temperature=0.0)
+
+
+def test_rare_crops_train_and_are_recorded(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "rare"
+    dt.train_detector(dataset_dir, out, _cfg(steps=8, eval_every=8, rare_crops=0.5), progress=False)
+    _, meta = load_weights(out / "best.pt")
+    assert meta["train"]["rare_crops"] == 0.5 and meta["train"]["rare_temperature"] == 0.01
+
+
 def test_fine_skip_trains_and_is_stored_with_the_weights(dataset_dir, tmp_path) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "fine"
     dt.train_detector(

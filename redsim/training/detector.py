@@ -98,6 +98,12 @@ class DetectorTrainConfig:
     fine: int = 0
     """``deeplabv3``: channels of the stride-2 decoder skip (:class:`SegNetConfig`'s
     ``fine``; 0: none)."""
+    rare_crops: float = 0.0
+    """The fraction of each batch's crops placed on a pixel of a rarely seen object class
+    (:class:`RareClassCrops`: class ``c`` drawn with probability proportional to
+    ``exp((1 - f_c) / rare_temperature)``, ``f_c`` its share of the training pixels, as in
+    DAFormer's rare class sampling, Hoyer et al., CVPR 2022); 0: every crop uniform."""
+    rare_temperature: float = 0.01
     ema: float = 0.0
     """Decay of an exponential moving average of the weights and batch-norm statistics
     (0: none). With it, validation, ``best.pt`` and the shipped weights are the average,
@@ -130,6 +136,14 @@ class DetectorTrainConfig:
             raise InvalidValueError(
                 "init (starting weights) is for the deeplabv3 and panoptic models"
             )
+        if not 0.0 <= self.rare_crops <= 1.0:
+            raise InvalidValueError(
+                f"rare_crops (a fraction) must be in [0, 1], got {self.rare_crops}"
+            )
+        if not self.rare_temperature > 0:
+            raise InvalidValueError(f"rare_temperature must be > 0, got {self.rare_temperature}")
+        if self.rare_crops > 0 and self.model == "pointnet-seg":
+            raise InvalidValueError("rare_crops places image crops: it is for the deeplabv3 model")
         if not 0.0 <= self.ema < 1.0:
             raise InvalidValueError(f"ema (a decay) must be in [0, 1), got {self.ema}")
         for name in ("steps", "batch", "view_stride", "val_stride", "eval_every"):
@@ -300,23 +314,81 @@ class InstanceCrops:
     centres: list[dict[int, tuple[float, float]]]
 
 
+@dataclasses.dataclass
+class RareClassCrops:
+    """Where to place crops on rare classes: each object class's probability of being
+    drawn and the training views that hold it (built once from the labels)."""
+
+    classes: NDArray[np.int64]
+    prob: NDArray[np.float64]
+    views: list[NDArray[np.int64]]
+    share: NDArray[np.float64]
+    """Each class's share of the training pixels (all classes, background first)."""
+
+    @staticmethod
+    def build(data: SegmentationData, classes: int, temperature: float) -> RareClassCrops:
+        n = len(data)
+        counts = np.zeros((n, classes), np.int64)
+        for k in range(0, n, 256):
+            block = np.asarray(data.label[k : k + 256]).reshape(min(256, n - k), -1)
+            for j, row in enumerate(block):
+                counts[k + j] = np.bincount(row, minlength=classes)[:classes]
+        total = counts.sum(axis=0).astype(np.float64)
+        share = total / total.sum()
+        present = np.flatnonzero(total[1:] > 0) + 1  # object classes seen in training
+        if present.size == 0:
+            raise RedsimError("rare_crops: the training views hold no object pixels")
+        logit = (1.0 - share[present]) / temperature
+        prob = np.exp(logit - logit.max())
+        return RareClassCrops(
+            present,
+            prob / prob.sum(),
+            [np.flatnonzero(counts[:, c] > 0) for c in present],
+            share,
+        )
+
+    def place(
+        self, data: SegmentationData, rng: np.random.Generator, crop: tuple[int, int]
+    ) -> tuple[int, int, int]:
+        """(view, top row, left column) of a crop that holds a pixel of a drawn class."""
+        k = int(rng.choice(len(self.classes), p=self.prob))
+        view = int(rng.choice(self.views[k]))
+        _, h, w = data.label.shape
+        pixels = np.flatnonzero(np.asarray(data.label[view]).ravel() == self.classes[k])
+        py, px = divmod(int(rng.choice(pixels)), w)
+        ch, cw = crop
+        y0 = int(rng.integers(max(0, py - ch + 1), min(py, h - ch) + 1))
+        x0 = int(rng.integers(max(0, px - cw + 1), min(px, w - cw) + 1))
+        return view, y0, x0
+
+
 def _batch(
-    data: SegmentationData, rng: np.random.Generator, batch: int, crop: tuple[int, int]
+    data: SegmentationData,
+    rng: np.random.Generator,
+    batch: int,
+    crop: tuple[int, int],
+    rare: RareClassCrops | None = None,
+    rare_count: int = 0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, InstanceCrops | None]:
     """Random crops (flipped half the time): RGB, depth, class labels and, where the
-    data hold them, the crops' instances."""
+    data hold them, the crops' instances. With ``rare``, the first ``rare_count`` crops
+    are placed on a rare class's pixel (:class:`RareClassCrops`)."""
     from redsim.detection.instance import object_centres
 
     n, h, w = data.label.shape
     idx = rng.integers(0, n, size=batch)
     ch, cw = crop
+    placed = [rare.place(data, rng, crop) for _ in range(rare_count)] if rare is not None else []
     rgb = np.empty((batch, ch, cw, 3), np.uint8)
     dep = np.empty((batch, ch, cw), np.uint16)
     lab = np.empty((batch, ch, cw), np.uint8)
     ins = np.empty((batch, ch, cw), np.uint8) if data.instance is not None else None
     centres: list[dict[int, tuple[float, float]]] = []
     for b, i in enumerate(idx):
-        y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+        if b < len(placed):
+            i, y0, x0 = placed[b]
+        else:
+            y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
         sl = (int(i), slice(y0, y0 + ch), slice(x0, x0 + cw))
         r, d, lb = data.rgb[sl], data.depth_mm[sl], data.label[sl]
         ib = data.instance[sl] if data.instance is not None else None
@@ -652,7 +724,7 @@ class WeightAverage:
     def update(self, net: torch.nn.Module, step: int) -> None:
         """Fold in ``net`` after optimiser step ``step`` (0-based)."""
         d = min(self.decay, (1.0 + step) / (10.0 + step))
-        mine = list(self.net.parameters())
+        mine: list[torch.Tensor] = list(self.net.parameters())
         theirs = [p.detach() for p in net.parameters()]
         torch._foreach_lerp_(mine, theirs, 1.0 - d)
         for a, b in zip(self.net.buffers(), net.buffers(), strict=True):
@@ -766,6 +838,10 @@ def train_detector(
             ]
         w = np.where(freq > 0, 1.0 / np.sqrt(np.maximum(freq, 1.0) / freq.sum()), 0.0)
         weight = torch.tensor(w / w[freq > 0].mean(), dtype=torch.float32)
+    rare, rare_count = None, 0
+    if config.rare_crops > 0:
+        rare = RareClassCrops.build(train, net.config.classes, config.rare_temperature)
+        rare_count = round(config.rare_crops * config.batch)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -788,7 +864,7 @@ def train_detector(
         elif panoptic:
             from redsim.detection.instance import instance_loss, instance_targets
 
-            x, d, y, crops = _batch(train, rng, config.batch, config.crop)
+            x, d, y, crops = _batch(train, rng, config.batch, config.crop, rare, rare_count)
             assert crops is not None
             logits, centre, offset = net.forward_all(x, d)
             heat_t, off_t, thing = (
@@ -797,7 +873,7 @@ def train_detector(
             loss = segmentation_loss(logits, y, config.loss, weight)
             loss = loss + instance_loss(centre, offset, heat_t, off_t, thing)
         else:
-            x, d, y, _ = _batch(train, rng, config.batch, config.crop)
+            x, d, y, _ = _batch(train, rng, config.batch, config.crop, rare, rare_count)
             loss = segmentation_loss(net(x, d), y, config.loss, weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
