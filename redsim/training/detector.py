@@ -104,6 +104,8 @@ class DetectorTrainConfig:
     ``exp((1 - f_c) / rare_temperature)``, ``f_c`` its share of the training pixels, as in
     DAFormer's rare class sampling, Hoyer et al., CVPR 2022); 0: every crop uniform."""
     rare_temperature: float = 0.01
+    """The temperature of :attr:`rare_crops`' class draw: lower draws the rarest classes
+    more often (0.01, DAFormer's, gives 0.2-12 % per class on the RED training views)."""
     ema: float = 0.0
     """Decay of an exponential moving average of the weights and batch-norm statistics
     (0: none). With it, validation, ``best.pt`` and the shipped weights are the average,
