@@ -67,18 +67,17 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def _mean_iu(cm: np.ndarray) -> float:
-    from redsim.training.detector import segmentation_metrics
-
-    return segmentation_metrics(cm)["mean_iu"]
-
-
 def main() -> None:
     import torch
 
     from redsim.dataset.readers import open_dataset
     from redsim.detection.checkpoint import load_weights
-    from redsim.training.detector import build_data, confusion_per_image, segmentation_metrics
+    from redsim.training.detector import (
+        build_data,
+        confusion_per_image,
+        paired_bootstrap,
+        segmentation_metrics,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--candidate", action="append", required=True, help="NAME=WEIGHTS")
@@ -128,46 +127,31 @@ def main() -> None:
         tmp.replace(file)
         per_view[name] = conf
 
-    # per-scene sums, resampled with replacement, the same draws for every candidate
-    scene_cm = {
-        n: np.stack([c[scene == s].sum(axis=0) for s in range(n_scenes)])
-        for n, c in per_view.items()
-    }
-    rng = np.random.default_rng(args.seed)
-    draws = [
-        np.bincount(rng.integers(0, n_scenes, n_scenes), minlength=n_scenes)
-        for _ in range(args.resamples)
-    ]
-    boot = {
-        n: np.array([_mean_iu(np.tensordot(w, cm, axes=1)) for w in draws])
-        for n, cm in scene_cm.items()
-    }
+    stats = paired_bootstrap(
+        per_view, scene, args.shipped, resamples=args.resamples, seed=args.seed
+    )
     from redsim.assets import catalog
 
     class_names = {e.class_id: k for k, e in catalog.load_catalog().items()}
     class_names[0] = "background"
     rows: list[dict[str, Any]] = []
-    base = boot[args.shipped]
     for name, path in candidates.items():
         total = per_view[name].sum(axis=0)
         m = segmentation_metrics(total)
         cm = total.astype(np.float64)
         union = cm.sum(0) + cm.sum(1) - np.diag(cm)
         iu = np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0.0)
-        diff = boot[name] - base
+        st = stats[name]
         rows.append(
             {
                 "name": name,
                 "weights": str(path),
                 "sha256_16": _sha(path),
                 **m,
-                "mean_iu_95": [float(np.percentile(boot[name], q)) for q in (2.5, 97.5)],
-                "diff_from_shipped": float(
-                    m["mean_iu"]
-                    - segmentation_metrics(per_view[args.shipped].sum(axis=0))["mean_iu"]
-                ),
-                "diff_95": [float(np.percentile(diff, q)) for q in (2.5, 97.5)],
-                "not_ahead": float((diff <= 0).mean()),
+                "mean_iu_95": st["value_95"],
+                "diff_from_shipped": st["diff"],
+                "diff_95": st["diff_95"],
+                "not_ahead": st["not_ahead"],
                 "class_iu": {class_names[c]: float(iu[c]) for c in range(len(iu))},
             }
         )

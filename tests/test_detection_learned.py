@@ -181,6 +181,36 @@ def test_metrics_from_a_confusion_matrix() -> None:
     assert all(lo <= hi for lo, hi in ci.values())
 
 
+def test_paired_bootstrap_resamples_groups_alike() -> None:
+    """Paired over the same groups: a detector against itself differs by exactly 0; one
+    that is right on every image is ahead in every resample; one group gives no spread."""
+    rng = np.random.default_rng(0)
+    truth = rng.integers(0, 3, (12, 50))
+    noisy = np.where(rng.random((12, 50)) < 0.3, (truth + 1) % 3, truth)
+
+    def confusions(pred: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(truth), 3, 3), np.int64)
+        for i in range(len(truth)):
+            np.add.at(out[i], (truth[i], pred[i]), 1)
+        return out
+
+    per = {"noisy": confusions(noisy), "same": confusions(noisy), "right": confusions(truth)}
+    groups = np.repeat(np.arange(4), 3)  # 4 scenes of 3 views
+    res = dt.paired_bootstrap(per, groups, "noisy", resamples=200)
+    assert res["same"]["diff"] == 0 and res["same"]["diff_95"] == [0.0, 0.0]
+    assert res["same"]["not_ahead"] == 1.0
+    assert res["right"]["value"] == 1.0 and res["right"]["not_ahead"] == 0.0
+    assert res["right"]["diff_95"][0] > 0
+    lo, hi = res["noisy"]["value_95"]
+    assert lo <= res["noisy"]["value"] <= hi and lo < hi
+    one = dt.paired_bootstrap(per, np.zeros(12, int), "noisy", resamples=20)
+    assert one["noisy"]["value_95"][0] == one["noisy"]["value_95"][1]
+    with pytest.raises(InvalidValueError, match="baseline"):
+        dt.paired_bootstrap(per, groups, "nope")
+    with pytest.raises(InvalidValueError, match="group labels"):
+        dt.paired_bootstrap(per, groups[:5], "noisy")
+
+
 # --------------------------------------------------------------------------- training
 
 

@@ -481,6 +481,57 @@ def bootstrap_intervals(
     }
 
 
+def paired_bootstrap(
+    per_image: dict[str, NDArray[np.integer]],
+    groups: NDArray[np.integer],
+    baseline: str,
+    metric: str = "mean_iu",
+    resamples: int = 2000,
+    seed: int = 0,
+) -> dict[str, dict[str, Any]]:
+    """Compare detectors scored on the same images, resampling whole groups (e.g. scenes).
+
+    ``per_image``: name -> (N, C, C) confusion matrix of each of the same N images;
+    ``groups``: (N,) the group of each image. A resample draws the groups with
+    replacement and sums their confusions; every detector gets the same draws, so the
+    differences are paired. Views of one scene are alike, so the scene, not the view,
+    is the unit that varies between data sets. Per name: ``value`` (``metric`` over all
+    images), ``value_95``, and against ``baseline``: ``diff``, ``diff_95`` and
+    ``not_ahead`` (the share of resamples where it is not above the baseline)."""
+    if baseline not in per_image:
+        raise InvalidValueError(f"baseline {baseline!r} is not one of {', '.join(per_image)}")
+    groups = np.asarray(groups)
+    ids, index = np.unique(groups, return_inverse=True)
+    sums: dict[str, NDArray[np.int64]] = {}
+    for name, cms in per_image.items():
+        if len(cms) != len(groups):
+            raise InvalidValueError(f"{name}: {len(cms)} images, but {len(groups)} group labels")
+        g = np.zeros((len(ids), *cms.shape[1:]), np.int64)
+        np.add.at(g, index, cms)
+        sums[name] = g
+    rng = np.random.default_rng(seed)
+    draws = [
+        np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))
+        for _ in range(resamples)
+    ]
+    boot = {
+        n: np.array([segmentation_metrics(np.tensordot(w, g, axes=1))[metric] for w in draws])
+        for n, g in sums.items()
+    }
+    value = {n: segmentation_metrics(g.sum(axis=0))[metric] for n, g in sums.items()}
+    out: dict[str, dict[str, Any]] = {}
+    for n in per_image:
+        d = boot[n] - boot[baseline]
+        out[n] = {
+            "value": value[n],
+            "value_95": [float(np.percentile(boot[n], q)) for q in (2.5, 97.5)],
+            "diff": value[n] - value[baseline],
+            "diff_95": [float(np.percentile(d, q)) for q in (2.5, 97.5)],
+            "not_ahead": float((d <= 0).mean()),
+        }
+    return out
+
+
 # --------------------------------------------------------------------------- weights
 
 
