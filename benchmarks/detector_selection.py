@@ -24,9 +24,10 @@ Reported per candidate: pixel acc, mean IU with a 95 % bootstrap interval over s
 IU, and the paired difference from ``--shipped``: the same resampled scenes for both,
 its 95 % interval, and the share of resamples where the candidate is not ahead.
 Views are decoded once into ``--cache``; each candidate's per-view confusion matrices
-are kept there too (``<name>.npz``, keyed by the weights file's checksum), so a rerun
+are kept there too (``<name>-<set hash>.npz``, checked against the weights' checksum), so a rerun
 with one more candidate scores only that one. Writes the ``detector_selection`` section
-of RESULTS.md and results/detector_selection.json.
+of RESULTS.md and results/detector_selection.json; with ``--report`` (e.g. the test
+split: the same paired table for views that choose nothing) ``detector_selection_report``.
 """
 
 from __future__ import annotations
@@ -88,6 +89,12 @@ def main() -> None:
     ap.add_argument("--resamples", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     ap.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md")
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="score a set that does not choose (e.g. --set data/red_dr240:test:3): the same "
+        "paired table, written to the detector_selection_report section, naming no winner",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     sets = [_parse_set(s) for s in (args.set or DEFAULT_SETS)]
@@ -97,9 +104,11 @@ def main() -> None:
 
     # the views, decoded once, and the scene of each view (the bootstrap's unit)
     parts, scene_of, n_scenes = [], [], 0
-    for k, (root, split, stride) in enumerate(sets):
+    for root, split, stride in sets:
         reader = open_dataset(root)
-        data = build_data(reader, split, stride, (240, 320), args.cache / f"set{k}", True)
+        data = build_data(
+            reader, split, stride, (240, 320), args.cache / f"{root.name}-{split}-{stride}", True
+        )
         per_scene = len(range(0, 180, stride))
         scenes = len(data) // per_scene
         if scenes * per_scene != len(data):
@@ -113,8 +122,8 @@ def main() -> None:
 
     per_view: dict[str, np.ndarray] = {}
     for name, path in candidates.items():
-        file = args.cache / f"{name}.npz"
         sha = _sha(path)
+        file = args.cache / f"{name}-{hashlib.sha256(repr(sets).encode()).hexdigest()[:8]}.npz"
         if file.is_file():
             z = np.load(file)
             if str(z["sha"]) == sha and z["confusion"].shape[0] == views:
@@ -157,11 +166,17 @@ def main() -> None:
         )
     rows.sort(key=lambda r: -r["mean_iu"])
     winner = rows[0]["name"]
+    rule = (
+        "Reported only: these views choose nothing."
+        if args.report
+        else f"Rule: the highest mean IU ships. Shipped before: `{args.shipped}`. "
+        f"Winner: **`{winner}`**."
+    )
     lines = [
-        f"Selection set: {' + '.join(f'`{r}` {s} every {k}' for r, s, k in sets)}; "
+        f"{'Report' if args.report else 'Selection'} set: "
+        f"{' + '.join(f'`{r}` {s} every {k}' for r, s, k in sets)}; "
         f"{views} views of {n_scenes} scenes. 95 % intervals: {args.resamples} bootstrap "
-        f"resamples of scenes, paired (the same scenes for every candidate). Rule: the highest "
-        f"mean IU ships. Shipped before: `{args.shipped}`. Winner: **`{winner}`**.",
+        f"resamples of scenes, paired (the same scenes for every candidate). {rule}",
         "",
         "| candidate | pixel acc | mean IU (95 %) | vs shipped (95 %) | resamples not ahead | "
         "knife | spoon | notebook | laundry_liquid |",
@@ -194,12 +209,13 @@ def main() -> None:
             "resamples": args.resamples,
             "seed": args.seed,
             "shipped": args.shipped,
-            "winner": winner,
+            "winner": None if args.report else winner,
             "rows": rows,
             "git_commit": git_commit(),
             "machine": machine(),
         }
-        write_section("detector_selection", text, payload)
+        section = "detector_selection_report" if args.report else "detector_selection"
+        write_section(section, text, payload)
 
 
 if __name__ == "__main__":
