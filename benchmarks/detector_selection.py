@@ -68,6 +68,32 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
+def _describe(path: Path) -> str:
+    """A candidate's recipe, from its weights file and, beside it, its run's metrics.json:
+    the training settings that differ from the defaults, and the number of datasets."""
+    import json
+
+    import torch
+
+    from redsim.training.detector import DetectorTrainConfig
+
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    # through from_dict: weights trained before a setting existed read its default
+    train = DetectorTrainConfig.from_dict(payload.get("train", {})).to_dict()
+    default = DetectorTrainConfig().to_dict()
+    keys = ("steps", "lr", "fine", "rare_crops", "ema", "loss")
+    parts = [f"seed {train['seed']}"]
+    parts += [f"{k.replace('_', '-')} {train[k]}" for k in keys if train[k] != default[k]]
+    run = path.parent / "metrics.json"
+    if run.is_file():
+        data = json.loads(run.read_text()).get("data")
+        if isinstance(data, str):
+            data = [data]
+        if isinstance(data, list):
+            parts.append(f"{len(data)} dataset{'s' if len(data) != 1 else ''}")
+    return ", ".join(parts)
+
+
 def main() -> None:
     import torch
 
@@ -155,6 +181,7 @@ def main() -> None:
             {
                 "name": name,
                 "weights": str(path),
+                "recipe": _describe(path),
                 "sha256_16": _sha(path),
                 **m,
                 "mean_iu_95": st["value_95"],
@@ -172,15 +199,21 @@ def main() -> None:
         else f"Rule: the highest mean IU ships. Shipped before: `{args.shipped}`. "
         f"Winner: **`{winner}`**."
     )
+    title = "on the test split, reported only" if args.report else "between runs"
     lines = [
+        f"## Choosing the detector {title} (`benchmarks/detector_selection.py`)",
+        "",
+        f"Commit `{git_commit()}`, {machine()['cpu']}, {machine()['date']}; "
+        f"{args.threads} torch threads.",
+        "",
         f"{'Report' if args.report else 'Selection'} set: "
         f"{' + '.join(f'`{r}` {s} every {k}' for r, s, k in sets)}; "
         f"{views} views of {n_scenes} scenes. 95 % intervals: {args.resamples} bootstrap "
         f"resamples of scenes, paired (the same scenes for every candidate). {rule}",
         "",
-        "| candidate | pixel acc | mean IU (95 %) | vs shipped (95 %) | resamples not ahead | "
+        "| candidate | recipe | pixel acc | mean IU (95 %) | vs shipped (95 %) | resamples not ahead | "
         "knife | spoon | notebook | laundry_liquid |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lo, hi = r["mean_iu_95"]
@@ -193,7 +226,7 @@ def main() -> None:
         )
         ahead = "-" if r["name"] == args.shipped else f"{r['not_ahead']:.3f}"
         lines.append(
-            f"| `{r['name']}` | {100 * r['pixel_acc']:.2f} | {100 * r['mean_iu']:.2f} "
+            f"| `{r['name']}` | {r['recipe']} | {100 * r['pixel_acc']:.2f} | {100 * r['mean_iu']:.2f} "
             f"({100 * lo:.2f}-{100 * hi:.2f}) | {vs} | "
             f"{ahead} | "
             f"{100 * ci['knife']:.1f} | {100 * ci['spoon']:.1f} | {100 * ci['notebook']:.1f} | "
