@@ -24,7 +24,8 @@ Reported per candidate: pixel acc, mean IU with a 95 % bootstrap interval over s
 IU, and the paired difference from ``--shipped``: the same resampled scenes for both,
 its 95 % interval, and the share of resamples where the candidate is not ahead.
 Views are decoded once into ``--cache``; each candidate's per-view confusion matrices
-are kept there too (``<name>-<set hash>.npz``, checked against the weights' checksum), so a rerun
+are kept there too (``<name>-<key>.npz``, the key hashing the set, its scenes and its
+labels; checked against the weights' checksum), so a rerun
 with one more candidate scores only that one. Writes the ``detector_selection`` section
 of RESULTS.md and results/detector_selection.json; with ``--report`` (e.g. the test
 split: the same paired table for views that choose nothing) ``detector_selection_report``.
@@ -99,6 +100,7 @@ def main() -> None:
 
     from redsim.dataset.readers import open_dataset
     from redsim.detection.checkpoint import load_weights
+    from redsim.errors import RedsimError
     from redsim.training.detector import (
         build_data,
         confusion_per_image,
@@ -123,22 +125,38 @@ def main() -> None:
     )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.report and not args.set:
+        raise SystemExit(
+            "--report needs --set (the views to report on, e.g. data/red_dr240:test:3)"
+        )
     sets = [_parse_set(s) for s in (args.set or DEFAULT_SETS)]
-    candidates = dict(_parse_candidate(c) for c in args.candidate)
+    if not args.report and any(split == "test" for _, split, _ in sets):
+        raise SystemExit("test views choose nothing: score them with --report")
+    pairs = [_parse_candidate(c) for c in args.candidate]
+    candidates = dict(pairs)
+    if len(candidates) != len(pairs):
+        names = [n for n, _ in pairs]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise SystemExit(f"--candidate names must differ; given more than once: {', '.join(twice)}")
     if args.shipped not in candidates:
         raise SystemExit(f"--shipped {args.shipped!r} is not a candidate: {', '.join(candidates)}")
 
     # the views, decoded once, and the scene of each view (the bootstrap's unit)
-    parts, scene_of, n_scenes = [], [], 0
+    parts, scene_of, n_scenes, sources = [], [], 0, []
     for root, split, stride in sets:
-        reader = open_dataset(root)
-        data = build_data(
-            reader, split, stride, (240, 320), args.cache / f"{root.name}-{split}-{stride}", True
-        )
+        folder = args.cache / f"{root.name}-{split}-{stride}"
+        try:
+            reader = open_dataset(root)
+            data = build_data(reader, split, stride, (240, 320), folder, True)
+        except RedsimError as exc:
+            raise SystemExit(f"--set {root}:{split}:{stride}: {exc}") from exc
+        # the decoded views' record (their datasets and scenes) and a checksum of their
+        # labels key the cache: a dataset regenerated in the same folder is scored anew
+        sources.append((folder / "done.json").read_text() + _sha(folder / "label.npy"))
         per_scene = len(range(0, 180, stride))
-        scenes = len(data) // per_scene
+        scenes = len(reader.split(split))
         if scenes * per_scene != len(data):
-            raise SystemExit(f"{root}: {len(data)} views is not {per_scene} per scene")
+            raise SystemExit(f"{root}: {len(data)} views decoded, not {per_scene} per scene")
         parts.append(data)
         scene_of.append(n_scenes + np.arange(len(data)) // per_scene)
         n_scenes += scenes
@@ -149,7 +167,8 @@ def main() -> None:
     per_view: dict[str, np.ndarray] = {}
     for name, path in candidates.items():
         sha = _sha(path)
-        file = args.cache / f"{name}-{hashlib.sha256(repr(sets).encode()).hexdigest()[:8]}.npz"
+        key = hashlib.sha256((repr(sets) + "".join(sources)).encode()).hexdigest()[:8]
+        file = args.cache / f"{name}-{key}.npz"
         if file.is_file():
             z = np.load(file)
             if str(z["sha"]) == sha and z["confusion"].shape[0] == views:
@@ -191,7 +210,8 @@ def main() -> None:
                 "class_iu": {class_names[c]: float(iu[c]) for c in range(len(iu))},
             }
         )
-    rows.sort(key=lambda r: -r["mean_iu"])
+    # the highest mean IU first; on a tie the shipped weights stay
+    rows.sort(key=lambda r: (-r["mean_iu"], r["name"] != args.shipped))
     winner = rows[0]["name"]
     rule = (
         "Reported only: these views choose nothing."

@@ -203,12 +203,23 @@ def test_paired_bootstrap_resamples_groups_alike() -> None:
     assert res["right"]["diff_95"][0] > 0
     lo, hi = res["noisy"]["value_95"]
     assert lo <= res["noisy"]["value"] <= hi and lo < hi
+    for name, cms in per.items():  # the value is the metric of all images summed
+        assert res[name]["value"] == pytest.approx(dt.segmentation_metrics(cms.sum(0))["mean_iu"])
+    # a group is its images wherever they lie: interleaved labels give the same resamples
+    order = np.argsort(np.tile(np.arange(3), 4), kind="stable")  # views 0, 3, 6, 9, 1, ...
+    shuffled = {n: c[order] for n, c in per.items()}
+    res2 = dt.paired_bootstrap(shuffled, groups[order] + 10, "noisy", resamples=200)
+    assert res2 == res
     one = dt.paired_bootstrap(per, np.zeros(12, int), "noisy", resamples=20)
     assert one["noisy"]["value_95"][0] == one["noisy"]["value_95"][1]
     with pytest.raises(InvalidValueError, match="baseline"):
         dt.paired_bootstrap(per, groups, "nope")
     with pytest.raises(InvalidValueError, match="group labels"):
         dt.paired_bootstrap(per, groups[:5], "noisy")
+    with pytest.raises(InvalidValueError, match="resamples"):
+        dt.paired_bootstrap(per, groups, "noisy", resamples=0)
+    with pytest.raises(InvalidValueError, match="1-D"):
+        dt.paired_bootstrap(per, groups.reshape(4, 3), "noisy")
 
 
 # --------------------------------------------------------------------------- training

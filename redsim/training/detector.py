@@ -500,7 +500,13 @@ def paired_bootstrap(
     ``not_ahead`` (the share of resamples where it is not above the baseline)."""
     if baseline not in per_image:
         raise InvalidValueError(f"baseline {baseline!r} is not one of {', '.join(per_image)}")
+    if resamples < 1:
+        raise InvalidValueError(f"resamples must be >= 1, got {resamples}")
     groups = np.asarray(groups)
+    if groups.ndim != 1:
+        raise InvalidValueError(
+            f"groups must be one label per image (1-D), got shape {groups.shape}"
+        )
     ids, index = np.unique(groups, return_inverse=True)
     sums: dict[str, NDArray[np.int64]] = {}
     for name, cms in per_image.items():
