@@ -103,6 +103,7 @@ def main() -> None:
     from redsim.errors import RedsimError
     from redsim.training.detector import (
         build_data,
+        class_ious,
         confusion_per_image,
         paired_bootstrap,
         segmentation_metrics,
@@ -165,9 +166,10 @@ def main() -> None:
     print(f"selection set: {views} views of {n_scenes} scenes")
 
     per_view: dict[str, np.ndarray] = {}
+    shas = {name: _sha(path) for name, path in candidates.items()}
+    key = hashlib.sha256((repr(sets) + "".join(sources)).encode()).hexdigest()[:8]
     for name, path in candidates.items():
-        sha = _sha(path)
-        key = hashlib.sha256((repr(sets) + "".join(sources)).encode()).hexdigest()[:8]
+        sha = shas[name]
         file = args.cache / f"{name}-{key}.npz"
         if file.is_file():
             z = np.load(file)
@@ -192,16 +194,14 @@ def main() -> None:
     for name, path in candidates.items():
         total = per_view[name].sum(axis=0)
         m = segmentation_metrics(total)
-        cm = total.astype(np.float64)
-        union = cm.sum(0) + cm.sum(1) - np.diag(cm)
-        iu = np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0.0)
+        iu = class_ious(total)
         st = stats[name]
         rows.append(
             {
                 "name": name,
                 "weights": str(path),
                 "recipe": _describe(path),
-                "sha256_16": _sha(path),
+                "sha256_16": shas[name],
                 **m,
                 "mean_iu_95": st["value_95"],
                 "diff_from_shipped": st["diff"],

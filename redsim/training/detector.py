@@ -443,16 +443,23 @@ def confusion_per_image(
     return out
 
 
+def class_ious(confusion: NDArray[np.integer]) -> NDArray[np.float64]:
+    """Each class's IU from a (C, C) confusion matrix; 0 for a class neither true nor
+    predicted anywhere."""
+    cm = np.asarray(confusion, dtype=np.float64)
+    tp = np.diag(cm)
+    union = cm.sum(axis=1) + cm.sum(axis=0) - tp
+    return np.where(union > 0, tp / np.maximum(union, 1), 0.0)
+
+
 def segmentation_metrics(confusion: NDArray[np.integer]) -> dict[str, float]:
     """Pixel acc, mean acc, mean IU, f.w. IU from a (C, C) confusion matrix; classes
     absent from the truth do not count in the means."""
     cm = np.asarray(confusion, dtype=np.float64)
     truth = cm.sum(axis=1)
-    pred = cm.sum(axis=0)
     tp = np.diag(cm)
     present = truth > 0
-    union = truth + pred - tp
-    iu = np.where(union > 0, tp / np.maximum(union, 1), 0.0)
+    iu = class_ious(confusion)
     acc = np.where(present, tp / np.maximum(truth, 1), 0.0)
     freq = truth / max(truth.sum(), 1.0)
     return {
@@ -1212,12 +1219,10 @@ def evaluate_detector(
     if per_image:
         stack = np.stack(per_image)
         total = stack.sum(axis=0)
-        cm = total.astype(np.float64)
-        union = cm.sum(0) + cm.sum(1) - np.diag(cm)
         result.update(
             metrics=segmentation_metrics(total),
             intervals_95=bootstrap_intervals(stack, seed=seed),
-            class_iu=[float(x) for x in np.where(union > 0, np.diag(cm) / np.maximum(union, 1), 0)],
+            class_iu=[float(x) for x in class_ious(total)],
             confusion=total.astype(np.int64).tolist(),
         )
         if instances_out is not None:
