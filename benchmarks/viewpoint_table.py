@@ -72,6 +72,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-aux{args.aux_visibility:g}" if args.aux_visibility is not None else ""
     out += f"-m{args.goal_margin:g}" if args.goal_margin is not None else ""
     out += f"-l{args.lstm}" if args.lstm else ""
+    out += "-ts" if args.target_stats else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -85,6 +86,7 @@ def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
         ("--num-points", args.num_points),
         ("--focus-points", args.focus_points),
         ("--crop", args.crop),
+        ("--target-stats", args.target_stats),
         ("--lstm", args.lstm),
     ]
 
@@ -104,7 +106,9 @@ def _cli(options: list[tuple[str, Any]]) -> list[str]:
     """The given options as arguments (unset ones, and 0 where it means off, left out)."""
     out: list[str] = []
     for flag, value in options:
-        if value is not None and (value != 0 or flag in _ZERO_MEANS_SOMETHING):
+        if value is True:  # a switch
+            out.append(flag)
+        elif value is not None and (value != 0 or flag in _ZERO_MEANS_SOMETHING):
             out += [flag, str(value)]
     return out
 
@@ -552,6 +556,9 @@ def main() -> None:
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
         p.add_argument("--crop", type=int, default=0, help="the student's target crop (0: none)")
         p.add_argument("--focus-points", type=int, default=0, help="the student's focus points")
+        p.add_argument(
+            "--target-stats", action="store_true", help="the student reads the target statistics"
+        )
         p.add_argument(
             "--aux-visibility", type=float, default=None, help="DAgger's auxiliary psi loss weight"
         )

@@ -351,6 +351,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         hparams=args.hparams,
         lstm=args.lstm,
         crop=args.crop,
+        target_stats=args.target_stats,
         num_points=args.num_points,
         delta=args.delta,
         num_envs=args.envs,
@@ -831,6 +832,13 @@ def _add_train(sub: Any) -> None:
         default=0,
         help="PointNet: side of a crop of the depth and target mask around the target, seen "
         "by a small CNN beside the points (0: none)",
+    )
+    p.add_argument(
+        "--target-stats",
+        action="store_true",
+        help="PointNet: also read statistics of the target mask's outline in the images (its "
+        "area; the share of the outline at the image edge, at missing depth, or in front of "
+        "a nearer surface)",
     )
     p.add_argument("--num-points", type=int, default=None, help="points per observation")
     p.add_argument(

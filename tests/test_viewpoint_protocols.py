@@ -607,6 +607,76 @@ def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: 
         net(obs_to_tensors({"points": obs["points"][None]}, False))
 
 
+def test_target_statistics_read_the_targets_outline() -> None:
+    """Area, compactness and the shares of the outline at the image edge, at missing depth
+    and in front of a nearer surface (2 cm: past the 1 cm gap, not the 3 cm one)."""
+    from redsim.policies.networks import NUM_TARGET_STATS, target_statistics
+
+    depth = torch.full((3, 10, 12), 0.5)
+    mask = torch.zeros(3, 10, 12)
+    mask[0, 3:7, 4:8] = 1.0  # a 4 x 4 target: 16 pixels, 16 outline edges
+    depth[0, 3:7, 8] = 0.48  # right of it, 2 cm nearer: 4 edges occluded
+    depth[0, 2, 4:8] = 0.0  # above it, no depth: 4 edges
+    depth[0, 7, 4:8] = 0.6  # below it, farther: free
+    mask[1, 0:2, 0:3] = 1.0  # in the corner: 5 of its 10 edges at the image's edge
+    stats = target_statistics(depth, mask)
+    assert stats.shape == (3, NUM_TARGET_STATS)
+    expected0 = [np.log1p(16) / 8, 1.0, 16 / 4 / 8, 0.0, 4 / 16, 4 / 16, 0.0]
+    assert torch.allclose(stats[0], torch.tensor(expected0, dtype=torch.float32))
+    assert torch.allclose(stats[1, 3:], torch.tensor([0.5, 0.0, 0.0, 0.0]))
+    assert torch.equal(stats[2], torch.zeros(NUM_TARGET_STATS))  # no target pixel
+    depth[0, 3:7, 8] = 0.45  # 5 cm nearer: past both gaps
+    assert torch.allclose(target_statistics(depth, mask)[0, 5:], torch.tensor([0.25, 0.25]))
+
+
+def test_target_statistics_served_trained_and_acting_live(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """The simulator's table of target statistics equals what the network computes from the
+    images it serves; DAgger trains a student that reads them, and the policy loaded from
+    its checkpoint acts on the live observation (points and grid images)."""
+    from redsim.observation import cloud_observation, grid_images
+    from redsim.policies.networks import network_config, target_statistics
+
+    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
+    n = len(sim.scene_ids)
+    rng = np.random.default_rng(0)
+    scenes = rng.integers(0, n, 64)
+    views = rng.integers(0, 180, 64)
+    targets = np.array([sim.instance_ids[s][rng.integers(0, sim.num_instances[s])] for s in scenes])
+    targets[0] = 99  # not an instance of the scene: no target pixel, all zero
+    obs = sim.observe_batch(scenes, views, targets, rng, images=True, poses=False)
+    computed = target_statistics(
+        torch.from_numpy(obs["depth"]), torch.from_numpy(obs["target_mask"].astype(np.float32))
+    )
+    assert torch.allclose(torch.from_numpy(obs["target_stats"]), computed, atol=1e-6)
+    assert float(computed[:, 1].sum()) > 32 and not obs["target_stats"][0].any()
+    with pytest.raises(InvalidValueError, match="for PointNet"):
+        network_config("cnn", target_stats=True)
+    cfg = make_config(
+        "pointnet-dagger", data=str(dataset_dir), num_points=64, target_stats=True, steps=40,
+        eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
+    )  # fmt: skip
+    assert cfg.task().images and cfg.network().uses_images
+    train(cfg, tmp_path / "run", progress=False, simulator=sim)
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
+    assert loss[-1] < loss[0]
+    policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
+    assert policy.uses_images  # type: ignore[attr-defined]
+    rec = sim.reader.view(sim.scene_ids[0], 30, depth=True, modal=True)
+    mask = rec.need("modal") == int(sim.instance_ids[0][0])
+    depth = rec.need("depth_m")
+    live = {
+        "points": cloud_observation(depth, mask, rec.intrinsics, np.random.default_rng(0),
+                                    policy.observation_config),  # type: ignore[attr-defined]
+        **grid_images(depth, mask),
+    }  # fmt: skip
+    policy.reset(live)
+    assert 0 <= policy.act(live) < 5
+
+
 def test_recurrent_dagger_trains_on_whole_episodes_and_resumes_exactly(
     dataset_dir: Path, sim: EmbodiedSimulator, tmp_path: Path
 ) -> None:

@@ -48,6 +48,8 @@ from redsim.errors import DatasetError, InvalidValueError
 from redsim.observation import ObservationConfig, focus_boxes, grid_shape, mask_boxes
 
 CACHE_VERSION = 2
+TARGET_STATS_VERSION = 1
+"""Version of the cached table of target statistics (bumped when their definition changes)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -356,6 +358,7 @@ class EmbodiedSimulator:
                 f"simulator cache {folder} was built for other scenes; delete it to rebuild"
             )
         self.cache_dir = folder
+        self._target_stats: NDArray[np.float32] | None = None
         # plain ndarray views of the memory maps (no memmap subclass overhead per gather)
         self._samples_flat = np.asarray(self._samples).reshape(-1)
         self._cloud_rows = np.asarray(self._cloud).reshape(-1, 4)
@@ -595,7 +598,55 @@ class EmbodiedSimulator:
             out["target_mask"] = (
                 masks if masks is not None else self._target_masks(base, target_ids)
             )
+            if masks is None:  # the cached masks: their statistics are looked up
+                out["target_stats"] = self._lookup_target_stats(base, target_ids)
         return out
+
+    def _lookup_target_stats(
+        self, base: NDArray[np.int64], targets: NDArray[np.int64]
+    ) -> NDArray[np.float32]:
+        """(B, k) :func:`redsim.policies.networks.target_statistics` of the cached target
+        masks (the detector's with a detector), from a table built on first use (once per
+        cache, atomically): what a network computes from the images, without the cost."""
+        if self._target_stats is None:
+            self._target_stats = self._load_target_stats(self.cache_dir)
+        scenes = base // geo.NUM_VIEWPOINTS
+        match = self.instance_ids[scenes] == targets[:, None]
+        cols = match.argmax(axis=1)
+        table = self._target_stats
+        rows = table.reshape(-1, table.shape[2], table.shape[3])[base, cols]
+        rows[~match.any(axis=1)] = 0.0  # not an instance of the scene: no target pixel
+        return rows
+
+    def _load_target_stats(self, folder: Path) -> NDArray[np.float32]:
+        import torch
+
+        from redsim.policies.networks import NUM_TARGET_STATS, target_statistics
+
+        path = folder / f"target_stats_v{TARGET_STATS_VERSION}.npy"
+        if not path.is_file():
+            n_inst = self.instance_ids.shape[1]
+            table = np.zeros(
+                (len(self.scene_ids), geo.NUM_VIEWPOINTS, n_inst, NUM_TARGET_STATS), np.float32
+            )
+            for si in range(len(self.scene_ids)):
+                modal = torch.from_numpy(np.asarray(self._modal[si]).astype(np.int64))
+                depth = torch.from_numpy(
+                    np.asarray(self._depth[si]).astype(np.float32) / np.float32(geo.DEPTH_SCALE)
+                )
+                for col, iid in enumerate(self.instance_ids[si]):
+                    if iid:
+                        mask = (modal == int(iid)).to(torch.float32)
+                        table[si, :, col] = target_statistics(depth, mask).numpy()
+            tmp = folder / f".target_stats-{os.getpid()}.npy"
+            np.save(tmp, table)
+            os.replace(tmp, path)
+        try:
+            return np.load(path)
+        except (OSError, ValueError) as exc:
+            raise DatasetError(
+                f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
+            ) from exc
 
     def _fresh_points(
         self, base: NDArray[np.int64], rng: np.random.Generator

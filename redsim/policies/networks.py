@@ -76,6 +76,12 @@ class PointNetConfig:
     crop_channels: tuple[int, ...] = (16, 32, 64)
     """Widths of the crop CNN's 3 x 3 convolutions (each but the last followed by a 2 x 2
     max-pool; the last is max-pooled over the crop)."""
+    target_stats: bool = False
+    """Also feed :data:`NUM_TARGET_STATS` statistics of the target mask in the depth and
+    target-mask grid images (:func:`target_statistics`: its area, and which share of its
+    outline borders the image edge, pixels without depth, or a surface in front of it), a
+    direct cue of occlusion that a few hundred sampled points carry only faintly. Such a
+    network reads the grid images as well as the points."""
 
     kind = "pointnet"
 
@@ -95,7 +101,7 @@ class PointNetConfig:
 
     @property
     def uses_images(self) -> bool:
-        return self.crop_size > 0
+        return self.crop_size > 0 or self.target_stats
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, **_fields(self)}
@@ -168,10 +174,15 @@ def _check_widths(name: str, values: tuple[int, ...], allow_empty: bool = False)
 
 
 def network_config(
-    kind: str, size: str = "default", lstm_hidden: int | None = None, crop_size: int = 0
+    kind: str,
+    size: str = "default",
+    lstm_hidden: int | None = None,
+    crop_size: int = 0,
+    target_stats: bool = False,
 ) -> NetworkConfig:
-    """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``),
-    with a target crop of ``crop_size`` (PointNet only; 0: none)."""
+    """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``,
+    ``released``), with a target crop of ``crop_size`` (PointNet only; 0: none) and the
+    target-mask statistics (``target_stats``, PointNet only)."""
     if kind not in KINDS:
         raise UnknownNameError("network kind", kind, KINDS)
     if size not in SIZES:
@@ -218,6 +229,12 @@ def network_config(
                 "a target crop is for PointNet networks (the CNN sees the images)"
             )
         cfg = dataclasses.replace(cfg, crop_size=crop_size)
+    if target_stats:
+        if not isinstance(cfg, PointNetConfig):
+            raise InvalidValueError(
+                "target statistics are for PointNet networks (the CNN sees the images)"
+            )
+        cfg = dataclasses.replace(cfg, target_stats=True)
     return cfg
 
 
@@ -341,7 +358,8 @@ class PointNetActorCritic(ActorCritic):
         in_ch = 7 if config.target_centred else 4
         pooled = config.point_channels[-1] * (2 if config.pooling == "max+mean" else 1)
         crop_dim = config.crop_channels[-1] + 4 if config.crop_size else 0
-        super().__init__(pooled + crop_dim, config.head_hidden, config.lstm_hidden)
+        stats_dim = NUM_TARGET_STATS if config.target_stats else 0
+        super().__init__(pooled + crop_dim + stats_dim, config.head_hidden, config.lstm_hidden)
         self.config = config
         self.point_mlp = _mlp([in_ch, *config.point_channels], final_activation=True)
         self.crop_cnn: nn.Sequential | None = None
@@ -391,15 +409,78 @@ class PointNetActorCritic(ActorCritic):
         pooled = f.max(dim=1).values
         if self.config.pooling == "max+mean":
             pooled = torch.cat([pooled, f.mean(dim=1)], dim=-1)
+        if self.config.uses_images and ("depth" not in obs or "mask" not in obs):
+            raise InvalidValueError(
+                "a PointNet with a target crop or target statistics reads the depth and "
+                "target-mask images too: build the environment with "
+                "ViewpointTaskConfig(images=True)"
+            )
         if self.crop_cnn is not None:
-            if "depth" not in obs or "mask" not in obs:
-                raise InvalidValueError(
-                    "a PointNet with a target crop reads the depth and target-mask images "
-                    "too: build the environment with ViewpointTaskConfig(images=True)"
-                )
             crops, box = target_crops(obs["depth"], obs["mask"], self.config.crop_size)
             pooled = torch.cat([pooled, self.crop_cnn(crops), box], dim=-1)
+        if self.config.target_stats:
+            stats = obs.get("target_stats")  # the simulator's lookup table, where it serves one
+            if stats is None:
+                stats = target_statistics(obs["depth"], obs["mask"])
+            pooled = torch.cat([pooled, stats], dim=-1)
         return pooled
+
+
+OCCLUSION_GAPS_M = (0.01, 0.03)
+"""Depth gaps [m] at which a neighbour across the target's outline counts as in front of
+it (one statistic per gap)."""
+NUM_TARGET_STATS = 5 + len(OCCLUSION_GAPS_M)
+"""Statistics per view of :func:`target_statistics`."""
+
+
+def target_statistics(depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B, :data:`NUM_TARGET_STATS`) statistics of the target in (B, h, w) depth [m] and
+    target-mask grid images, each of order 1.
+
+    The outline is counted in pixel edges: an edge between a target pixel and a pixel that
+    is not the target (4-neighbours). Per view: ``log(1 + area) / 8`` (area in grid pixels),
+    whether any target pixel is seen, ``edges / sqrt(area) / 8`` (a compactness: a target cut
+    by occluders has a longer outline for its area), and the share of edges whose outer
+    pixel lies beyond the image, has no depth, or is nearer than the target's pixel by more
+    than each gap of :data:`OCCLUSION_GAPS_M` (an occluder). All zero without a target pixel.
+    Visibility psi is the share of the target's full (amodal) silhouette that is seen; the
+    outline tells where that silhouette is cut, which the sampled points show only faintly.
+    """
+    b, h, w = mask.shape
+    on = (mask > 0.5).reshape(-1)
+    flat_depth = depth.reshape(-1)
+    pix = on.nonzero().squeeze(1)  # the target pixels (few: no other whole-image pass)
+    img, rest = pix // (h * w), pix % (h * w)
+    r, c = rest // w, rest % w
+    own = flat_depth[pix]
+    area = torch.bincount(img, minlength=b).to(depth.dtype)
+    # each (target pixel, neighbour) pair: 0 not an edge, 1 beyond the image, 2 no depth,
+    # 3 farther or level, then 4, 5, ...: nearer by more than each gap (the largest exceeded)
+    n_codes = 4 + len(OCCLUSION_GAPS_M)
+    codes = []
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):  # the pixel above, below, left, right
+        rr, cc = r + dr, c + dc
+        beyond = (rr < 0) | (rr >= h) | (cc < 0) | (cc >= w)
+        q = pix + dr * w + dc
+        q = torch.where(beyond, pix, q)  # any index inside; its values are not used
+        out_depth = flat_depth[q]
+        code = torch.full_like(pix, 3)
+        for i, gap in enumerate(OCCLUSION_GAPS_M):
+            code = torch.where(out_depth < own - gap, 4 + i, code)
+        code = torch.where(out_depth <= 0, 2, code)
+        code = torch.where(beyond, 1, torch.where(on[q], 0, code))
+        codes.append(img * n_codes + code)
+    counts = (
+        torch.bincount(torch.cat(codes), minlength=b * n_codes).reshape(b, n_codes).to(depth.dtype)
+    )
+    edges = counts[:, 1:].sum(dim=1)
+    nearer = counts[:, 4:].flip(1).cumsum(1).flip(1)  # nearer by more than gap i
+    shares = torch.cat([counts[:, 1:3], nearer], dim=1) / edges.clamp(min=1.0)[:, None]
+    seen = (area > 0).to(depth.dtype)
+    compact = edges / area.clamp(min=1.0).sqrt() / 8.0
+    return torch.cat(
+        [(torch.log1p(area) / 8.0)[:, None], seen[:, None], compact[:, None], shares], dim=1
+    )
 
 
 CROP_CHANNELS = ("target", "depth", "valid")
@@ -525,4 +606,8 @@ def obs_to_tensors(obs: Mapping[str, NDArray[Any]], uses_images: bool) -> dict[s
         mask = obs["mask"] if "mask" in obs else obs["target_mask"]
         out["depth"] = torch.from_numpy(np.ascontiguousarray(obs["depth"], dtype=np.float32))
         out["mask"] = torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))
+        if "target_stats" in obs:  # served by the simulator with the images it came from
+            out["target_stats"] = torch.from_numpy(
+                np.ascontiguousarray(obs["target_stats"], dtype=np.float32)
+            )
     return out

@@ -85,6 +85,9 @@ class TrainConfig:
     crop: int = 0
     """Side of the target crop a PointNet also sees (0: none;
     :attr:`redsim.policies.networks.PointNetConfig.crop_size`)."""
+    target_stats: bool = False
+    """A PointNet also reads the statistics of the target mask's outline
+    (:attr:`redsim.policies.networks.PointNetConfig.target_stats`)."""
     num_points: int = 256
     """Points per observation (paper: 3000)."""
     sampling: str = "window"
@@ -124,7 +127,7 @@ class TrainConfig:
         return method_kind(self.method)[0]
 
     def network(self) -> NetworkConfig:
-        return network_config(self.kind, self.size, self.lstm, self.crop)
+        return network_config(self.kind, self.size, self.lstm, self.crop, self.target_stats)
 
     @property
     def algorithm(self) -> str:
@@ -183,6 +186,7 @@ def make_config(
     hparams: str = "default",
     lstm: int = 0,
     crop: int = 0,
+    target_stats: bool = False,
     num_points: int | None = None,
     delta: float | None = None,
     num_envs: int | None = None,
@@ -216,6 +220,7 @@ def make_config(
         size=size,
         lstm=lstm,
         crop=crop,
+        target_stats=target_stats,
         threads=threads,
         episode=protocol_rules(protocol, achievable_only=achievable_only),
         sampling=sampling,
@@ -398,7 +403,7 @@ def _load_init(net: ActorCritic, config: TrainConfig) -> None:
     if other.config != net.config:
         raise ckpt.CheckpointError(
             f"{source} holds the network {other.config.to_dict()}, the run builds "
-            f"{net.config.to_dict()}: pass the same --size, --lstm and --crop (and method kind)"
+            f"{net.config.to_dict()}: pass the same --size, --lstm, --crop and --target-stats (and method kind)"
         )
     obs = dict(payload.get("observation") or {})
     mine = dataclasses.asdict(config.observation())
