@@ -3,6 +3,13 @@
 Usage:
   python benchmarks/viewpoint_tradeoff.py --data data/red [--policy pointnet-dagger]
       [--thresholds 0.2 0.3 0.4 0.5 0.7 0.8 0.9] [--cache runs/tradeoff]
+  python benchmarks/viewpoint_tradeoff.py --data data/red --policy pointnet-dagger \
+      --checkpoint runs/vp/RUN/best.pt --grasp-at-cap --splits val --thresholds 0.5 0.7 0.9
+
+With ``--checkpoint`` a trained run's weights take the shipped ones' place (grasping at
+the cap only with ``--grasp-at-cap``), for choosing among runs on validation:
+``--splits val`` plays the validation episodes only and prints them (RESULTS.md is
+written only when both splits are played).
 
 A learned policy's grasp rule sets how far it walks: with the argmax rule it grasps when
 grasping is its most probable action; with a threshold it grasps only where its grasp
@@ -43,6 +50,13 @@ def main() -> None:
     ap.add_argument(
         "--thresholds", type=float, nargs="+", default=[0.2, 0.3, 0.4, 0.5, 0.7, 0.8, 0.9]
     )
+    ap.add_argument(
+        "--checkpoint", type=Path, default=None, help="a run's weights in place of the shipped"
+    )
+    ap.add_argument(
+        "--grasp-at-cap", action="store_true", help="--checkpoint: grasp at the step cap"
+    )
+    ap.add_argument("--splits", nargs="+", default=["val", "test"], choices=("val", "test"))
     ap.add_argument("--cache", type=Path, default=ROOT / "runs" / "tradeoff")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--eval-seed", type=int, default=2020)
@@ -64,7 +78,12 @@ def main() -> None:
     torch.set_num_threads(1)
     for t in args.thresholds:
         check_grasp_threshold(t)
-    policy = make_policy(args.policy)
+    if args.checkpoint is not None:
+        policy = make_policy(
+            args.policy, checkpoint=args.checkpoint, grasp_at_cap=args.grasp_at_cap or None
+        )
+    else:
+        policy = make_policy(args.policy)
     if not isinstance(policy, LearnedPolicy):
         raise SystemExit(f"--policy {args.policy!r} is not a learned policy: {sorted(SHIPPED)}")
     sims: dict[int, EmbodiedSimulator] = {}
@@ -75,7 +94,14 @@ def main() -> None:
         return sims[n]
 
     args.cache.mkdir(parents=True, exist_ok=True)
-    stamp = SHIPPED[args.policy].stat().st_mtime
+    weights = args.checkpoint if args.checkpoint is not None else SHIPPED[args.policy]
+    stamp = weights.stat().st_mtime
+    # cache names: the shipped weights by policy name, a run's by its folder
+    who = (
+        f"{args.policy}-shipped"
+        if args.checkpoint is None
+        else f"{args.checkpoint.parent.name}-{args.checkpoint.stem}"
+    )
 
     def cached(split: str, name: str, fn: Any, newer_than: float = 0.0) -> EvalResult:
         tag = "paper" if split == "test" else f"paper-{split}"
@@ -93,11 +119,9 @@ def main() -> None:
     cap = bool(policy.grasp_at_cap)
     n_points = policy.observation_config.num_points
     res: dict[str, dict[str, EvalResult]] = {"val": {}, "test": {}}
-    for split in ("val", "test"):
+    for split in args.splits:
         for thr in rules:
-            name = f"{args.policy}-shipped{'-gac' if cap else ''}" + (
-                f"-g{thr:g}" if thr is not None else ""
-            )
+            name = f"{who}{'-gac' if cap else ''}" + (f"-g{thr:g}" if thr is not None else "")
             res[split][_label(thr)] = cached(
                 split,
                 name,
@@ -118,6 +142,8 @@ def main() -> None:
                     make, sim_for(n), config(split))
             )  # fmt: skip
 
+    if set(args.splits) != {"val", "test"}:
+        return  # printed above; the table needs both splits
     og_val = float(res["val"]["oracle-greedy"].steps.mean())
     og_test = float(res["test"]["oracle-greedy"].steps.mean())
     within = [r for r in map(_label, rules) if res["val"][r].steps.mean() <= og_val + VIEWS_MARGIN]
