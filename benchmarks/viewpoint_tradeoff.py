@@ -161,13 +161,13 @@ def main() -> None:
 
     m = machine()
     lines = [
-        f"## Success against views: `{args.policy}`'s grasp rule (`benchmarks/viewpoint_tradeoff.py`)",
+        f"## Success against views: `{args.policy if args.checkpoint is None else who}`'s grasp rule (`benchmarks/viewpoint_tradeoff.py`)",
         "",
         f"Commit `{git_commit()}`, {m.get('cpu', 'unknown CPU')}, {time.strftime('%Y-%m-%d')}. "
         f"`{args.data}`, protocol `paper` with the achievable filter, the same "
         f"{args.episodes} seeded episodes (seed {args.eval_seed}) for every row of a split; "
         f"{n_points} points per view; grasping at the step cap: {'yes' if cap else 'no'}. "
-        "Rows: the shipped weights with each grasp rule (argmax: grasp when it is the most "
+        f"Rows: {'the shipped weights' if args.checkpoint is None else f'the weights {args.checkpoint}'} with each grasp rule (argmax: grasp when it is the most "
         "probable action; a threshold: grasp only above that grasp probability, else the "
         "most probable move). Test pairs: McNemar's exact p (episodes only this rule / only "
         "the baseline solves).",
@@ -180,7 +180,12 @@ def main() -> None:
         r = _label(thr)
         v, t = res["val"][r], res["test"][r]
         tags = [
-            s for s, ok in (("shipped", thr == shipped_rule), ("views goal", r == chosen)) if ok
+            s
+            for s, ok in (
+                ("shipped", args.checkpoint is None and thr == shipped_rule),
+                ("views goal", r == chosen),
+            )
+            if ok
         ]
         name = r + (f" ({', '.join(tags)})" if tags else "")
         lines.append(
@@ -209,7 +214,7 @@ def main() -> None:
             f"successful rule within {og_val + VIEWS_MARGIN:.2f} validation steps is {chosen}; "
             f"on test it takes {t.steps.mean():.2f} steps against oracle-greedy's "
             f"{og_test:.2f} + {VIEWS_MARGIN:g} ({'**within**' if ok else '**not within**'}), "
-            f"at {t.success_rate:.3f} success (the shipped rule: "
+            f"at {t.success_rate:.3f} success (the {'shipped' if args.checkpoint is None else 'argmax'} rule: "
             f"{res['test'][_label(shipped_rule)].success_rate:.3f} in "
             f"{res['test'][_label(shipped_rule)].steps.mean():.2f} steps)."
         )
@@ -227,7 +232,9 @@ def main() -> None:
         },
         "views_goal_rule": chosen,
     }
-    write_section("viewpoint_tradeoff", md, payload)
+    # a run's table gets its own section: the shipped policy's stays as it is
+    section = "viewpoint_tradeoff" if args.checkpoint is None else f"viewpoint_tradeoff_{who}"
+    write_section(section, md, payload)
     print(md)
 
 
