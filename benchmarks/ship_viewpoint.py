@@ -140,6 +140,14 @@ def main() -> None:
     )
     if args.grasp_at_cap:
         act += "; grasps with its last allowed action (step cap)"
+    stats = (
+        "; and the seven statistics of the target mask's outline in the depth and target-mask "
+        "grid images (`redsim.policies.networks.target_statistics`: area, compactness, the "
+        "shares of the outline at the image edge, at missing depth and in front of a nearer "
+        "surface), so the live policy reads the grid images too"
+        if payload["network"].get("target_stats")
+        else ""
+    )
     card = f"""# Model card: `{name}` (shipped weights)
 
 `make_policy("{name}")` loads `{dst.name}` from this folder; no training step.
@@ -149,7 +157,7 @@ def main() -> None:
 | method | {how} |
 | network | {json.dumps(payload["network"])} |
 | parameters | {num_parameters(net):,} ({size / 2**20:.2f} MB file) |
-| observation | {config["num_points"]} points of the stride-3 view cloud: camera-frame xyz [m] + target flag (+1 / -1), as the Real Embodied Simulator gives them |
+| observation | {config["num_points"]} points of the stride-3 view cloud: camera-frame xyz [m] + target flag (+1 / -1), as the Real Embodied Simulator gives them{stats} |
 | actions | redsim encoding L R U D GRASP = 0..4; {act} |
 | data | generated RED-format dataset {data_label}, train split for training, val split for model selection |
 | task | {json.dumps(config["episode"])} (delta {rules.delta}, step cap {rules.max_steps}, start view uniform) |
@@ -167,7 +175,7 @@ def main() -> None:
 | test | {te["success_rate"]:.3f} | +- {te["success_ci95"]:.3f} | {te["mean_steps"]:.2f} | {te["mean_steps_success"]:.2f} | {te["grasp_rate"]:.3f} |
 
 Limits: trained and evaluated on generated data only (no sensor noise, oracle target
-masks); the baselines and the 5-seed comparison are in benchmarks/RESULTS.md
+masks); the baselines and the seed comparison are in benchmarks/RESULTS.md
 (section `{args.section}`) and docs/viewpoint.md.
 """
     card_path = dst.parent / (

@@ -287,7 +287,9 @@ def test_shipped_policies_load_without_training(
     meta = policy.metadata
     assert meta["method"] in (policy.methods or (name,))
     assert meta["metrics"]["test"]["success_rate"] > 0
-    ts = ViewpointEnv(sim, ViewpointTaskConfig(split="all"), seed=0).reset()
+    # a network that reads the grid images (the target statistics) needs them served
+    task = ViewpointTaskConfig(split="all", images=policy.uses_images)
+    ts = ViewpointEnv(sim, task, seed=0).reset()
     policy.reset(ts.observation)
     assert 0 <= policy.act(ts.observation) < NUM_ACTIONS
     assert dataclasses.asdict(policy.observation_config)["num_points"] >= 1

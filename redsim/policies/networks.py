@@ -600,8 +600,9 @@ def obs_to_tensors(obs: Mapping[str, NDArray[Any]], uses_images: bool) -> dict[s
     if uses_images:
         if "depth" not in obs or not ("mask" in obs or "target_mask" in obs):
             raise InvalidValueError(
-                "this network (a CNN, or a PointNet with a target crop) reads the depth and "
-                "target-mask images: build the environment with ViewpointTaskConfig(images=True)"
+                "this network (a CNN, or a PointNet with a target crop or target statistics) "
+                "reads the depth and target-mask images: build the environment with "
+                "ViewpointTaskConfig(images=True)"
             )
         mask = obs["mask"] if "mask" in obs else obs["target_mask"]
         out["depth"] = torch.from_numpy(np.ascontiguousarray(obs["depth"], dtype=np.float32))
