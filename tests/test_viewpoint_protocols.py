@@ -568,19 +568,12 @@ def test_target_crops_follow_the_targets_box() -> None:
     assert float(crops[1, 2][-1].sum()) == 0.0  # the image's rows without depth
 
 
-def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: Path) -> None:
-    """A PointNet with a target crop reads the grid images: DAgger trains it (loss falls),
-    the policy loaded from its checkpoint acts on the live observation (points and grid
-    images), and a crop is refused for the CNN and without images."""
+def _train_and_act_live(cfg, sim: EmbodiedSimulator, tmp_path: Path) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    """Train ``cfg`` (a DAgger student that reads the grid images) and check that its loss
+    falls and that the policy loaded from its checkpoint acts on a live observation
+    (points and grid images), which is returned."""
     from redsim.observation import cloud_observation, grid_images
-    from redsim.policies.networks import build_network, network_config, obs_to_tensors
 
-    cfg = make_config(
-        "pointnet-dagger", data=str(dataset_dir), num_points=64, crop=16, steps=40,
-        eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
-    )  # fmt: skip
-    assert cfg.task().images and cfg.network().uses_images
-    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
     train(cfg, tmp_path / "run", progress=False, simulator=sim)
     rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
     header = rows[0].split(",")
@@ -598,6 +591,22 @@ def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: 
     }  # fmt: skip
     policy.reset(obs)
     assert 0 <= policy.act(obs) < 5
+    return obs
+
+
+def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: Path) -> None:
+    """A PointNet with a target crop reads the grid images: DAgger trains it (loss falls),
+    the policy loaded from its checkpoint acts on the live observation (points and grid
+    images), and a crop is refused for the CNN and without images."""
+    from redsim.policies.networks import build_network, network_config, obs_to_tensors
+
+    cfg = make_config(
+        "pointnet-dagger", data=str(dataset_dir), num_points=64, crop=16, steps=40,
+        eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
+    )  # fmt: skip
+    assert cfg.task().images and cfg.network().uses_images
+    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
+    obs = _train_and_act_live(cfg, sim, tmp_path)
     with pytest.raises(InvalidValueError, match="for PointNet"):
         network_config("cnn", crop_size=16)
     with pytest.raises(InvalidValueError, match="crop_size must be"):
@@ -635,7 +644,6 @@ def test_target_statistics_served_trained_and_acting_live(
     """The simulator's table of target statistics equals what the network computes from the
     images it serves; DAgger trains a student that reads them, and the policy loaded from
     its checkpoint acts on the live observation (points and grid images)."""
-    from redsim.observation import cloud_observation, grid_images
     from redsim.policies.networks import network_config, target_statistics
 
     sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
@@ -658,23 +666,7 @@ def test_target_statistics_served_trained_and_acting_live(
         eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
     )  # fmt: skip
     assert cfg.task().images and cfg.network().uses_images
-    train(cfg, tmp_path / "run", progress=False, simulator=sim)
-    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
-    header = rows[0].split(",")
-    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
-    assert loss[-1] < loss[0]
-    policy = make_policy("pointnet-dagger", checkpoint=tmp_path / "run" / "final.pt")
-    assert policy.uses_images  # type: ignore[attr-defined]
-    rec = sim.reader.view(sim.scene_ids[0], 30, depth=True, modal=True)
-    mask = rec.need("modal") == int(sim.instance_ids[0][0])
-    depth = rec.need("depth_m")
-    live = {
-        "points": cloud_observation(depth, mask, rec.intrinsics, np.random.default_rng(0),
-                                    policy.observation_config),  # type: ignore[attr-defined]
-        **grid_images(depth, mask),
-    }  # fmt: skip
-    policy.reset(live)
-    assert 0 <= policy.act(live) < 5
+    _train_and_act_live(cfg, sim, tmp_path)
 
 
 def test_recurrent_dagger_trains_on_whole_episodes_and_resumes_exactly(
