@@ -6,7 +6,7 @@ Usage:
   python benchmarks/viewpoint_table.py report --data data/red --runs runs/dagger
 
 ``run`` trains one ``redsim train viewpoint --policy pointnet-dagger`` run per seed
-(one torch thread each, ``--parallel`` at a time; every run resumes where it stopped,
+(``--threads`` torch threads each, default 1, ``--parallel`` at a time; every run resumes where it stopped,
 finished runs are skipped). ``report`` plays the same 1,000 seeded test episodes
 with every seed's best-validation checkpoint and with the baselines (``initial``,
 ``random``, ``top-down``, ``oracle-greedy``, ``info-gain``, ``info-gain-blind`` and
@@ -144,7 +144,7 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
     fine-tuning (``--finetune`` A2C steps from the student's best checkpoint)."""
     common = [
         sys.executable, "-m", "redsim.cli", "train", "viewpoint", "--data", str(args.data),
-        "--seed", str(s), "--threads", "1", "--quiet", "--protocol", args.protocol,
+        "--seed", str(s), "--threads", str(args.threads), "--quiet", "--protocol", args.protocol,
         "--sampling", args.sampling,
     ]  # fmt: skip
     common += _cli(_observation_options(args))
@@ -170,7 +170,8 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
 
 def cmd_run(args: argparse.Namespace) -> None:
     args.runs.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    threads = str(args.threads)
+    env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
     queue = {s: _commands(args, s) for s in args.seeds}
     todo = [s for s in args.seeds if queue[s]]
     running: dict[int, subprocess.Popen[bytes]] = {}
@@ -543,6 +544,10 @@ def main() -> None:
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
         p.add_argument("--steps", type=int, default=None)
         p.add_argument("--parallel", type=int, default=2)
+        p.add_argument(
+            "--threads", type=int, default=1,
+            help="torch threads per run (--parallel 1 --threads 2: one run on both cores)",
+        )  # fmt: skip
         p.add_argument("--protocol", default="paper", choices=("paper", "released"))
         p.add_argument("--all-targets", action="store_true")
         p.add_argument("--sampling", default="window", choices=("window", "fresh"))

@@ -90,12 +90,14 @@ def test_episode_is_deterministic_for_a_seed(sim: EmbodiedSimulator) -> None:
 
 
 def test_specs_and_episode_structure(sim: EmbodiedSimulator) -> None:
-    """Observations match observation_spec; an episode is truncated at 20 steps; a grasp terminates it
+    """Observations (with the images and target statistics) match observation_spec; an episode is truncated at 20 steps; a grasp terminates it
     and succeeds exactly when psi > delta."""
-    env = ViewpointEnv(sim, ViewpointTaskConfig(split="all", images=True), seed=3)
+    task = ViewpointTaskConfig(split="all", images=True, target_stats=True)
+    env = ViewpointEnv(sim, task, seed=3)
     spec = env.observation_spec()
     ts = env.reset()
     assert ts.first() and set(ts.observation) == set(spec)
+    assert {"depth", "mask", "target_stats"} <= set(spec)
     for name, s in spec.items():
         s.validate(ts.observation[name])
     assert env.action_spec().num_values == 5

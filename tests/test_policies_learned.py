@@ -83,7 +83,7 @@ def test_network_outputs_match_the_env_specs(
             policy.reset(ts.observation)
     assert isinstance(policy, LearnedPolicy)
     batch = {k: np.stack([ts.observation[k]] * 3) for k in ts.observation}
-    logits, value, state = policy.net(nets.obs_to_tensors(batch, images))
+    logits, value, state = policy.net(nets.obs_to_tensors(batch, policy.net.config))
     assert logits.shape == (3, NUM_ACTIONS) and logits.dtype == torch.float32
     assert value.shape == (3,) and value.dtype == torch.float32
     assert state is None
@@ -226,7 +226,7 @@ def test_checkpoint_round_trip(sim: EmbodiedSimulator, tmp_path: Path) -> None:
     for k, v in net.state_dict().items():
         assert torch.equal(v, again.state_dict()[k])
     obs = nets.obs_to_tensors(
-        {"points": np.stack([o["points"] for o in _observations(sim, False)])}, False
+        {"points": np.stack([o["points"] for o in _observations(sim, False)])}, net.config
     )
     with torch.no_grad():
         assert torch.equal(net(obs)[0], again(obs)[0])

@@ -613,7 +613,7 @@ def test_pointnet_with_a_crop_trains_and_acts_live(dataset_dir: Path, tmp_path: 
         network_config("pointnet", crop_size=4)
     net = build_network(network_config("pointnet", crop_size=16))
     with pytest.raises(InvalidValueError, match="images=True"):
-        net(obs_to_tensors({"points": obs["points"][None]}, False))
+        obs_to_tensors({"points": obs["points"][None]}, net.config)
 
 
 def test_target_statistics_read_the_targets_outline() -> None:
@@ -641,31 +641,63 @@ def test_target_statistics_read_the_targets_outline() -> None:
 def test_target_statistics_served_trained_and_acting_live(
     dataset_dir: Path, tmp_path: Path
 ) -> None:
-    """The simulator's table of target statistics equals what the network computes from the
-    images it serves; DAgger trains a student that reads them, and the policy loaded from
-    its checkpoint acts on the live observation (points and grid images)."""
-    from redsim.policies.networks import network_config, target_statistics
+    """The simulator serves the target statistics without the images: its table (and, with
+    noisy masks, its computation) equals what the network computes from the images, and
+    a network reads either the same way. DAgger trains a student on the statistics alone,
+    and the policy loaded from its checkpoint acts on the live observation (points and
+    grid images)."""
+    from redsim.envs.simulator import NoiseConfig
+    from redsim.policies.networks import (
+        build_network,
+        network_config,
+        obs_to_tensors,
+        target_statistics,
+    )
 
     sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
+    morph = EmbodiedSimulator(
+        dataset_dir, ObservationConfig(num_points=64), noise=NoiseConfig(mask_morph_px=2),
+        cache_dir=tmp_path,
+    )  # fmt: skip
     n = len(sim.scene_ids)
     rng = np.random.default_rng(0)
     scenes = rng.integers(0, n, 64)
     views = rng.integers(0, 180, 64)
     targets = np.array([sim.instance_ids[s][rng.integers(0, sim.num_instances[s])] for s in scenes])
     targets[0] = 99  # not an instance of the scene: no target pixel, all zero
-    obs = sim.observe_batch(scenes, views, targets, rng, images=True, poses=False)
-    computed = target_statistics(
-        torch.from_numpy(obs["depth"]), torch.from_numpy(obs["target_mask"].astype(np.float32))
-    )
-    assert torch.allclose(torch.from_numpy(obs["target_stats"]), computed, atol=1e-6)
-    assert float(computed[:, 1].sum()) > 32 and not obs["target_stats"][0].any()
+    net = build_network(network_config("pointnet", target_stats=True))
+    net.eval()
+    for source in (sim, morph):
+        args = (scenes, views, targets)
+        obs = source.observe_batch(*args, np.random.default_rng(1), images=True, poses=False)
+        assert "target_stats" not in obs  # asked for the images only
+        stats = source.observe_batch(
+            *args, np.random.default_rng(1), target_stats=True, poses=False
+        )
+        assert "depth" not in stats and "target_mask" not in stats
+        assert np.array_equal(stats["points"], obs["points"])  # the same random stream
+        computed = target_statistics(
+            torch.from_numpy(obs["depth"]),
+            torch.from_numpy(obs["target_mask"].astype(np.float32)),
+        )
+        assert torch.allclose(torch.from_numpy(stats["target_stats"]), computed, atol=1e-6)
+        assert float(computed[:, 1].sum()) > 32 and not stats["target_stats"][0].any()
+        with torch.no_grad():
+            from_images = net(obs_to_tensors(obs, net.config))[0]
+            from_stats = net(obs_to_tensors(stats, net.config))[0]
+        assert torch.allclose(from_images, from_stats, atol=1e-5)
+    with pytest.raises(InvalidValueError, match="target_stats=True"):
+        obs_to_tensors({"points": obs["points"]}, net.config)
+    with pytest.raises(InvalidValueError, match="images=True"):  # a crop needs the images
+        obs_to_tensors(stats, network_config("pointnet", crop_size=16, target_stats=True))
     with pytest.raises(InvalidValueError, match="for PointNet"):
         network_config("cnn", target_stats=True)
     cfg = make_config(
         "pointnet-dagger", data=str(dataset_dir), num_points=64, target_stats=True, steps=40,
         eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
     )  # fmt: skip
-    assert cfg.task().images and cfg.network().uses_images
+    task = cfg.task()
+    assert task.target_stats and not task.images and cfg.network().uses_images
     _train_and_act_live(cfg, sim, tmp_path)
 
 
@@ -709,7 +741,8 @@ def test_recurrent_dagger_trains_on_whole_episodes_and_resumes_exactly(
     episode_rows, lengths = learner._sample()
     assert lengths is not None and len(episode_rows) == int(lengths.sum())
     obs = obs_to_tensors(
-        sim.observe_batch(*episode_rows[:, :3].T, np.random.default_rng(0), poses=False), False
+        sim.observe_batch(*episode_rows[:, :3].T, np.random.default_rng(0), poses=False),
+        net.config,
     )
     net.eval()
     with torch.no_grad():

@@ -517,12 +517,16 @@ class EmbodiedSimulator:
         *,
         images: bool = False,
         poses: bool = True,
+        target_stats: bool = False,
     ) -> dict[str, NDArray[Any]]:
         """Observations of B (scene row, view, target instance) triples at once.
 
         Returns ``points`` (B, N, 4) float32 and ``world_T_cam`` (B, 4, 4) (unless
         ``poses`` is False); with ``images`` also ``depth`` (B, h, w) float32 [m] and
-        ``target_mask`` (B, h, w).
+        ``target_mask`` (B, h, w); with ``target_stats`` also ``target_stats`` (B, k)
+        float32, :func:`redsim.policies.networks.target_statistics` of the target mask
+        the policy sees (looked up in a table built once per cache; computed from the
+        noisy mask where noise changes it).
         """
         cfg, noise = self.obs_config, self.noise
         h, w = self.grid_hw
@@ -590,16 +594,18 @@ class EmbodiedSimulator:
         out: dict[str, NDArray[Any]] = {"points": points}
         if poses or noise.pose_jitter_m or noise.pose_jitter_deg:  # jitter draws: keep the stream
             out["world_T_cam"] = self._poses(base, rng)
-        if images:
+        morphed = masks is not None
+        if images or (target_stats and morphed):
             depth = self._depth.reshape(-1, h, w)[base].astype(np.float32) / np.float32(
                 geo.DEPTH_SCALE
             )
-            out["depth"] = depth
-            out["target_mask"] = (
-                masks if masks is not None else self._target_masks(base, target_ids)
-            )
-            if masks is None:  # the cached masks: their statistics are looked up
-                out["target_stats"] = self._lookup_target_stats(base, target_ids)
+            shown = masks if masks is not None else self._target_masks(base, target_ids)
+            if images:
+                out["depth"], out["target_mask"] = depth, shown
+            if target_stats and morphed:  # noise changed the masks: computed from them
+                out["target_stats"] = _statistics(depth, shown)
+        if target_stats and not morphed:  # the cached masks: their statistics are looked up
+            out["target_stats"] = self._lookup_target_stats(base, target_ids)
         return out
 
     def _lookup_target_stats(
@@ -619,9 +625,7 @@ class EmbodiedSimulator:
         return rows
 
     def _load_target_stats(self, folder: Path) -> NDArray[np.float32]:
-        import torch
-
-        from redsim.policies.networks import NUM_TARGET_STATS, target_statistics
+        from redsim.policies.networks import NUM_TARGET_STATS
 
         path = folder / f"target_stats_v{TARGET_STATS_VERSION}.npy"
         if not path.is_file():
@@ -630,14 +634,11 @@ class EmbodiedSimulator:
                 (len(self.scene_ids), geo.NUM_VIEWPOINTS, n_inst, NUM_TARGET_STATS), np.float32
             )
             for si in range(len(self.scene_ids)):
-                modal = torch.from_numpy(np.asarray(self._modal[si]).astype(np.int64))
-                depth = torch.from_numpy(
-                    np.asarray(self._depth[si]).astype(np.float32) / np.float32(geo.DEPTH_SCALE)
-                )
+                modal = np.asarray(self._modal[si])
+                depth = np.asarray(self._depth[si]).astype(np.float32) / np.float32(geo.DEPTH_SCALE)
                 for col, iid in enumerate(self.instance_ids[si]):
                     if iid:
-                        mask = (modal == int(iid)).to(torch.float32)
-                        table[si, :, col] = target_statistics(depth, mask).numpy()
+                        table[si, :, col] = _statistics(depth, modal == int(iid))
             tmp = folder / f".target_stats-{os.getpid()}.npy"
             np.save(tmp, table)
             os.replace(tmp, path)
@@ -795,3 +796,15 @@ def _view_seed(scene_id: str, view: int) -> int:
     """A seed per (scene, view) that does not depend on the order caches are built in."""
     digest = hashlib.sha256(f"{scene_id}/{view}".encode()).digest()
     return int.from_bytes(digest[:8], "little")
+
+
+def _statistics(depth: NDArray[np.float32], masks: NDArray[Any]) -> NDArray[np.float32]:
+    """:func:`redsim.policies.networks.target_statistics` of (B, h, w) depth [m] and target
+    masks, as numpy (the one implementation, in torch, imported only when used)."""
+    import torch
+
+    from redsim.policies.networks import target_statistics
+
+    mask = torch.from_numpy(np.ascontiguousarray(masks)).to(torch.float32)
+    stats = target_statistics(torch.from_numpy(np.ascontiguousarray(depth)), mask)
+    return stats.numpy().astype(np.float32, copy=False)

@@ -46,6 +46,10 @@ class ViewpointTaskConfig:
     """``redsim`` (L R U D grasp = 0..4) or ``released`` (grasp U D L R = 0..4)."""
     images: bool = False
     """Also observe the depth and target-mask images on the stride grid."""
+    target_stats: bool = False
+    """Also observe the target mask's statistics (``target_stats``, the k numbers of
+    :func:`redsim.policies.networks.target_statistics`), served from the simulator's table:
+    what a statistics-reading network needs, without the images."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.episode, EpisodeRules):
@@ -143,7 +147,13 @@ class BatchedViewpointEnv:
 
     def _observe(self) -> dict[str, NDArray[Any]]:
         out = self.sim.observe_batch(
-            self.scene, self.view, self.target, self.rng, images=self.config.images, poses=False
+            self.scene,
+            self.view,
+            self.target,
+            self.rng,
+            images=self.config.images,
+            target_stats=self.config.target_stats,
+            poses=False,
         )
         out.pop("world_T_cam", None)
         return out
@@ -408,7 +418,13 @@ class ViewpointEnv(dm_env.Environment):
                 float(info["psi"][0]),
             )
             last = env.sim.observe_batch(
-                scene, info["view"], target, env.rng, images=self._config.images, poses=False
+                scene,
+                info["view"],
+                target,
+                env.rng,
+                images=self._config.images,
+                target_stats=self._config.target_stats,
+                poses=False,
             )
             last.pop("world_T_cam", None)
             if info["truncated"][0]:
@@ -421,6 +437,8 @@ class ViewpointEnv(dm_env.Environment):
         if self._config.images:
             out["depth"] = batch["depth"][0]
             out["mask"] = batch["target_mask"][0].astype(np.float32)
+        if self._config.target_stats:
+            out["target_stats"] = batch["target_stats"][0]
         return out
 
     def observation_spec(self) -> dict[str, specs.Array]:
@@ -430,6 +448,10 @@ class ViewpointEnv(dm_env.Environment):
             h, w = self._env.sim.grid_hw
             spec["depth"] = specs.Array((h, w), np.float32, name="depth")
             spec["mask"] = specs.BoundedArray((h, w), np.float32, 0.0, 1.0, name="mask")
+        if self._config.target_stats:
+            from redsim.policies.networks import NUM_TARGET_STATS
+
+            spec["target_stats"] = specs.Array((NUM_TARGET_STATS,), np.float32, name="target_stats")
         return spec
 
     def action_spec(self) -> specs.DiscreteArray:

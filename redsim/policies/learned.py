@@ -145,7 +145,7 @@ class LearnedPolicy(ViewpointPolicy):
 
     def act_batch(self, observations: Observation) -> NDArray[np.int64]:
         """Actions for a batch of observations (a recurrent policy: a batch of one)."""
-        x = obs_to_tensors(observations, self.uses_images)
+        x = obs_to_tensors(observations, self.net.config)
         with torch.no_grad():
             logits, _, state = self.net(x, self._state)
         if self.net.recurrent:
@@ -159,7 +159,7 @@ class LearnedPolicy(ViewpointPolicy):
         """The policy's action probabilities (redsim encoding) for one observation."""
         batch = {k: np.asarray(v)[None] for k, v in observation.items()}
         with torch.no_grad():
-            logits, _, _ = self.net(obs_to_tensors(batch, self.uses_images), self._state)
+            logits, _, _ = self.net(obs_to_tensors(batch, self.net.config), self._state)
         return torch.softmax(logits, -1)[0].double().numpy()
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import torch
@@ -46,6 +46,17 @@ Hidden = tuple[torch.Tensor, torch.Tensor]
 _CLOUD_CENTRE_M = torch.tensor([0.0, 0.0, 0.5])
 _CLOUD_SCALE_M = 0.1
 _TARGET_SCALE_M = 0.05
+
+
+class SimulatorInputs(TypedDict):
+    """What a network asks of the simulator's observations (keyword arguments of
+    :meth:`redsim.envs.simulator.EmbodiedSimulator.observe_batch` and fields of
+    :class:`redsim.envs.ViewpointTaskConfig`)."""
+
+    images: bool
+    """The depth and target-mask grid images."""
+    target_stats: bool
+    """The target mask's statistics (:func:`target_statistics`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +112,15 @@ class PointNetConfig:
 
     @property
     def uses_images(self) -> bool:
+        """Whether a live observation must hold the depth and target-mask grid images."""
         return self.crop_size > 0 or self.target_stats
+
+    @property
+    def simulator_inputs(self) -> SimulatorInputs:
+        """The ``images`` and ``target_stats`` switches of the simulator observations this
+        network reads: the statistics come from the simulator's table, so the images
+        are asked for only for a crop."""
+        return SimulatorInputs(images=self.crop_size > 0, target_stats=self.target_stats)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, **_fields(self)}
@@ -146,7 +165,14 @@ class CNNConfig:
 
     @property
     def uses_images(self) -> bool:
+        """Whether a live observation must hold the depth and target-mask grid images."""
         return True
+
+    @property
+    def simulator_inputs(self) -> SimulatorInputs:
+        """The ``images`` and ``target_stats`` switches of the simulator observations this
+        network reads."""
+        return SimulatorInputs(images=True, target_stats=False)
 
     def conv_output_hw(self) -> tuple[int, int]:
         h, w = self.input_hw
@@ -409,12 +435,7 @@ class PointNetActorCritic(ActorCritic):
         pooled = f.max(dim=1).values
         if self.config.pooling == "max+mean":
             pooled = torch.cat([pooled, f.mean(dim=1)], dim=-1)
-        if self.config.uses_images and ("depth" not in obs or "mask" not in obs):
-            raise InvalidValueError(
-                "a PointNet with a target crop or target statistics reads the depth and "
-                "target-mask images too: build the environment with "
-                "ViewpointTaskConfig(images=True)"
-            )
+        _check_inputs(self.config, obs)
         if self.crop_cnn is not None:
             crops, box = target_crops(obs["depth"], obs["mask"], self.config.crop_size)
             pooled = torch.cat([pooled, self.crop_cnn(crops), box], dim=-1)
@@ -590,25 +611,41 @@ def check_grasp_threshold(value: float | None) -> float | None:
     return None if value is None else float(value)
 
 
-def obs_to_tensors(obs: Mapping[str, NDArray[Any]], uses_images: bool) -> dict[str, torch.Tensor]:
-    """Batched env observations (numpy) as the tensors a network reads.
+def obs_to_tensors(
+    obs: Mapping[str, NDArray[Any]], config: NetworkConfig
+) -> dict[str, torch.Tensor]:
+    """Batched env observations (numpy) as the tensors a network of ``config`` reads.
 
-    Accepts the batched env's keys (``points``, ``depth``, ``target_mask``) and the
-    dm_env ones (``mask``); images are needed only when ``uses_images``.
+    Accepts the batched env's keys (``points``, ``depth``, ``target_mask``,
+    ``target_stats``) and the dm_env ones (``mask``). A network that reads the images
+    needs them, except that target statistics served by the simulator
+    (``target_stats``) stand in for the images they are computed from.
     """
     out = {"points": torch.from_numpy(np.ascontiguousarray(obs["points"], dtype=np.float32))}
-    if uses_images:
-        if "depth" not in obs or not ("mask" in obs or "target_mask" in obs):
-            raise InvalidValueError(
-                "this network (a CNN, or a PointNet with a target crop or target statistics) "
-                "reads the depth and target-mask images: build the environment with "
-                "ViewpointTaskConfig(images=True)"
-            )
+    if not config.uses_images:
+        return out
+    if "depth" in obs and ("mask" in obs or "target_mask" in obs):
         mask = obs["mask"] if "mask" in obs else obs["target_mask"]
         out["depth"] = torch.from_numpy(np.ascontiguousarray(obs["depth"], dtype=np.float32))
         out["mask"] = torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))
-        if "target_stats" in obs:  # served by the simulator with the images it came from
-            out["target_stats"] = torch.from_numpy(
-                np.ascontiguousarray(obs["target_stats"], dtype=np.float32)
-            )
+    if getattr(config, "target_stats", False) and "target_stats" in obs:
+        out["target_stats"] = torch.from_numpy(
+            np.ascontiguousarray(obs["target_stats"], dtype=np.float32)
+        )
+    _check_inputs(config, out)
     return out
+
+
+def _check_inputs(config: NetworkConfig, obs: Mapping[str, Any]) -> None:
+    """One clear error where an observation lacks what a network of ``config`` reads."""
+    images = "depth" in obs and "mask" in obs
+    if images or not config.uses_images:
+        return
+    if isinstance(config, PointNetConfig) and not config.crop_size and "target_stats" in obs:
+        return  # statistics-only: the simulator's table stands in for the images
+    raise InvalidValueError(
+        "this network (a CNN, or a PointNet with a target crop or target statistics) "
+        "reads the depth and target-mask images: build the environment with "
+        "ViewpointTaskConfig(images=True), or, for target statistics only, "
+        "ViewpointTaskConfig(target_stats=True)"
+    )

@@ -136,7 +136,6 @@ class A2CLearner:
                 f"the env has {env.batch_size} environments, the config {config.num_envs}"
             )
         self.net, self.env, self.config = net, env, config
-        self.uses_images = net.config.uses_images
         self.aux_head: torch.nn.Linear | None = None
         params = list(net.parameters())
         if config.aux_visibility_coef:
@@ -159,7 +158,7 @@ class A2CLearner:
         logps, values, entropies, rewards, dones, aux = [], [], [], [], [], []
         ended: dict[str, list[NDArray[Any]]] = {"success": [], "length": [], "return": []}
         for _ in range(cfg.rollout_steps):
-            x, state = net.trunk(obs_to_tensors(self.obs, self.uses_images), state)
+            x, state = net.trunk(obs_to_tensors(self.obs, net.config), state)
             logits, value = net.policy_head(x), net.value_head(x).squeeze(-1)
             if self.aux_head is not None:
                 aux.append(self._aux_loss(self.aux_head(x)))
@@ -183,7 +182,7 @@ class A2CLearner:
                     keep = torch.from_numpy((~done).astype(np.float32))[:, None]
                     state = (state[0] * keep, state[1] * keep)
         with torch.no_grad():
-            _, last_value, _ = net(obs_to_tensors(self.obs, self.uses_images), state)
+            _, last_value, _ = net(obs_to_tensors(self.obs, net.config), state)
         v = torch.stack(values)
         adv = gae(
             torch.stack(rewards),

@@ -137,8 +137,8 @@ class DAggerLearner:
         seed: int,
     ) -> None:
         self.net, self.sim, self.config = net, sim, config
-        self.uses_images = net.config.uses_images
-        task = dataclasses.replace(task, images=self.uses_images)
+        self.inputs = net.config.simulator_inputs
+        task = dataclasses.replace(task, **self.inputs)
         self.delta = task.delta
         self.env = BatchedViewpointEnv(sim, task, config.num_envs, seed=seed)
         self.obs: dict[str, NDArray[Any]] = self.env.reset()
@@ -210,9 +210,7 @@ class DAggerLearner:
             else:
                 self._store(rows)
             with torch.no_grad():
-                logits, _, self.hidden = net(
-                    obs_to_tensors(self.obs, self.uses_images), self.hidden
-                )
+                logits, _, self.hidden = net(obs_to_tensors(self.obs, net.config), self.hidden)
             if c.sample_student:
                 own = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator)
                 student = own.squeeze(1).numpy()
@@ -274,10 +272,10 @@ class DAggerLearner:
                 self.collect()  # the first update waits for a finished episode
         rows, lengths = self._sample()
         obs = self.sim.observe_batch(
-            rows[:, 0], rows[:, 1], rows[:, 2], self.rng, images=self.uses_images, poses=False
+            rows[:, 0], rows[:, 1], rows[:, 2], self.rng, poses=False, **self.inputs
         )
         net.train()
-        tensors = obs_to_tensors(obs, self.uses_images)
+        tensors = obs_to_tensors(obs, net.config)
         x = net.trunk(tensors)[0] if lengths is None else net.sequence_trunk(tensors, lengths)
         logits = net.policy_head(x)
         if c.labels == "set":

@@ -53,8 +53,10 @@ class EvalConfig:
         if self.episodes < 1:
             raise InvalidValueError(f"episodes must be >= 1, got {self.episodes}")
 
-    def task(self, images: bool) -> ViewpointTaskConfig:
-        return ViewpointTaskConfig(split=self.split, episode=self.episode, images=images)
+    def task(self, images: bool, target_stats: bool = False) -> ViewpointTaskConfig:
+        return ViewpointTaskConfig(
+            split=self.split, episode=self.episode, images=images, target_stats=target_stats
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,10 +100,14 @@ def run_episodes(
     actor: BatchActor,
     images: bool,
     on_start: Callable[[dict[str, NDArray[Any]], BatchedViewpointEnv], None] | None = None,
+    *,
+    target_stats: bool = False,
 ) -> EvalResult:
-    """Play each environment's first episode to its end with ``actor``."""
+    """Play each environment's first episode to its end with ``actor`` (the observations
+    hold the grid images with ``images``, the target statistics with ``target_stats``)."""
     n = config.episodes
-    env = BatchedViewpointEnv(sim, config.task(images), batch_size=n, seed=config.seed)
+    task = config.task(images, target_stats)
+    env = BatchedViewpointEnv(sim, task, batch_size=n, seed=config.seed)
     obs = env.reset()
     if on_start is not None:
         on_start(obs, env)
@@ -154,7 +160,6 @@ def evaluate_network(
 
     if not isinstance(net, ActorCritic):
         raise InvalidValueError(f"not an actor-critic network: {type(net).__name__}")
-    uses_images = net.config.uses_images
     state = net.initial_state(config.episodes)
     was_training = net.training
     net.eval()
@@ -165,7 +170,7 @@ def evaluate_network(
         nonlocal state
         sub = None if state is None else (state[0][idx], state[1][idx])
         with torch.no_grad():
-            logits, _, new = net(obs_to_tensors(obs, uses_images), sub)
+            logits, _, new = net(obs_to_tensors(obs, net.config), sub)
         if state is not None and new is not None:
             state[0][idx], state[1][idx] = new
         if deterministic:
@@ -179,7 +184,7 @@ def evaluate_network(
         return actions
 
     try:
-        return run_episodes(sim, config, actor, images=uses_images)
+        return run_episodes(sim, config, actor, **net.config.simulator_inputs)
     finally:
         net.train(was_training)
 

@@ -118,8 +118,7 @@ def collect(
     max_episodes: int | None = None,
 ) -> Demonstrations:
     """Run ``expert`` until ``trajectories`` successful episodes are collected."""
-    uses_images = expert.config.uses_images
-    task = dataclasses.replace(task, images=uses_images)
+    task = dataclasses.replace(task, **expert.config.simulator_inputs)
     env = BatchedViewpointEnv(sim, task, batch_size=num_envs, seed=seed)
     gen = torch.Generator().manual_seed(seed)
     limit = max_episodes if max_episodes is not None else 200 * trajectories
@@ -131,7 +130,7 @@ def collect(
     expert.eval()
     while len(kept) < trajectories:
         with torch.no_grad():
-            logits, _, state = expert(obs_to_tensors(obs, uses_images), state)
+            logits, _, state = expert(obs_to_tensors(obs, expert.config), state)
         if deterministic:
             actions = logits.argmax(-1).numpy()
         else:
@@ -187,7 +186,7 @@ class BCLearner:
         from redsim.training import checkpoint as ckpt
 
         self.net, self.sim, self.config = net, sim, config
-        self.uses_images = net.config.uses_images
+        self.inputs = net.config.simulator_inputs
         path = out / DEMO_FILE
         if path.is_file():
             self.demos = Demonstrations.load(path)
@@ -236,9 +235,9 @@ class BCLearner:
         if not net.recurrent:
             rows = np.concatenate([np.arange(s, e) for s, e in zip(starts, ends, strict=True)])
             obs = self.sim.observe_batch(
-                d.scene[rows], d.view[rows], d.target[rows], self.rng, images=self.uses_images
+                d.scene[rows], d.view[rows], d.target[rows], self.rng, **self.inputs
             )
-            logits, _, _ = net(obs_to_tensors(obs, self.uses_images))
+            logits, _, _ = net(obs_to_tensors(obs, net.config))
             target = torch.from_numpy(d.action[rows])
             loss = F.cross_entropy(logits, target)
             correct = float((logits.argmax(-1) == target).float().mean())
@@ -251,9 +250,9 @@ class BCLearner:
                 alive = lengths > t
                 rows = np.where(alive, starts + t, ends - 1)  # finished: repeat the last step
                 obs = self.sim.observe_batch(
-                    d.scene[rows], d.view[rows], d.target[rows], self.rng, images=self.uses_images
+                    d.scene[rows], d.view[rows], d.target[rows], self.rng, **self.inputs
                 )
-                logits, _, state = net(obs_to_tensors(obs, self.uses_images), state)
+                logits, _, state = net(obs_to_tensors(obs, net.config), state)
                 target = torch.from_numpy(d.action[rows])
                 m = torch.from_numpy(alive.astype(np.float32))
                 total = total + (F.cross_entropy(logits, target, reduction="none") * m).sum()

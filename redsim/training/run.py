@@ -155,7 +155,7 @@ class TrainConfig:
 
     def task(self, split: str = "train") -> ViewpointTaskConfig:
         return ViewpointTaskConfig(
-            split=split, episode=self.episode, images=self.network().uses_images
+            split=split, episode=self.episode, **self.network().simulator_inputs
         )
 
     def eval_config(self, split: str = "val", episodes: int | None = None) -> EvalConfig:
