@@ -369,6 +369,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         labels=args.labels,
         beta_steps=args.beta_steps,
         aux_visibility=args.aux_visibility,
+        move_cost=args.move_cost,
         goal_margin=args.goal_margin,
         init=str(args.init) if args.init else "",
     )
@@ -861,6 +862,13 @@ def _add_train(sub: Any) -> None:
         default=None,
         help="A2C, DAgger: weight of the auxiliary loss regressing the target's psi here and "
         "after each move (A2C's CPU recipe: 10; DAgger: 0)",
+    )
+    p.add_argument(
+        "--move-cost",
+        type=float,
+        default=None,
+        help="A2C: subtracted from the reward of every move while training, a push toward "
+        "fewer views (default 0)",
     )
     p.add_argument(
         "--focus-points",

@@ -94,6 +94,28 @@ def test_configs_validate_and_round_trip(dataset_dir: Path) -> None:
         make_config("pointnet-a2c", data=str(dataset_dir), expert="x.pt")
     with pytest.raises(InvalidValueError):
         A2CConfig(lr=0.0)
+    with pytest.raises(InvalidValueError, match="move_cost"):
+        A2CConfig(move_cost=float("nan"))
+    with pytest.raises(InvalidValueError, match="--move-cost"):
+        make_config("pointnet-dagger", data=str(dataset_dir), move_cost=0.02)
+    assert make_config("pointnet-a2c", data=str(dataset_dir), move_cost=0.02).a2c.move_cost == 0.02
+
+
+def test_the_learners_reward_adds_only_the_configured_shaping() -> None:
+    """The move cost is charged for every move and never for the grasp; a timeout scored as
+    a failed grasp adds psi - 1.5 at the cap; without shaping the task's reward is kept."""
+    from redsim.training.a2c import learner_reward
+
+    reward = np.array([0.1, -0.2, 0.25, 0.0])
+    actions = np.array([0, 3, 4, 1])  # L, D, grasp, R
+    info = {"truncated": np.array([False, False, False, True]), "psi": np.array([0.5] * 4)}
+    assert np.array_equal(learner_reward(A2CConfig(), reward, actions, info), reward)
+    shaped = learner_reward(A2CConfig(move_cost=0.05), reward, actions, info)
+    assert np.allclose(shaped, [0.05, -0.25, 0.25, -0.05])
+    both = learner_reward(
+        A2CConfig(move_cost=0.05, timeout_as_failed_grasp=True), reward, actions, info
+    )
+    assert np.allclose(both, [0.05, -0.25, 0.25, -0.05 + 0.5 - 1.5])
 
 
 def test_evaluation_uses_the_same_episodes_for_every_policy(sim: EmbodiedSimulator) -> None:

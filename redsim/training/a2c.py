@@ -54,6 +54,10 @@ class A2CConfig:
     nothing and A2C tends to collapse onto it (see docs/viewpoint.md)."""
     timeout_penalty: float = 0.0
     """A constant reward added when an episode hits the step cap (0: none)."""
+    move_cost: float = 0.0
+    """Subtracted from the reward of every move (not of the grasp) the learner sees: a
+    training-only push toward fewer views (0: none, the paper). The episodes' logged
+    returns stay the task's."""
     policy_warmup_steps: int = 0
     """Environment steps during which only the critic (and the auxiliary head) learn while
     the policy keeps acting uniformly at random (0: none, the paper)."""
@@ -70,6 +74,8 @@ class A2CConfig:
             raise InvalidValueError("need lr > 0 and gamma, gae_lambda in [0, 1]")
         if self.max_grad_norm <= 0:
             raise InvalidValueError("max_grad_norm must be > 0")
+        if not (np.isfinite(self.move_cost) and self.move_cost >= 0):
+            raise InvalidValueError(f"move_cost must be >= 0, got {self.move_cost}")
 
 
 CPU_RECIPE = A2CConfig(
@@ -121,6 +127,25 @@ def gae(
     return adv
 
 
+def learner_reward(
+    config: A2CConfig,
+    reward: NDArray[np.float64],
+    actions: NDArray[np.int64],
+    info: dict[str, NDArray[Any]],
+) -> NDArray[np.float64]:
+    """The reward the learner is trained on: the task's ``reward`` for ``actions``, with
+    the config's shaping (a timeout scored as a failed grasp, the timeout penalty, the
+    move cost); ``info`` is the batched env's step info."""
+    r = np.asarray(reward, dtype=np.float64)
+    if config.move_cost:
+        r = r - config.move_cost * (np.asarray(actions) != GRASP)
+    if config.timeout_as_failed_grasp:
+        r = r + np.where(info["truncated"], info["psi"] + GRASP_FAILURE_OFFSET, 0.0)
+    if config.timeout_penalty:
+        r = r + config.timeout_penalty * info["truncated"]
+    return r
+
+
 class A2CLearner:
     """The network, its optimizer, the training environments and the rollout state."""
 
@@ -167,11 +192,9 @@ class A2CLearner:
             logps.append(logp_all.gather(1, action).squeeze(1))
             entropies.append(-(logp_all.exp() * logp_all).sum(-1))
             values.append(value)
-            self.obs, r, done, info = env.step(action.squeeze(1).numpy())
-            if cfg.timeout_as_failed_grasp:
-                r = r + np.where(info["truncated"], info["psi"] + GRASP_FAILURE_OFFSET, 0.0)
-            if cfg.timeout_penalty:
-                r = r + cfg.timeout_penalty * info["truncated"]
+            taken = action.squeeze(1).numpy()
+            self.obs, r, done, info = env.step(taken)
+            r = learner_reward(cfg, r, taken, info)
             rewards.append(torch.from_numpy(r.astype(np.float32)))
             dones.append(torch.from_numpy(done.astype(np.float32)))
             if done.any():

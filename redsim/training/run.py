@@ -204,6 +204,7 @@ def make_config(
     labels: str | None = None,
     beta_steps: int | None = None,
     aux_visibility: float | None = None,
+    move_cost: float | None = None,
     goal_margin: float | None = None,
     init: str = "",
 ) -> TrainConfig:
@@ -246,6 +247,8 @@ def make_config(
             "--teacher, --labels, --beta-steps and --goal-margin are for the DAgger methods "
             "(*-dagger)"
         )
+    if algo != "a2c" and move_cost is not None:
+        raise InvalidValueError("--move-cost is for the A2C methods (*-a2c)")
     if algo != "il" and (expert or trajectories is not None):
         raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
     if algo == "dagger":
@@ -266,6 +269,7 @@ def make_config(
             "num_envs": num_envs,
             "lr": lr,
             "aux_visibility_coef": aux_visibility,
+            "move_cost": move_cost,
         }
         a2c = dataclasses.replace(a2c, **{k: v for k, v in a2c_over.items() if v is not None})
     else:
