@@ -51,6 +51,7 @@ def main() -> None:
     from _common import cached_eval, git_commit, machine, write_section
 
     from redsim.benchmark.report import mcnemar_exact, wilson_interval
+    from redsim.dataset.readers import open_dataset
     from redsim.envs.simulator import EmbodiedSimulator
     from redsim.episode.rules import protocol_rules
     from redsim.errors import InvalidValueError
@@ -125,8 +126,8 @@ def main() -> None:
     if ref not in rows:
         raise InvalidValueError(f"--reference {ref!r} is not a row: {list(rows)}")
 
-    sim = next(iter(sims.values()))
-    n_scenes = len(sim.reader.split(args.split))
+    # every row may come from the cache, with no simulator opened
+    n_scenes = len(open_dataset(args.data).split(args.split))
     lines = [
         f"## Viewpoint policies on `{args.data}` ({args.split}), paired (`benchmarks/viewpoint_compare.py`)",
         "",
