@@ -73,6 +73,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-m{args.goal_margin:g}" if args.goal_margin is not None else ""
     out += f"-l{args.lstm}" if args.lstm else ""
     out += "-ts" if args.target_stats else ""
+    out += "-rgb" if args.cnn_inputs == "rgb+mask" else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -87,6 +88,7 @@ def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
         ("--focus-points", args.focus_points),
         ("--crop", args.crop),
         ("--target-stats", args.target_stats),
+        ("--cnn-inputs", args.cnn_inputs),
         ("--lstm", args.lstm),
     ]
 
@@ -560,6 +562,12 @@ def main() -> None:
         p.add_argument("--lstm", type=int, default=0, help="the student's LSTM units (0: none)")
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
         p.add_argument("--crop", type=int, default=0, help="the student's target crop (0: none)")
+        p.add_argument(
+            "--cnn-inputs",
+            default=None,
+            choices=("depth+mask", "rgb+mask"),
+            help="--method cnn-dagger: the images the CNN reads (default depth+mask)",
+        )
         p.add_argument("--focus-points", type=int, default=0, help="the student's focus points")
         p.add_argument(
             "--target-stats", action="store_true", help="the student reads the target statistics"

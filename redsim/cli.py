@@ -352,6 +352,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         lstm=args.lstm,
         crop=args.crop,
         target_stats=args.target_stats,
+        cnn_inputs=args.cnn_inputs,
         num_points=args.num_points,
         delta=args.delta,
         num_envs=args.envs,
@@ -818,7 +819,14 @@ def _add_train(sub: Any) -> None:
         "--size",
         default="default",
         help="network size: default (CPU), paper, or released (PointNet with the input "
-        "transform net, 64-128-1024; add --lstm 1024 for the released LSTM)",
+        "transform net, 64-128-1024; add --lstm 1024 for the released LSTM. The released "
+        "CNN: the paper's layers with strides 3, 2, 2, 2 on RGB + target mask)",
+    )
+    p.add_argument(
+        "--cnn-inputs",
+        default="",
+        help="CNN: the images it reads, depth+mask or rgb+mask (default: rgb+mask for "
+        "--size released, else depth+mask)",
     )
     p.add_argument(
         "--hparams",

@@ -15,6 +15,7 @@ renders and detector masks with :func:`cloud_observation` and :func:`grid_images
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -181,10 +182,17 @@ def cloud_observation(
 
 
 def grid_images(
-    depth_m: NDArray[np.floating], target_mask: NDArray[np.bool_], stride: int = 3
-) -> dict[str, NDArray[np.float32]]:
-    """The image observations on the stride grid (as the viewpoint envs give with ``images``)."""
-    return {
+    depth_m: NDArray[np.floating],
+    target_mask: NDArray[np.bool_],
+    stride: int = 3,
+    rgb: NDArray[np.uint8] | None = None,
+) -> dict[str, NDArray[Any]]:
+    """The image observations on the stride grid (as the viewpoint envs give with
+    ``images``, and with ``rgb`` its colour image, (h, w, 3) uint8, as with ``rgb``)."""
+    out: dict[str, NDArray[Any]] = {
         "depth": np.asarray(depth_m[::stride, ::stride], dtype=np.float32),
         "mask": np.asarray(target_mask[::stride, ::stride], dtype=np.float32),
     }
+    if rgb is not None:
+        out["rgb"] = np.ascontiguousarray(rgb[::stride, ::stride, :3], dtype=np.uint8)
+    return out

@@ -868,5 +868,113 @@ def test_the_released_pointnet_has_an_input_transform_that_starts_as_the_identit
     loss = logits.sum() + value.sum()
     loss.backward()
     assert net.tnet is not None and any(p.grad is not None for p in net.tnet.parameters())
-    with pytest.raises(InvalidValueError, match="RGB"):
-        network_config("cnn", "released")
+
+
+def test_the_released_cnn_reads_rgb_and_mask_with_the_released_strides() -> None:
+    from redsim.policies.networks import CNNConfig, build_network, network_config, obs_to_tensors
+
+    cfg = network_config("cnn", "released")
+    assert isinstance(cfg, CNNConfig) and cfg.inputs == "rgb+mask" and cfg.uses_rgb
+    assert cfg.conv_channels == (64, 64, 32, 16) and cfg.conv_kernels == (10, 5, 3, 3)
+    assert cfg.conv_strides == (3, 2, 2, 2) and cfg.fc_hidden == (4096, 2048, 1024)
+    assert cfg.input_hw == (160, 214) and cfg.conv_output_hw() == (5, 7)
+    assert cfg.simulator_inputs == {"images": True, "target_stats": False, "rgb": True}
+    net = build_network(cfg)
+    first = net.conv[0]
+    assert isinstance(first, torch.nn.Conv2d) and first.in_channels == 4
+    assert first.stride == (3, 3)
+    rgb = torch.randint(0, 256, (2, 160, 214, 3), dtype=torch.uint8)
+    mask = torch.zeros(2, 160, 214)
+    mask[:, 60:90, 80:120] = 1.0
+    obs = {"points": np.zeros((2, 8, 4), np.float32), "depth": np.zeros((2, 160, 214), np.float32),
+           "target_mask": mask.numpy(), "rgb": rgb.numpy()}  # fmt: skip
+    logits, value, _ = net(obs_to_tensors(obs, cfg))
+    assert logits.shape == (2, 5) and value.shape == (2,)
+    # the colours matter to it (the depth does not)
+    other = dict(obs, rgb=np.ascontiguousarray(255 - obs["rgb"]), depth=obs["depth"] + 1.0)
+    with torch.no_grad():
+        a, b = net(obs_to_tensors(obs, cfg))[1], net(obs_to_tensors(other, cfg))[1]
+        c = net(obs_to_tensors(dict(obs, depth=obs["depth"] + 1.0), cfg))[1]
+    assert not torch.allclose(a, b) and torch.equal(a, c)
+    with pytest.raises(InvalidValueError, match="rgb=True"):
+        obs_to_tensors({k: v for k, v in obs.items() if k != "rgb"}, cfg)
+    paper = network_config("cnn", "paper", cnn_inputs="rgb+mask")
+    assert isinstance(paper, CNNConfig) and paper.uses_rgb and paper.conv_strides == (4, 2, 1, 1)
+    depth_released = network_config("cnn", "released", cnn_inputs="depth+mask")
+    assert isinstance(depth_released, CNNConfig) and not depth_released.uses_rgb
+    assert network_config("cnn").simulator_inputs["rgb"] is False
+    with pytest.raises(UnknownNameError, match="depth\\+mask"):
+        network_config("cnn", cnn_inputs="rgb")
+    with pytest.raises(InvalidValueError, match="for CNN"):
+        network_config("pointnet", cnn_inputs="rgb+mask")
+
+
+def test_the_simulator_serves_rgb_and_a_cnn_on_rgb_trains_and_acts_live(
+    dataset_dir: Path, tmp_path: Path
+) -> None:
+    """The simulator serves each view's RGB image on the stride grid (the dataset's image
+    subsampled, built into a file once; no random draws, so the points are unchanged), the
+    dm_env env observes it, DAgger trains a CNN on RGB + mask (its loss falls), and the
+    policy loaded from the checkpoint acts in a live viewpoint-only benchmark trial,
+    which renders the RGB for it."""
+    from redsim.benchmark.runner import BenchConfig, read_records, run_benchmark
+    from redsim.envs import ViewpointEnv
+    from redsim.policies.base import POLICIES
+    from redsim.policies.learned import LearnedPolicy
+
+    sim = EmbodiedSimulator(dataset_dir, ObservationConfig(num_points=64), cache_dir=tmp_path)
+    rng = np.random.default_rng(0)
+    scenes = rng.integers(0, len(sim.scene_ids), 16)
+    views = rng.integers(0, 180, 16)
+    targets = np.array([sim.instance_ids[s][0] for s in scenes])
+    args = (scenes, views, targets)
+    plain = sim.observe_batch(*args, np.random.default_rng(1), images=True, poses=False)
+    served = sim.observe_batch(*args, np.random.default_rng(1), images=True, rgb=True, poses=False)
+    assert served["rgb"].dtype == np.uint8 and served["rgb"].shape == (16, *sim.grid_hw, 3)
+    assert np.array_equal(served["points"], plain["points"])
+    for i in (0, 7):
+        rec = sim.reader.view(sim.scene_ids[scenes[i]], int(views[i]), rgb=True)
+        assert np.array_equal(served["rgb"][i], rec.need("rgb")[::3, ::3])
+    assert len(list(sim.cache_dir.glob("rgb_grid_*.npy"))) == 1
+    env = ViewpointEnv(sim, ViewpointTaskConfig(split="train", images=True, rgb=True))
+    first = env.reset().observation
+    assert first["rgb"].shape == env.observation_spec()["rgb"].shape == (*sim.grid_hw, 3)
+
+    cfg = make_config(
+        "cnn-dagger", data=str(dataset_dir), num_points=64, cnn_inputs="rgb+mask", steps=40,
+        eval_every=20, eval_episodes=10, threads=1, num_envs=16, teacher="oracle-path",
+    )  # fmt: skip
+    task = cfg.task()
+    assert task.rgb and task.images and cfg.network().uses_rgb
+    train(cfg, tmp_path / "run", progress=False, simulator=sim)
+    rows = (tmp_path / "run" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    loss = [float(r.split(",")[header.index("loss")]) for r in rows[1:]]
+    assert np.mean(loss[-2:]) < np.mean(loss[:2]), loss
+    weights = tmp_path / "run" / "final.pt"
+    policy = make_policy("cnn-dagger", checkpoint=weights)
+    assert policy.uses_rgb  # type: ignore[attr-defined]
+
+    seen: list[set[str]] = []
+
+    class RGBPolicy(LearnedPolicy):  # a user's own learned policy, registered by name
+        name = "test-rgb-cnn"
+        kind = "cnn"
+        methods = ("cnn-dagger",)
+
+        def __init__(self, seed: int = 0, **kwargs: object) -> None:
+            super().__init__(checkpoint=weights, seed=seed, grasp_at_cap=True)
+
+        def act(self, observation: dict[str, np.ndarray]) -> int:  # type: ignore[override]
+            seen.append(set(observation))
+            assert observation["rgb"].shape == (*observation["mask"].shape, 3)
+            return super().act(observation)
+
+    if "test-rgb-cnn" not in POLICIES:
+        POLICIES.register(RGBPolicy)
+    bench = BenchConfig("red_clutter", ("test-rgb-cnn",), ("oracle",), ("none",), 1,
+                        height=120, width=160)  # fmt: skip
+    run_benchmark(bench, tmp_path / "bench", workers=1, progress=False, cache=tmp_path / "c")
+    (record,) = read_records(tmp_path / "bench" / "trials.jsonl")
+    assert record["failure"] == "not_executed" and record["views"] >= 1
+    assert seen and all({"points", "depth", "mask", "rgb"} <= keys for keys in seen)

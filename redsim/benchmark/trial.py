@@ -245,9 +245,11 @@ def _look(
     rng: np.random.Generator,
     on_view: Callable[[int, Any, NDArray[np.bool_], list[int]], None] | None = None,
     psi_map: NDArray[np.float64] | None = None,
+    rgb: bool = False,
 ) -> _Look:
     """Run the policy from ``start`` until it grasps or ``max_steps`` actions are spent
-    (``psi_map``: the target's psi at every view, for privileged baselines)."""
+    (``psi_map``: the target's psi at every view, for privileged baselines; ``rgb``: the
+    observations carry the view's RGB grid image, for a policy that reads it)."""
     ctx = _Context(source, detections.target, psi_map)
     look = _Look([start], False, 0, 0.0)
     for step in range(max_steps):
@@ -258,7 +260,9 @@ def _look(
             on_view(step, v, mask, look.visited)
         obs = {
             "points": cloud_observation(v.need("depth_m"), mask, v.intrinsics, rng, obs_cfg),
-            **grid_images(v.need("depth_m"), mask, obs_cfg.stride),
+            **grid_images(
+                v.need("depth_m"), mask, obs_cfg.stride, rgb=v.need("rgb") if rgb else None
+            ),
         }
         ctx.view = view
         t0 = time.perf_counter()
@@ -321,7 +325,11 @@ def run_trial(
     t_all, c_all = time.perf_counter(), time.process_time()
     seed = trial_seed(task, spec.index)
     detector = make_detector(spec.detector)
-    source, table = _open_views(spec, task, not detector.uses_ground_truth, scene_cache)
+    policy = make_policy(spec.policy, seed=seed)
+    reads_rgb = bool(getattr(policy, "uses_rgb", False))  # a CNN on RGB + mask
+    source, table = _open_views(
+        spec, task, reads_rgb or not detector.uses_ground_truth, scene_cache
+    )
     with source:
         scene = source.scene
         timing["scene"] = time.perf_counter() - t_all
@@ -337,7 +345,6 @@ def run_trial(
         )
         timing["feasibility"] = time.perf_counter() - t0
         timing["feasibility_cpu"] = time.process_time() - c0
-        policy = make_policy(spec.policy, seed=seed)
         if isinstance(policy, LearnedPolicy):  # it may grasp with its last allowed action
             policy.max_steps = task.episode.max_steps
         obs_cfg = getattr(policy, "observation_config", None) or ObservationConfig(
@@ -366,6 +373,7 @@ def run_trial(
             np.random.default_rng([seed, 1]),
             on_view,
             psi_map,
+            reads_rgb,
         )
         psi_start, psi_grasp = source.psi(start, target), source.psi(look.view, target)
         timing.update(views=source.seconds, detect=detections.seconds, policy=look.policy_seconds)

@@ -48,6 +48,9 @@ from redsim.errors import DatasetError, InvalidValueError
 from redsim.observation import ObservationConfig, focus_boxes, grid_shape, mask_boxes
 
 CACHE_VERSION = 2
+RGB_SUFFIXES = (".jpg", ".jpeg", ".png")
+"""Suffixes of the files whose digest names the RGB grid file (the colour images; the
+masks are PNGs too, so a changed mask also makes a new one, which is harmless)."""
 TARGET_STATS_VERSION = 1
 """Version of the cached table of target statistics (bumped when their definition changes)."""
 
@@ -90,6 +93,8 @@ class Observation:
     """Depth on the stride grid (h, w) [m], when images were asked for."""
     target_mask: NDArray[np.bool_] | None = None
     """Target mask on the stride grid (h, w), noise applied, when images were asked for."""
+    rgb: NDArray[np.uint8] | None = None
+    """RGB on the stride grid (h, w, 3), when asked for."""
 
 
 class EmbodiedSimulator:
@@ -180,13 +185,14 @@ class EmbodiedSimulator:
         ident["files"] = self._files_digest()
         return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
-    def _files_digest(self) -> str:
-        """Name, size and modification time of every file the cache is built from: a view
-        repaired or replaced on disk makes a new cache (a stat per file, no reading)."""
+    def _files_digest(self, suffixes: tuple[str, ...] = (".json", ".png", ".npy")) -> str:
+        """Name, size and modification time of every file the cache is built from (those
+        ending in ``suffixes``): a view repaired or replaced on disk makes a new cache (a
+        stat per file, no reading)."""
         h = hashlib.sha256()
         for sid in self.scene_ids:
             for path in sorted(self.reader.scene_dir(sid).rglob("*")):
-                if path.is_file() and path.suffix in (".json", ".png", ".npy"):
+                if path.is_file() and path.suffix.lower() in suffixes:
                     st = path.stat()
                     h.update(
                         f"{path.relative_to(self.reader.root)}:{st.st_size}:{st.st_mtime_ns};".encode()
@@ -359,6 +365,7 @@ class EmbodiedSimulator:
             )
         self.cache_dir = folder
         self._target_stats: NDArray[np.float32] | None = None
+        self._rgb: NDArray[np.uint8] | None = None
         # plain ndarray views of the memory maps (no memmap subclass overhead per gather)
         self._samples_flat = np.asarray(self._samples).reshape(-1)
         self._cloud_rows = np.asarray(self._cloud).reshape(-1, 4)
@@ -488,6 +495,7 @@ class EmbodiedSimulator:
         rng: np.random.Generator,
         *,
         images: bool = False,
+        rgb: bool = False,
     ) -> Observation:
         """The observation of one view (grid index or camera pose) for one target."""
         s = self.scene_index(scene_id)
@@ -497,7 +505,7 @@ class EmbodiedSimulator:
             raise DatasetError(f"scene {scene_id} has no view {v} in its dataset")
         col = self.instance_column(s, target_instance)
         batch = self.observe_batch(
-            np.array([s]), np.array([v]), np.array([target_instance]), rng, images=images
+            np.array([s]), np.array([v]), np.array([target_instance]), rng, images=images, rgb=rgb
         )
         return Observation(
             points=batch["points"][0],
@@ -506,6 +514,7 @@ class EmbodiedSimulator:
             world_T_cam=batch["world_T_cam"][0],
             depth_m=batch["depth"][0] if images else None,
             target_mask=batch["target_mask"][0] if images else None,
+            rgb=batch["rgb"][0] if rgb else None,
         )
 
     def observe_batch(
@@ -518,6 +527,7 @@ class EmbodiedSimulator:
         images: bool = False,
         poses: bool = True,
         target_stats: bool = False,
+        rgb: bool = False,
     ) -> dict[str, NDArray[Any]]:
         """Observations of B (scene row, view, target instance) triples at once.
 
@@ -526,7 +536,9 @@ class EmbodiedSimulator:
         ``target_mask`` (B, h, w); with ``target_stats`` also ``target_stats`` (B, k)
         float32, :func:`redsim.policies.networks.target_statistics` of the target mask
         the policy sees (looked up in a table built once per cache; computed from the
-        noisy mask where noise changes it).
+        noisy mask where noise changes it); with ``rgb`` also ``rgb`` (B, h, w, 3) uint8,
+        the view's colour image on the stride grid (from a file built from the dataset's
+        RGB images on first use, once per cache). None of these draws random numbers.
         """
         cfg, noise = self.obs_config, self.noise
         h, w = self.grid_hw
@@ -606,7 +618,49 @@ class EmbodiedSimulator:
                 out["target_stats"] = _statistics(depth, shown)
         if target_stats and not morphed:  # the cached masks: their statistics are looked up
             out["target_stats"] = self._lookup_target_stats(base, target_ids)
+        if rgb:
+            if self._rgb is None:
+                self._rgb = self._load_rgb(self.cache_dir)
+            out["rgb"] = np.take(self._rgb, base, axis=0)
         return out
+
+    def _load_rgb(self, folder: Path) -> NDArray[np.uint8]:
+        """(S * 180, h, w, 3) every view's RGB image on the stride grid, memory-mapped from
+        a file built on first use (atomically) by decoding the dataset's colour images;
+        its name carries a digest of those files, so a changed image makes a new one.
+        Views the dataset lacks are black."""
+        h, w = self.grid_hw
+        s = self.obs_config.stride
+        path = folder / f"rgb_grid_{self._files_digest(RGB_SUFFIXES)}.npy"
+        if not path.is_file():
+            n_views = geo.NUM_VIEWPOINTS
+            tmp = folder / f".rgb_grid-{os.getpid()}.npy"
+            out = np.lib.format.open_memmap(
+                tmp, mode="w+", dtype=np.uint8, shape=(len(self.scene_ids) * n_views, h, w, 3)
+            )
+            for si, sid in enumerate(self.scene_ids):
+                for v in np.flatnonzero(self.present[si]):
+                    rec = self.reader.view(sid, int(v), rgb=True, depth=False, modal=False)
+                    image = rec.need("rgb")
+                    if image.shape[:2] != (
+                        self.reader.intrinsics.height,
+                        self.reader.intrinsics.width,
+                    ):
+                        raise DatasetError(
+                            f"scene {sid} view {int(v):03d}: RGB image of shape {image.shape}, "
+                            f"expected {self.reader.intrinsics.height} x "
+                            f"{self.reader.intrinsics.width} x 3"
+                        )
+                    out[si * n_views + int(v)] = image[::s, ::s, :3]
+            out.flush()
+            del out
+            os.replace(tmp, path)
+        try:
+            return np.asarray(np.load(path, mmap_mode="r"))
+        except (OSError, ValueError) as exc:
+            raise DatasetError(
+                f"simulator cache {folder} is corrupt ({exc}); delete it to rebuild"
+            ) from exc
 
     def _lookup_target_stats(
         self, base: NDArray[np.int64], targets: NDArray[np.int64]

@@ -50,6 +50,9 @@ class ViewpointTaskConfig:
     """Also observe the target mask's statistics (``target_stats``, the k numbers of
     :func:`redsim.policies.networks.target_statistics`), served from the simulator's table:
     what a statistics-reading network needs, without the images."""
+    rgb: bool = False
+    """Also observe the RGB image on the stride grid (``rgb``, (h, w, 3) uint8): what a
+    CNN on RGB + mask reads (with ``images`` for the mask)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.episode, EpisodeRules):
@@ -153,6 +156,7 @@ class BatchedViewpointEnv:
             self.rng,
             images=self.config.images,
             target_stats=self.config.target_stats,
+            rgb=self.config.rgb,
             poses=False,
         )
         out.pop("world_T_cam", None)
@@ -360,7 +364,8 @@ class ViewpointEnv(dm_env.Environment):
 
     Observation: ``points`` (N, 4) float32 — camera-frame xyz and the target flag
     (+1 / -1); with ``images`` also ``depth`` (h, w) float32 [m] and ``mask`` (h, w)
-    float32 (1 on the target). Actions: a discrete index (see
+    float32 (1 on the target); with ``target_stats`` also ``target_stats`` (7,) float32;
+    with ``rgb`` also ``rgb`` (h, w, 3) uint8. Actions: a discrete index (see
     :mod:`redsim.envs.rewards` for both encodings). Properties expose ``psi``,
     ``success``, ``viewpoint``, ``scene_id`` and ``target`` of the current episode.
     """
@@ -424,6 +429,7 @@ class ViewpointEnv(dm_env.Environment):
                 env.rng,
                 images=self._config.images,
                 target_stats=self._config.target_stats,
+                rgb=self._config.rgb,
                 poses=False,
             )
             last.pop("world_T_cam", None)
@@ -439,6 +445,8 @@ class ViewpointEnv(dm_env.Environment):
             out["mask"] = batch["target_mask"][0].astype(np.float32)
         if self._config.target_stats:
             out["target_stats"] = batch["target_stats"][0]
+        if self._config.rgb:
+            out["rgb"] = batch["rgb"][0]
         return out
 
     def observation_spec(self) -> dict[str, specs.Array]:
@@ -452,6 +460,9 @@ class ViewpointEnv(dm_env.Environment):
             from redsim.policies.networks import NUM_TARGET_STATS
 
             spec["target_stats"] = specs.Array((NUM_TARGET_STATS,), np.float32, name="target_stats")
+        if self._config.rgb:
+            h, w = self._env.sim.grid_hw
+            spec["rgb"] = specs.BoundedArray((h, w, 3), np.uint8, 0, 255, name="rgb")
         return spec
 
     def action_spec(self) -> specs.DiscreteArray:

@@ -22,7 +22,7 @@ probability exceeds it, else takes its most probable move
 (:func:`redsim.policies.networks.greedy_actions`). Observations are those of
 :class:`~redsim.envs.ViewpointEnv`: ``points`` (N, 4) camera-frame xyz [m] and the
 target flag (+1 / -1), and for the CNN policies ``depth`` and ``mask`` (build the env
-with ``images=True``). PointNet takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
+with ``images=True``) and, for a CNN on RGB + mask, ``rgb`` (``rgb=True``). PointNet takes any N; :attr:`LearnedPolicy.observation_config` is what it was trained with.
 """
 
 from __future__ import annotations
@@ -129,6 +129,12 @@ class LearnedPolicy(ViewpointPolicy):
     @property
     def uses_images(self) -> bool:
         return self.net.config.uses_images
+
+    @property
+    def uses_rgb(self) -> bool:
+        """Whether its observations must hold ``rgb``, the (h, w, 3) uint8 RGB grid image
+        (a CNN on RGB + mask)."""
+        return self.net.config.uses_rgb
 
     def reset(self, observation: Observation, context: PolicyContext | None = None) -> None:
         super().reset(observation, context)

@@ -14,7 +14,9 @@ paper's size (docs/paper.md, "Policies"):
 * CNN on depth + target-mask images (the stride-3 grid, resized to a fixed size):
   paper conv 64@10x10, 64@5x5, 32@3x3, 16@3x3 then fc 4096, 2048, 1024 (strides 4, 2,
   1, 1: the paper gives none); default conv 32, 32, 16, 8 with the same kernels on a
-  96 x 128 input, fc 256, 128.
+  96 x 128 input, fc 256, 128. Released (``size="released"``): the paper's layers with
+  the released code's strides 3, 2, 2, 2 on RGB + target mask at the full 160 x 214
+  grid. Any CNN can read either input pair (:attr:`CNNConfig.inputs`).
 
 A network's settings are a frozen dataclass (:class:`PointNetConfig`,
 :class:`CNNConfig`) that serialises to a dict; checkpoints store it and
@@ -57,6 +59,8 @@ class SimulatorInputs(TypedDict):
     """The depth and target-mask grid images."""
     target_stats: bool
     """The target mask's statistics (:func:`target_statistics`)."""
+    rgb: bool
+    """The RGB grid image."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,19 +120,28 @@ class PointNetConfig:
         return self.crop_size > 0 or self.target_stats
 
     @property
+    def uses_rgb(self) -> bool:
+        """Whether a live observation must hold the RGB grid image (never, for PointNet)."""
+        return False
+
+    @property
     def simulator_inputs(self) -> SimulatorInputs:
         """The ``images`` and ``target_stats`` switches of the simulator observations this
         network reads: the statistics come from the simulator's table, so the images
         are asked for only for a crop."""
-        return SimulatorInputs(images=self.crop_size > 0, target_stats=self.target_stats)
+        return SimulatorInputs(images=self.crop_size > 0, target_stats=self.target_stats, rgb=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, **_fields(self)}
 
 
+CNN_INPUTS = ("depth+mask", "rgb+mask")
+"""The image pairs a CNN can read: depth [m] or RGB, each with the target mask."""
+
+
 @dataclasses.dataclass(frozen=True)
 class CNNConfig:
-    """A CNN actor-critic on the depth and target-mask images."""
+    """A CNN actor-critic on the target-mask image and the depth or the RGB image."""
 
     input_hw: tuple[int, int] = (96, 128)
     """Images are area-resized to this (rows, columns) first (paper: the 160 x 214 grid
@@ -143,6 +156,10 @@ class CNNConfig:
     """Hidden widths of the policy and value heads after the shared layers."""
     lstm_hidden: int = 0
     """Units of an LSTM cell after the shared layers; 0: none."""
+    inputs: str = "depth+mask"
+    """The images it reads (:data:`CNN_INPUTS`): ``depth+mask`` (2 channels: depth,
+    target mask) or ``rgb+mask`` (4 channels: R, G, B, target mask; the released
+    code's CNN input)."""
 
     kind = "cnn"
 
@@ -162,6 +179,8 @@ class CNNConfig:
             raise InvalidValueError(f"input_hw {self.input_hw} is too small for the convolutions")
         if self.lstm_hidden < 0:
             raise InvalidValueError(f"lstm_hidden must be >= 0, got {self.lstm_hidden}")
+        if self.inputs not in CNN_INPUTS:
+            raise UnknownNameError("CNN inputs", self.inputs, CNN_INPUTS)
 
     @property
     def uses_images(self) -> bool:
@@ -169,10 +188,19 @@ class CNNConfig:
         return True
 
     @property
+    def uses_rgb(self) -> bool:
+        """Whether a live observation must hold the RGB grid image (``rgb``)."""
+        return self.inputs == "rgb+mask"
+
+    @property
+    def in_channels(self) -> int:
+        return 4 if self.uses_rgb else 2
+
+    @property
     def simulator_inputs(self) -> SimulatorInputs:
-        """The ``images`` and ``target_stats`` switches of the simulator observations this
-        network reads."""
-        return SimulatorInputs(images=True, target_stats=False)
+        """The ``images``, ``target_stats`` and ``rgb`` switches of the simulator
+        observations this network reads (the images give the target mask)."""
+        return SimulatorInputs(images=True, target_stats=False, rgb=self.uses_rgb)
 
     def conv_output_hw(self) -> tuple[int, int]:
         h, w = self.input_hw
@@ -205,14 +233,23 @@ def network_config(
     lstm_hidden: int | None = None,
     crop_size: int = 0,
     target_stats: bool = False,
+    cnn_inputs: str = "",
 ) -> NetworkConfig:
     """The preset of ``kind`` (``pointnet``, ``cnn``) and ``size`` (``default``, ``paper``,
-    ``released``), with a target crop of ``crop_size`` (PointNet only; 0: none) and the
-    target-mask statistics (``target_stats``, PointNet only)."""
+    ``released``), with a target crop of ``crop_size`` (PointNet only; 0: none), the
+    target-mask statistics (``target_stats``, PointNet only) and the CNN's images
+    (``cnn_inputs``, one of :data:`CNN_INPUTS`; empty: the size's, ``rgb+mask`` for the
+    released CNN and ``depth+mask`` otherwise)."""
     if kind not in KINDS:
         raise UnknownNameError("network kind", kind, KINDS)
     if size not in SIZES:
         raise UnknownNameError("network size", size, SIZES)
+    if cnn_inputs and kind != "cnn":
+        raise InvalidValueError(
+            f"cnn_inputs={cnn_inputs!r} is for CNN networks; a PointNet reads the points"
+        )
+    if cnn_inputs and cnn_inputs not in CNN_INPUTS:
+        raise UnknownNameError("CNN inputs", cnn_inputs, CNN_INPUTS)
     cfg: NetworkConfig
     if kind == "pointnet":
         if size == "paper":
@@ -232,12 +269,15 @@ def network_config(
             )
         else:
             cfg = PointNetConfig()
+    elif size == "released":  # the paper's layers, the released strides, RGB + mask
+        cfg = CNNConfig(
+            input_hw=(160, 214),
+            conv_channels=(64, 64, 32, 16),
+            conv_strides=(3, 2, 2, 2),
+            fc_hidden=(4096, 2048, 1024),
+            inputs=cnn_inputs or "rgb+mask",
+        )
     else:
-        if size == "released":
-            raise InvalidValueError(
-                "the released CNN sees RGB + mask, which the simulator does not serve; "
-                "use --size paper (depth + mask with the paper's layers)"
-            )
         cfg = (
             CNNConfig(
                 input_hw=(160, 214),
@@ -247,6 +287,8 @@ def network_config(
             if size == "paper"
             else CNNConfig()
         )
+        if cnn_inputs:
+            cfg = dataclasses.replace(cfg, inputs=cnn_inputs)
     if lstm_hidden is not None:
         cfg = dataclasses.replace(cfg, lstm_hidden=lstm_hidden)
     if crop_size:
@@ -556,7 +598,7 @@ class CNNActorCritic(ActorCritic):
         super().__init__(feat, config.head_hidden, config.lstm_hidden)
         self.config = config
         convs: list[nn.Module] = []
-        c_in = 2
+        c_in = config.in_channels
         for c, k, s in zip(
             config.conv_channels, config.conv_kernels, config.conv_strides, strict=True
         ):
@@ -566,10 +608,16 @@ class CNNActorCritic(ActorCritic):
         self.fc = _mlp([flat, *config.fc_hidden], final_activation=True)
 
     def features(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        depth, mask = obs["depth"], obs["mask"]  # (B, h, w) [m], (B, h, w) in {0, 1}
-        valid = (depth > 0).to(depth.dtype)  # 0 = no return: keep it at 0 after scaling
-        scaled = (depth - _CLOUD_CENTRE_M[2]) / _CLOUD_SCALE_M * valid
-        x = torch.stack([scaled, mask.to(depth.dtype)], dim=1)
+        _check_inputs(self.config, obs)
+        mask = obs["mask"]  # (B, h, w) in {0, 1}
+        if self.config.uses_rgb:  # (B, h, w, 3) uint8 -> 3 channels centred on 0
+            rgb = obs["rgb"].permute(0, 3, 1, 2).to(torch.float32) / 255.0 - 0.5
+            x = torch.cat([rgb, mask.to(torch.float32)[:, None]], dim=1)
+        else:
+            depth = obs["depth"]  # (B, h, w) [m]
+            valid = (depth > 0).to(depth.dtype)  # 0 = no return: keep it at 0 after scaling
+            scaled = (depth - _CLOUD_CENTRE_M[2]) / _CLOUD_SCALE_M * valid
+            x = torch.stack([scaled, mask.to(depth.dtype)], dim=1)
         if tuple(x.shape[-2:]) != tuple(self.config.input_hw):
             x = F.adaptive_avg_pool2d(x, self.config.input_hw)
         x = self.conv(x).flatten(1)
@@ -617,9 +665,10 @@ def obs_to_tensors(
     """Batched env observations (numpy) as the tensors a network of ``config`` reads.
 
     Accepts the batched env's keys (``points``, ``depth``, ``target_mask``,
-    ``target_stats``) and the dm_env ones (``mask``). A network that reads the images
-    needs them, except that target statistics served by the simulator
-    (``target_stats``) stand in for the images they are computed from.
+    ``target_stats``, ``rgb``) and the dm_env ones (``mask``). A network that reads the
+    images needs them, except that target statistics served by the simulator
+    (``target_stats``) stand in for the images they are computed from; a CNN on RGB +
+    mask also needs ``rgb`` (h, w, 3) uint8.
     """
     out = {"points": torch.from_numpy(np.ascontiguousarray(obs["points"], dtype=np.float32))}
     if not config.uses_images:
@@ -628,6 +677,8 @@ def obs_to_tensors(
         mask = obs["mask"] if "mask" in obs else obs["target_mask"]
         out["depth"] = torch.from_numpy(np.ascontiguousarray(obs["depth"], dtype=np.float32))
         out["mask"] = torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32))
+    if config.uses_rgb and "rgb" in obs:
+        out["rgb"] = torch.from_numpy(np.ascontiguousarray(obs["rgb"], dtype=np.uint8))
     if getattr(config, "target_stats", False) and "target_stats" in obs:
         out["target_stats"] = torch.from_numpy(
             np.ascontiguousarray(obs["target_stats"], dtype=np.float32)
@@ -638,6 +689,12 @@ def obs_to_tensors(
 
 def _check_inputs(config: NetworkConfig, obs: Mapping[str, Any]) -> None:
     """One clear error where an observation lacks what a network of ``config`` reads."""
+    if config.uses_rgb and "rgb" not in obs:
+        raise InvalidValueError(
+            "this CNN reads RGB + target mask: build the environment with "
+            "ViewpointTaskConfig(images=True, rgb=True) (the simulator serves the RGB grid "
+            "image as `rgb`, (h, w, 3) uint8), or give a live observation an `rgb` image"
+        )
     images = "depth" in obs and "mask" in obs
     if images or not config.uses_images:
         return

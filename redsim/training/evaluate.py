@@ -53,9 +53,15 @@ class EvalConfig:
         if self.episodes < 1:
             raise InvalidValueError(f"episodes must be >= 1, got {self.episodes}")
 
-    def task(self, images: bool, target_stats: bool = False) -> ViewpointTaskConfig:
+    def task(
+        self, images: bool, target_stats: bool = False, rgb: bool = False
+    ) -> ViewpointTaskConfig:
         return ViewpointTaskConfig(
-            split=self.split, episode=self.episode, images=images, target_stats=target_stats
+            split=self.split,
+            episode=self.episode,
+            images=images,
+            target_stats=target_stats,
+            rgb=rgb,
         )
 
 
@@ -102,11 +108,13 @@ def run_episodes(
     on_start: Callable[[dict[str, NDArray[Any]], BatchedViewpointEnv], None] | None = None,
     *,
     target_stats: bool = False,
+    rgb: bool = False,
 ) -> EvalResult:
     """Play each environment's first episode to its end with ``actor`` (the observations
-    hold the grid images with ``images``, the target statistics with ``target_stats``)."""
+    hold the grid images with ``images``, the target statistics with ``target_stats``,
+    the RGB grid image with ``rgb``)."""
     n = config.episodes
-    task = config.task(images, target_stats)
+    task = config.task(images, target_stats, rgb)
     env = BatchedViewpointEnv(sim, task, batch_size=n, seed=config.seed)
     obs = env.reset()
     if on_start is not None:
@@ -217,6 +225,8 @@ def _one(obs: dict[str, NDArray[Any]], j: int) -> dict[str, NDArray[Any]]:
     if "depth" in obs:
         out["depth"] = obs["depth"][j]
         out["mask"] = obs["target_mask"][j].astype(np.float32)
+    if "rgb" in obs:
+        out["rgb"] = obs["rgb"][j]
     return out
 
 

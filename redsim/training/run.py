@@ -88,6 +88,9 @@ class TrainConfig:
     target_stats: bool = False
     """A PointNet also reads the statistics of the target mask's outline
     (:attr:`redsim.policies.networks.PointNetConfig.target_stats`)."""
+    cnn_inputs: str = ""
+    """The images a CNN reads (:data:`redsim.policies.networks.CNN_INPUTS`); empty: its
+    size's (``rgb+mask`` for ``released``, else ``depth+mask``)."""
     num_points: int = 256
     """Points per observation (paper: 3000)."""
     sampling: str = "window"
@@ -127,7 +130,9 @@ class TrainConfig:
         return method_kind(self.method)[0]
 
     def network(self) -> NetworkConfig:
-        return network_config(self.kind, self.size, self.lstm, self.crop, self.target_stats)
+        return network_config(
+            self.kind, self.size, self.lstm, self.crop, self.target_stats, self.cnn_inputs
+        )
 
     @property
     def algorithm(self) -> str:
@@ -187,6 +192,7 @@ def make_config(
     lstm: int = 0,
     crop: int = 0,
     target_stats: bool = False,
+    cnn_inputs: str = "",
     num_points: int | None = None,
     delta: float | None = None,
     num_envs: int | None = None,
@@ -222,6 +228,7 @@ def make_config(
         lstm=lstm,
         crop=crop,
         target_stats=target_stats,
+        cnn_inputs=cnn_inputs,
         threads=threads,
         episode=protocol_rules(protocol, achievable_only=achievable_only),
         sampling=sampling,
@@ -407,7 +414,8 @@ def _load_init(net: ActorCritic, config: TrainConfig) -> None:
     if other.config != net.config:
         raise ckpt.CheckpointError(
             f"{source} holds the network {other.config.to_dict()}, the run builds "
-            f"{net.config.to_dict()}: pass the same --size, --lstm, --crop and --target-stats (and method kind)"
+            f"{net.config.to_dict()}: pass the same --size, --lstm, --crop, --target-stats and "
+            "--cnn-inputs (and method kind)"
         )
     obs = dict(payload.get("observation") or {})
     mine = dataclasses.asdict(config.observation())
