@@ -180,7 +180,11 @@ LEARNED_POLICIES: dict[str, type[LearnedPolicy]] = {
     name: _learned(name, kind, doc, *methods)
     for name, kind, doc, *methods in (
         ("pointnet-a2c", "pointnet", "PointNet actor-critic trained by A2C (shipped weights)."),
-        ("cnn-a2c", "cnn", "CNN actor-critic on depth + target mask, trained by A2C."),
+        (
+            "cnn-a2c",
+            "cnn",
+            "CNN actor-critic on depth (or RGB) + target mask, trained by A2C.",
+        ),
         (
             "pointnet-il",
             "pointnet",
