@@ -63,8 +63,14 @@ def main() -> None:
     from redsim.observation import ObservationConfig
     from redsim.policies import make_policy
     from redsim.policies.learned import LearnedPolicy
-    from redsim.policies.networks import GRASP, greedy_actions, obs_to_tensors
-    from redsim.training.evaluate import EvalConfig, evaluate_network, evaluate_policy, run_episodes
+    from redsim.policies.networks import GRASP, greedy_actions
+    from redsim.training.evaluate import (
+        EvalConfig,
+        evaluate_network,
+        evaluate_policy,
+        network_actor,
+        run_episodes,
+    )
 
     torch.set_num_threads(1)
     kwargs: dict[str, Any] = {"grasp_at_cap": True}
@@ -93,18 +99,10 @@ def main() -> None:
         ``oracle_stop`` where the true psi > delta instead, privileged), else the most
         probable move, and grasp with the ``give_up``-th action at the latest (0: the
         cap's). Per state: episode, step, true psi, goal distance, action."""
-        n = args.episodes
         last = (give_up or cap) - 1
-        state = net.initial_state(n)
         rows: list[tuple[Any, ...]] = []
 
-        def actor(obs: dict[str, Any], idx: Any, env: Any) -> Any:
-            nonlocal state
-            sub = None if state is None else (state[0][idx], state[1][idx])
-            with torch.no_grad():
-                logits, _, new = net(obs_to_tensors(obs, net.config), sub)
-            if state is not None and new is not None:
-                state[0][idx], state[1][idx] = new
+        def choose(logits: Any, idx: Any, env: Any) -> Any:
             if oracle_stop:
                 move = logits[:, :GRASP].argmax(-1).numpy()
                 a = np.where(env.psi[idx] > delta, rewards.GRASP, move)
@@ -115,7 +113,7 @@ def main() -> None:
             rows.extend(zip(idx, env.steps[idx], env.psi[idx], d, a, strict=True))
             return a
 
-        r = run_episodes(sim, config(split), actor, **inputs)
+        r = run_episodes(sim, config(split), network_actor(net, args.episodes, choose), **inputs)
         t = np.array(rows, dtype=np.float64)
         return {"result": r, "ep": t[:, 0].astype(int), "step": t[:, 1].astype(int),
                 "psi": t[:, 2], "dist": t[:, 3], "a": t[:, 4].astype(int)}  # fmt: skip

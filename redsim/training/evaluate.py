@@ -157,30 +157,18 @@ def evaluate_network(
     reach the step cap) instead of moving, as :class:`~redsim.policies.learned.LearnedPolicy`
     does with ``grasp_at_cap``. ``grasp_threshold``: greedy actions grasp only above this
     grasp probability (:func:`redsim.policies.networks.greedy_actions`)."""
-    from redsim.policies.networks import (
-        ActorCritic,
-        check_grasp_threshold,
-        greedy_actions,
-        obs_to_tensors,
-    )
+    from redsim.policies.networks import ActorCritic, check_grasp_threshold, greedy_actions
 
     grasp_threshold = check_grasp_threshold(grasp_threshold)
 
     if not isinstance(net, ActorCritic):
         raise InvalidValueError(f"not an actor-critic network: {type(net).__name__}")
-    state = net.initial_state(config.episodes)
     was_training = net.training
     net.eval()
 
-    def actor(
-        obs: dict[str, NDArray[Any]], idx: NDArray[np.int64], env: BatchedViewpointEnv
+    def choose(
+        logits: torch.Tensor, idx: NDArray[np.int64], env: BatchedViewpointEnv
     ) -> NDArray[Any]:
-        nonlocal state
-        sub = None if state is None else (state[0][idx], state[1][idx])
-        with torch.no_grad():
-            logits, _, new = net(obs_to_tensors(obs, net.config), sub)
-        if state is not None and new is not None:
-            state[0][idx], state[1][idx] = new
         if deterministic:
             actions = greedy_actions(logits, grasp_threshold).numpy()
         else:
@@ -192,9 +180,38 @@ def evaluate_network(
         return actions
 
     try:
+        actor = network_actor(net, config.episodes, choose)
         return run_episodes(sim, config, actor, **net.config.simulator_inputs)
     finally:
         net.train(was_training)
+
+
+def network_actor(
+    net: torch.nn.Module,
+    episodes: int,
+    choose: Callable[[torch.Tensor, NDArray[np.int64], BatchedViewpointEnv], NDArray[Any]],
+) -> BatchActor:
+    """A :data:`BatchActor` that steps ``net`` on the active episodes' observations (each of
+    the ``episodes`` carrying its own LSTM state, for a recurrent network) and acts with
+    ``choose(logits, idx, env)``."""
+    from redsim.policies.networks import ActorCritic, obs_to_tensors
+
+    if not isinstance(net, ActorCritic):
+        raise InvalidValueError(f"not an actor-critic network: {type(net).__name__}")
+    state = net.initial_state(episodes)
+
+    def actor(
+        obs: dict[str, NDArray[Any]], idx: NDArray[np.int64], env: BatchedViewpointEnv
+    ) -> NDArray[Any]:
+        nonlocal state
+        sub = None if state is None else (state[0][idx], state[1][idx])
+        with torch.no_grad():
+            logits, _, new = net(obs_to_tensors(obs, net.config), sub)
+        if state is not None and new is not None:
+            state[0][idx], state[1][idx] = new
+        return choose(logits, idx, env)
+
+    return actor
 
 
 class BatchSlotContext:
