@@ -74,6 +74,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-l{args.lstm}" if args.lstm else ""
     out += "-ts" if args.target_stats else ""
     out += "-rgb" if args.cnn_inputs == "rgb+mask" else ""
+    out += "-greedy" if args.greedy_expert else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -94,13 +95,16 @@ def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
 
 
 def _teacher_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
-    """The DAgger student's own options."""
+    """The student's own options: its DAgger teacher, or (``--method *-il``) its expert."""
     return [
         ("--teacher", args.teacher),
         ("--labels", args.labels),
         ("--beta-steps", args.beta_steps),
         ("--aux-visibility", args.aux_visibility),
         ("--goal-margin", args.goal_margin),
+        ("--expert", args.expert),
+        ("--greedy-expert", args.greedy_expert or None),
+        ("--eval-every", args.eval_every),
     ]
 
 
@@ -578,6 +582,18 @@ def main() -> None:
         p.add_argument(
             "--goal-margin", type=float, default=None, help="DAgger oracle-path goal margin"
         )
+        p.add_argument(
+            "--expert", type=Path, default=None,
+            help="--method *-il: the RL checkpoint to imitate (e.g. the shipped weights' file)",
+        )  # fmt: skip
+        p.add_argument(
+            "--greedy-expert", action="store_true",
+            help="--method *-il: the expert acts greedily, with its checkpoint's grasp settings",
+        )  # fmt: skip
+        p.add_argument(
+            "--eval-every", type=int, default=None,
+            help="gradient steps between validations (the learning curve's resolution)",
+        )  # fmt: skip
         p.add_argument(
             "--grasp-at-cap", action="store_true",
             help="report: the learned policies grasp with their last allowed action",

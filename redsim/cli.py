@@ -361,6 +361,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         expert=str(args.expert) if args.expert else "",
         trajectories=args.trajectories,
+        greedy_expert=args.greedy_expert,
         threads=args.threads,
         protocol=args.protocol,
         achievable_only=not args.all_targets,
@@ -894,6 +895,13 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--eval-episodes", type=int, default=None, help="validation episodes")
     p.add_argument("--expert", type=Path, default=None, help="IL: the RL checkpoint to imitate")
     p.add_argument("--trajectories", type=int, default=None, help="IL: successful demos (1000)")
+    p.add_argument(
+        "--greedy-expert",
+        action="store_true",
+        default=None,
+        help="IL: the expert acts greedily, with its checkpoint's grasp settings (the released "
+        "imitation script's expert), instead of sampling its policy as during RL",
+    )
     p.add_argument(
         "--teacher",
         default=None,

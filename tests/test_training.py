@@ -268,3 +268,38 @@ def test_model_selection_breaks_success_ties_by_the_mean_return() -> None:
     trained = {"val_success": 0.0, "val_mean_return": -1.3}
     assert _rank(trained) > _rank(untrained)
     assert _rank({"val_success": 0.1, "val_mean_return": -30.0}) > _rank(trained)
+
+
+def test_a_greedy_expert_acts_as_in_evaluation(sim: EmbodiedSimulator) -> None:
+    """Demonstrations of a greedy expert are its argmax actions, with the grasp at the
+    step cap its checkpoint acts with; without that grasp a policy that only moves has
+    no successful episode to give, and the error says so."""
+    from redsim.envs.viewpoint import ViewpointTaskConfig
+    from redsim.policies.networks import build_network, network_config
+    from redsim.training.imitation import collect
+
+    torch.manual_seed(0)
+    net = build_network(network_config("pointnet"))
+    last = net.policy_head[-1]
+    with torch.no_grad():  # the argmax is always action 0 (a move)
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([5.0, 0.0, 0.0, 0.0, 0.0]))
+    task = ViewpointTaskConfig(split="train")
+    demos = collect(net, sim, task, 4, num_envs=8, seed=3, deterministic=True, grasp_at_cap=True)
+    cap = task.max_steps
+    assert demos.num_trajectories == 4 and demos.info["grasp_at_cap"]
+    for k in range(4):
+        acts = demos.action[demos.offsets[k] : demos.offsets[k + 1]].tolist()
+        assert acts == [0] * (cap - 1) + [4], acts
+    again = collect(net, sim, task, 4, num_envs=8, seed=3, deterministic=True, grasp_at_cap=True)
+    assert np.array_equal(again.view, demos.view) and np.array_equal(again.scene, demos.scene)
+    with pytest.raises(InvalidValueError, match="succeeded in only 0 of"):
+        collect(net, sim, task, 4, num_envs=8, seed=3, deterministic=True, max_episodes=16)
+
+
+def test_the_greedy_expert_option_is_for_imitation_only(dataset_dir: Path) -> None:
+    cfg = _config(dataset_dir, method="pointnet-il", expert="x.pt", greedy_expert=True)
+    assert cfg.il.deterministic_expert
+    assert not _config(dataset_dir, method="pointnet-il", expert="x.pt").il.deterministic_expert
+    with pytest.raises(InvalidValueError, match="--greedy-expert are for the imitation"):
+        _config(dataset_dir, method="pointnet-dagger", greedy_expert=True)

@@ -2,8 +2,11 @@
 
 As in the paper, demonstrations are ``trajectories`` (1,000) successful episodes
 collected from RL episodes: the expert checkpoint acts (sampling its policy, as
-during RL, unless ``deterministic_expert``) on the training split and every episode
-that ends in a successful grasp is kept. A demonstration step is stored as its
+during RL, or greedily with ``deterministic_expert``, as the released imitation
+script's expert does) on the training split and every episode that ends in a
+successful grasp is kept. A greedy expert acts as it does in evaluation: with the
+grasp threshold and the grasp at the step cap its checkpoint was shipped with
+(``act`` in the payload), so the demonstrations are the episodes that policy plays. A demonstration step is stored as its
 (scene, viewpoint, target, expert action), not as pixels: the learner re-observes
 each step from the simulator when it is drawn, so each epoch sees fresh point
 samples as the environment would give them (and a CNN's images cost no memory).
@@ -26,6 +29,7 @@ from numpy.typing import NDArray
 from torch.nn import functional as F
 
 from redsim import io, provenance
+from redsim.envs import rewards
 from redsim.envs.simulator import EmbodiedSimulator
 from redsim.envs.viewpoint import BatchedViewpointEnv, ViewpointTaskConfig
 from redsim.errors import InvalidValueError
@@ -43,7 +47,8 @@ class ILConfig:
     trajectories: int = 1000
     """Successful expert trajectories to collect (paper: 1,000)."""
     deterministic_expert: bool = False
-    """Greedy expert actions instead of sampled ones."""
+    """Greedy expert actions instead of sampled ones (with the expert's own ``act``
+    settings: grasp threshold, grasp at the step cap)."""
     collect_envs: int = 64
     batch_trajectories: int = 64
     """Trajectories per gradient step."""
@@ -116,8 +121,17 @@ def collect(
     seed: int = 0,
     deterministic: bool = False,
     max_episodes: int | None = None,
+    grasp_at_cap: bool = False,
+    grasp_threshold: float | None = None,
 ) -> Demonstrations:
-    """Run ``expert`` until ``trajectories`` successful episodes are collected."""
+    """Run ``expert`` until ``trajectories`` successful episodes are collected.
+
+    ``deterministic``: greedy actions (:func:`~redsim.policies.networks.greedy_actions`
+    with ``grasp_threshold``) instead of sampled ones; ``grasp_at_cap``: the action that
+    would reach the step cap is a grasp (as in evaluation)."""
+    from redsim.policies.networks import check_grasp_threshold, greedy_actions
+
+    grasp_threshold = check_grasp_threshold(grasp_threshold)
     task = dataclasses.replace(task, **expert.config.simulator_inputs)
     env = BatchedViewpointEnv(sim, task, batch_size=num_envs, seed=seed)
     gen = torch.Generator().manual_seed(seed)
@@ -132,11 +146,13 @@ def collect(
         with torch.no_grad():
             logits, _, state = expert(obs_to_tensors(obs, expert.config), state)
         if deterministic:
-            actions = logits.argmax(-1).numpy()
+            actions = greedy_actions(logits, grasp_threshold).numpy()
         else:
             actions = (
                 torch.multinomial(torch.softmax(logits, -1), 1, generator=gen).squeeze(1).numpy()
             )
+        if grasp_at_cap:
+            actions = np.where(env.steps >= task.max_steps - 1, rewards.GRASP, actions)
         for i in range(num_envs):
             current[i].append(
                 (int(env.scene[i]), int(env.view[i]), int(env.target[i]), int(actions[i]))
@@ -164,6 +180,8 @@ def collect(
         "steps": len(rows),
         "mean_length": float(len(rows) / len(kept)),
         "deterministic": deterministic,
+        "grasp_at_cap": grasp_at_cap,
+        "grasp_threshold": grasp_threshold,
         "seed": seed,
         "split": task.split,
     }
@@ -197,6 +215,7 @@ class BCLearner:
                 )
             payload = ckpt.load(config.expert)
             expert = ckpt.network_from_payload(payload, source=f"expert {config.expert}")
+            act = dict(payload.get("act") or {}) if config.deterministic_expert else {}
             if say:
                 say(
                     f"collecting {config.trajectories} successful trajectories from {config.expert}"
@@ -209,6 +228,8 @@ class BCLearner:
                 num_envs=config.collect_envs,
                 seed=seed + 10_007,
                 deterministic=config.deterministic_expert,
+                grasp_at_cap=bool(act.get("grasp_at_cap", False)),
+                grasp_threshold=act.get("grasp_threshold"),
             )
             self.demos.info.update(
                 expert=str(Path(config.expert).resolve()),

@@ -201,6 +201,7 @@ def make_config(
     eval_episodes: int | None = None,
     expert: str = "",
     trajectories: int | None = None,
+    greedy_expert: bool | None = None,
     threads: int = 0,
     protocol: str = "paper",
     achievable_only: bool = True,
@@ -256,8 +257,10 @@ def make_config(
         )
     if algo != "a2c" and move_cost is not None:
         raise InvalidValueError("--move-cost is for the A2C methods (*-a2c)")
-    if algo != "il" and (expert or trajectories is not None):
-        raise InvalidValueError("--expert and --trajectories are for the imitation methods (*-il)")
+    if algo != "il" and (expert or trajectories is not None or greedy_expert is not None):
+        raise InvalidValueError(
+            "--expert, --trajectories and --greedy-expert are for the imitation methods (*-il)"
+        )
     if algo == "dagger":
         dagger_over: dict[str, Any] = {
             "num_envs": num_envs,
@@ -288,7 +291,12 @@ def make_config(
             raise InvalidValueError(
                 f"{method} imitates an RL policy: pass --expert CHECKPOINT (a *-a2c run's best.pt)"
             )
-        il_over: dict[str, Any] = {"expert": expert, "trajectories": trajectories, "lr": lr}
+        il_over: dict[str, Any] = {
+            "expert": expert,
+            "trajectories": trajectories,
+            "lr": lr,
+            "deterministic_expert": greedy_expert,
+        }
         il = dataclasses.replace(il, **{k: v for k, v in il_over.items() if v is not None})
     return dataclasses.replace(base, a2c=a2c, il=il, dagger=dagger, **over)
 
