@@ -14,8 +14,10 @@ Importing this module registers two environments (``pip install "redsim[gym]"``)
 * ``redsim/Viewpoint-v0`` (:class:`ViewpointGymEnv`): the viewpoint MDP on the Real
   Embodied Simulator (:class:`~redsim.envs.BatchedViewpointEnv` with one environment).
   ``Discrete(5)`` actions; the observation is the ``points`` box (N, 4): camera-frame
-  xyz and the target flag (+1 / -1), or, with ``images=True``, a ``Dict`` that adds the
-  stride-grid ``depth`` [m] and target ``mask``. A grasp *terminates* the episode; the
+  xyz and the target flag (+1 / -1), or a ``Dict`` that adds, with ``images=True``, the
+  stride-grid ``depth`` [m] and target ``mask``; with ``rgb=True`` the stride-grid colour
+  image ``rgb`` (h, w, 3) uint8; with ``target_stats=True`` the seven ``target_stats`` of
+  the target mask's outline (what the released CNN and the shipped PointNet read). A grasp *terminates* the episode; the
   step cap (20) *truncates* it. ``info`` holds ``psi``, ``success`` (a grasp at psi >
   delta), ``view``, ``valid_move``, ``scene_id`` and ``target``.
 * ``redsim/ActiveGrasp-v0`` (:class:`ActiveGraspGymEnv`): the dm_control task of
@@ -77,30 +79,60 @@ def points_space(num_points: int) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
-def _viewpoint_space(sim: EmbodiedSimulator, images: bool) -> spaces.Space[Any]:
+_Inputs = tuple[bool, bool, bool]
+"""Which observations beside the points: (images, rgb, target_stats)."""
+
+
+def _inputs(cfg: ViewpointTaskConfig) -> _Inputs:
+    return (cfg.images, cfg.rgb, cfg.target_stats)
+
+
+def _observe_kwargs(inputs: _Inputs) -> dict[str, bool]:
+    """The switches of :meth:`EmbodiedSimulator.observe_batch` for these inputs."""
+    images, rgb, stats = inputs
+    return {"images": images, "rgb": rgb, "target_stats": stats}
+
+
+def _viewpoint_space(sim: EmbodiedSimulator, inputs: _Inputs) -> spaces.Space[Any]:
     points = points_space(sim.obs_config.num_points)
-    if not images:
+    images, rgb, stats = inputs
+    if not any(inputs):
         return points
     h, w = sim.grid_hw
-    return spaces.Dict(
-        {
-            "points": points,
-            "depth": spaces.Box(0.0, MAX_DEPTH_M, (h, w), np.float32),
-            "mask": spaces.Box(0.0, 1.0, (h, w), np.float32),
-        }
-    )
+    boxes: dict[str, spaces.Space[Any]] = {"points": points}
+    if images:
+        boxes["depth"] = spaces.Box(0.0, MAX_DEPTH_M, (h, w), np.float32)
+        boxes["mask"] = spaces.Box(0.0, 1.0, (h, w), np.float32)
+    if rgb:
+        boxes["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+    if stats:
+        from redsim.policies.networks import NUM_TARGET_STATS
+
+        # all >= 0; the outline's compactness (edges / sqrt(area) / 8) is the largest, at
+        # most sqrt(area) / 2 <= sqrt(h w) / 2
+        high = float(np.sqrt(h * w))
+        boxes["target_stats"] = spaces.Box(0.0, high, (NUM_TARGET_STATS,), np.float32)
+    return spaces.Dict(boxes)
 
 
-def _viewpoint_obs(batch: dict[str, NDArray[Any]], images: bool, index: Any = slice(None)) -> Any:
-    """The Gymnasium observation of ``batch[index]``: the points, or with ``images`` a
-    dict that adds the grid depth and the target mask as float32."""
-    if not images:
+def _viewpoint_obs(
+    batch: dict[str, NDArray[Any]], inputs: _Inputs, index: Any = slice(None)
+) -> Any:
+    """The Gymnasium observation of ``batch[index]``: the points, or a dict that adds the
+    grid depth and the target mask as float32 (``images``), the grid colour image
+    (``rgb``) and the target statistics (``target_stats``)."""
+    images, rgb, stats = inputs
+    if not any(inputs):
         return batch["points"][index]
-    return {
-        "points": batch["points"][index],
-        "depth": batch["depth"][index],
-        "mask": batch["target_mask"][index].astype(np.float32),
-    }
+    out = {"points": batch["points"][index]}
+    if images:
+        out["depth"] = batch["depth"][index]
+        out["mask"] = batch["target_mask"][index].astype(np.float32)
+    if rgb:
+        out["rgb"] = batch["rgb"][index]
+    if stats:
+        out["target_stats"] = batch["target_stats"][index]
+    return out
 
 
 def _simulator(
@@ -131,6 +163,8 @@ def _task_config(
     action_encoding: str,
     protocol: str = "paper",
     achievable_only: bool = True,
+    rgb: bool = False,
+    target_stats: bool = False,
 ) -> ViewpointTaskConfig:
     if task is not None:
         return task
@@ -142,7 +176,12 @@ def _task_config(
     if max_steps is not None:
         rules = dataclasses.replace(rules, max_steps=int(max_steps))
     return ViewpointTaskConfig(
-        split=split, episode=rules, images=images, action_encoding=action_encoding
+        split=split,
+        episode=rules,
+        images=images,
+        rgb=rgb,
+        target_stats=target_stats,
+        action_encoding=action_encoding,
     )
 
 
@@ -169,8 +208,11 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
       achievable_only: draw targets only among objects some view shows with psi > delta.
       delta, max_steps: override the protocol's delta and the step cap (20).
       images: also observe the stride-grid depth and target mask.
+      rgb: also observe the stride-grid colour image (the released CNN's input).
+      target_stats: also observe the target mask's outline statistics (the shipped
+        PointNet policies read them).
       action_encoding: ``redsim`` (L R U D grasp) or ``released`` (grasp U D L R).
-      task: a full :class:`ViewpointTaskConfig` instead of the seven above.
+      task: a full :class:`ViewpointTaskConfig` instead of the nine above.
       noise: observation noise of the simulator.
       detector: whose target flags the points carry: ``oracle`` (ground truth) or a
         learned segmenter (``learned``, ``deeplab-*``), run once per view of the dataset.
@@ -189,6 +231,8 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         delta: float | None = None,
         max_steps: int | None = None,
         images: bool = False,
+        rgb: bool = False,
+        target_stats: bool = False,
         action_encoding: str = "redsim",
         protocol: str = "paper",
         achievable_only: bool = True,
@@ -199,18 +243,27 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
     ) -> None:
         sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
-            task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
+            task,
+            split,
+            delta,
+            max_steps,
+            images,
+            action_encoding,
+            protocol,
+            achievable_only,
+            rgb,
+            target_stats,
         )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=1, seed=seed)
-        self._images = cfg.images
-        self.observation_space = _viewpoint_space(sim, cfg.images)
+        self._inputs = _inputs(cfg)
+        self.observation_space = _viewpoint_space(sim, self._inputs)
         self.action_space = spaces.Discrete(rewards.NUM_ACTIONS)
         self._seeded = False
         self._default_seed = int(seed)
         self._done = True
 
     def _obs(self, batch: dict[str, NDArray[Any]]) -> Any:
-        return _viewpoint_obs(batch, self._images, 0)
+        return _viewpoint_obs(batch, self._inputs, 0)
 
     def _info(self) -> dict[str, Any]:
         e = self._env
@@ -253,7 +306,7 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
             return self._obs(obs), float(r[0]), False, False, out
         self._done = True
         last = e.sim.observe_batch(
-            scene, info["view"], target, self._final_rng, images=self._images
+            scene, info["view"], target, self._final_rng, **_observe_kwargs(self._inputs)
         )
         truncated = bool(info["truncated"][0])
         return self._obs(last), float(r[0]), not truncated, truncated, out
@@ -281,6 +334,8 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         delta: float | None = None,
         max_steps: int | None = None,
         images: bool = False,
+        rgb: bool = False,
+        target_stats: bool = False,
         action_encoding: str = "redsim",
         protocol: str = "paper",
         achievable_only: bool = True,
@@ -291,12 +346,21 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
     ) -> None:
         sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
-            task, split, delta, max_steps, images, action_encoding, protocol, achievable_only
+            task,
+            split,
+            delta,
+            max_steps,
+            images,
+            action_encoding,
+            protocol,
+            achievable_only,
+            rgb,
+            target_stats,
         )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=num_envs, seed=seed)
-        self._images = cfg.images
+        self._inputs = _inputs(cfg)
         self.num_envs = num_envs
-        self.single_observation_space = _viewpoint_space(sim, cfg.images)
+        self.single_observation_space = _viewpoint_space(sim, self._inputs)
         self.single_action_space = spaces.Discrete(rewards.NUM_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -304,7 +368,7 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         self._seeded = False
 
     def _obs(self, batch: dict[str, NDArray[Any]]) -> Any:
-        return _viewpoint_obs(batch, self._images)
+        return _viewpoint_obs(batch, self._inputs)
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -337,12 +401,16 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         if done.any():
             idx = np.flatnonzero(done)
             last = e.sim.observe_batch(
-                scene[idx], info["view"][idx], target[idx], self._final_rng, images=self._images
+                scene[idx],
+                info["view"][idx],
+                target[idx],
+                self._final_rng,
+                **_observe_kwargs(self._inputs),
             )
             final_obs = np.empty(self.num_envs, dtype=object)
             final_info = np.empty(self.num_envs, dtype=object)
             for j, i in enumerate(idx):
-                final_obs[i] = _viewpoint_obs(last, self._images, j)
+                final_obs[i] = _viewpoint_obs(last, self._inputs, j)
                 final_info[i] = {
                     "psi": float(info["psi"][i]),
                     "success": bool(info["success"][i]),

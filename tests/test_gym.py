@@ -55,6 +55,43 @@ def test_viewpoint_env_passes_the_checker_and_repeats_with_its_seed(sim: Embodie
     assert not all(np.array_equal(x[0], y[0]) for x, y in zip(a, c, strict=False))
 
 
+def test_the_viewpoint_envs_serve_rgb_and_the_target_statistics(sim: EmbodiedSimulator) -> None:
+    """With ``rgb`` and ``target_stats`` the observation is a Dict of the simulator's own
+    arrays (the colour grid, the seven outline statistics); final observations too."""
+    from redsim.policies.networks import NUM_TARGET_STATS
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = rgym.ViewpointGymEnv(simulator=sim, split="all", rgb=True, target_stats=True)
+        check_env(env, skip_render_check=True)
+    h, w = sim.grid_hw
+    obs, info = env.reset(seed=5)
+    assert set(obs) == {"points", "rgb", "target_stats"}
+    assert obs["rgb"].shape == (h, w, 3) and obs["rgb"].dtype == np.uint8
+    assert obs["target_stats"].shape == (NUM_TARGET_STATS,)
+    scene = np.array([sim.scene_ids.index(info["scene_id"])])
+    ref = sim.observe_batch(scene, np.array([info["view"]]), np.array([info["target"]]),
+                            np.random.default_rng(0), rgb=True, target_stats=True)  # fmt: skip
+    assert np.array_equal(obs["rgb"], ref["rgb"][0])
+    assert np.array_equal(obs["target_stats"], ref["target_stats"][0])
+    assert obs["rgb"].std() > 0  # a real image, not a blank
+    venv = rgym.ViewpointVectorEnv(4, simulator=sim, split="all", max_steps=2, rgb=True,
+                                   target_stats=True, images=True)  # fmt: skip
+    assert set(venv.single_observation_space.spaces) == {
+        "points",
+        "depth",
+        "mask",
+        "rgb",
+        "target_stats",
+    }
+    obs, _ = venv.reset(seed=1)
+    assert obs["rgb"].shape == (4, h, w, 3) and obs["target_stats"].shape == (4, 7)
+    venv.step(np.zeros(4, dtype=int))
+    _, _, _, trunc, info = venv.step(np.zeros(4, dtype=int))
+    assert trunc.all()
+    assert all(venv.single_observation_space.contains(o) for o in info["final_obs"])
+
+
 def test_grasp_terminates_and_the_step_cap_truncates(sim: EmbodiedSimulator) -> None:
     env = rgym.ViewpointGymEnv(simulator=sim, split="all", max_steps=3)
     env.reset(seed=1)
