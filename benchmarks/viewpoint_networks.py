@@ -129,7 +129,8 @@ def main() -> None:
         for s in args.seeds:
             d = resolve(folder, s)
             best, summary = checkpoint(d)
-            path = args.cache / f"{tag}_{d.name}{sfx}_{args.episodes}_{args.eval_seed}.npz"
+            key = d.name if d.is_dir() else f"{d.parent.name}_{d.name}"  # files: two best.pt differ
+            path = args.cache / f"{tag}_{key}{sfx}_{args.episodes}_{args.eval_seed}.npz"
             t0 = time.perf_counter()
             r: EvalResult = cached_eval(path, lambda b=best: evaluate(b), best.stat().st_mtime)
             runs[label][s] = {"dir": str(d.relative_to(ROOT) if d.is_relative_to(ROOT) else d),
