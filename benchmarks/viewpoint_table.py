@@ -75,6 +75,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += "-ts" if args.target_stats else ""
     out += "-rgb" if args.cnn_inputs == "rgb+mask" else ""
     out += "-greedy" if args.greedy_expert else ""
+    out += f"-t{args.target_rule}" if args.target_rule else ""
     return out + (f"-c{args.crop}" if args.crop else "")
 
 
@@ -124,6 +125,7 @@ def _student_flags(args: argparse.Namespace) -> str:
     options = [
         *_observation_options(args),
         *_teacher_options(args),
+        ("--target-rule", args.target_rule),
         ("--finetune", args.finetune),
     ]
     return "".join(f" {a}" for a in _cli(options))
@@ -156,6 +158,7 @@ def _commands(args: argparse.Namespace, s: int) -> list[tuple[Path, list[str]]]:
     common += _cli(_observation_options(args))
     if args.all_targets:
         common.append("--all-targets")
+    common += _cli([("--target-rule", args.target_rule)])
     student = [*common, "--policy", args.method, "--out", str(run_dir(args, s))]
     if args.steps:
         student += ["--steps", str(args.steps)]
@@ -556,6 +559,11 @@ def main() -> None:
         )  # fmt: skip
         p.add_argument("--protocol", default="paper", choices=("paper", "released"))
         p.add_argument("--all-targets", action="store_true")
+        p.add_argument(
+            "--target-rule", default=None, choices=("least", "released", "random"),
+            help="the students' training target rule, overriding the protocol's (reports "
+            "still score under each protocol's own rule)",
+        )  # fmt: skip
         p.add_argument("--sampling", default="window", choices=("window", "fresh"))
         p.add_argument(
             "--teacher", default=None, choices=("oracle-greedy", "oracle-path"),

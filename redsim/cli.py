@@ -365,6 +365,7 @@ def _cmd_train_viewpoint(args: argparse.Namespace) -> int:
         threads=args.threads,
         protocol=args.protocol,
         achievable_only=not args.all_targets,
+        target_rule=args.target_rule,
         sampling=args.sampling,
         focus_points=args.focus_points,
         teacher=args.teacher,
@@ -812,6 +813,13 @@ def _add_train(sub: Any) -> None:
         "--all-targets",
         action="store_true",
         help="no achievable filter: targets may be objects no view shows with psi > delta",
+    )
+    p.add_argument(
+        "--target-rule",
+        default=None,
+        choices=("least", "released", "random"),
+        help="the episodes' target, overriding the protocol's: the least visible at the "
+        "start view, the 1st or 2nd least visible at random, or any candidate at random",
     )
     p.add_argument(
         "--out", type=Path, required=True, help="run folder (resumes if it has a checkpoint)"

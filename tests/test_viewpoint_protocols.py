@@ -58,6 +58,22 @@ def test_protocols_and_rule_names() -> None:
         EpisodeRules(reward="sparse")
 
 
+def test_a_training_run_may_replace_its_protocols_target_rule() -> None:
+    """``--target-rule``: the protocol's reward and delta stay, only the target changes;
+    a rule that names no training target gets one clear error listing the allowed."""
+    cfg = make_config("pointnet-dagger", data="d", protocol="released", target_rule="least")
+    rules = cfg.episode
+    assert (rules.reward, rules.delta, rules.target_rule) == ("released", 0.85, "least_visible")
+    assert make_config("pointnet-dagger", data="d", protocol="released").episode == (
+        protocol_rules("released")
+    )
+    random = make_config("pointnet-a2c", data="d", target_rule="random", achievable_only=False)
+    assert (random.episode.reward, random.episode.target_rule) == ("paper", "uniform")
+    assert not random.episode.achievable_only
+    with pytest.raises(UnknownNameError, match="valid: least, random, released"):
+        make_config("pointnet-dagger", data="d", target_rule="fixed")
+
+
 def test_the_released_target_rule_takes_the_first_or_second_least_visible() -> None:
     """Among the objects visible at the start view, the released rule picks the least or
     the second least visible at random; the least rule always the least; an invisible

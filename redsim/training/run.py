@@ -181,6 +181,20 @@ _ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
+TRAIN_TARGET_RULES = ("least", "released", "random")
+"""The target rules a training run may override its protocol's with (``fixed`` names one
+instance, which differs from scene to scene)."""
+
+
+def _episode_rules(protocol: str, achievable_only: bool, target_rule: str | None) -> EpisodeRules:
+    """A protocol's rules, with its target rule replaced where ``target_rule`` is given."""
+    if target_rule is None:
+        return protocol_rules(protocol, achievable_only=achievable_only)
+    if target_rule not in TRAIN_TARGET_RULES:
+        raise UnknownNameError("target rule", target_rule, TRAIN_TARGET_RULES)
+    return protocol_rules(protocol, achievable_only=achievable_only, target_rule=target_rule)
+
+
 def make_config(
     method: str,
     *,
@@ -205,6 +219,7 @@ def make_config(
     threads: int = 0,
     protocol: str = "paper",
     achievable_only: bool = True,
+    target_rule: str | None = None,
     sampling: str = "window",
     focus_points: int = 0,
     teacher: str | None = None,
@@ -218,8 +233,8 @@ def make_config(
     """A :class:`TrainConfig` from the CLI's options (``None``: the method's default).
 
     ``protocol`` (``paper`` or ``released``) and ``achievable_only`` set the episode
-    rules (:func:`redsim.episode.rules.protocol_rules`); ``delta`` overrides the
-    protocol's."""
+    rules (:func:`redsim.episode.rules.protocol_rules`); ``delta`` and ``target_rule``
+    (``least``, ``released`` or ``random``) override the protocol's."""
     _, algo = method_kind(method)
     base = TrainConfig(
         method=method,
@@ -231,7 +246,7 @@ def make_config(
         target_stats=target_stats,
         cnn_inputs=cnn_inputs,
         threads=threads,
-        episode=protocol_rules(protocol, achievable_only=achievable_only),
+        episode=_episode_rules(protocol, achievable_only, target_rule),
         sampling=sampling,
         focus_points=focus_points,
         init=init,
