@@ -79,33 +79,27 @@ def points_space(num_points: int) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
-_Inputs = tuple[bool, bool, bool]
-"""Which observations beside the points: (images, rgb, target_stats)."""
+_Inputs = dict[str, bool]
+"""Which observations beside the points (``images``, ``rgb``, ``target_stats``): the
+switches of :meth:`EmbodiedSimulator.observe_batch`, passed to it as they are."""
 
 
 def _inputs(cfg: ViewpointTaskConfig) -> _Inputs:
-    return (cfg.images, cfg.rgb, cfg.target_stats)
-
-
-def _observe_kwargs(inputs: _Inputs) -> dict[str, bool]:
-    """The switches of :meth:`EmbodiedSimulator.observe_batch` for these inputs."""
-    images, rgb, stats = inputs
-    return {"images": images, "rgb": rgb, "target_stats": stats}
+    return {"images": cfg.images, "rgb": cfg.rgb, "target_stats": cfg.target_stats}
 
 
 def _viewpoint_space(sim: EmbodiedSimulator, inputs: _Inputs) -> spaces.Space[Any]:
     points = points_space(sim.obs_config.num_points)
-    images, rgb, stats = inputs
-    if not any(inputs):
+    if not any(inputs.values()):
         return points
     h, w = sim.grid_hw
     boxes: dict[str, spaces.Space[Any]] = {"points": points}
-    if images:
+    if inputs["images"]:
         boxes["depth"] = spaces.Box(0.0, MAX_DEPTH_M, (h, w), np.float32)
         boxes["mask"] = spaces.Box(0.0, 1.0, (h, w), np.float32)
-    if rgb:
+    if inputs["rgb"]:
         boxes["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
-    if stats:
+    if inputs["target_stats"]:
         from redsim.policies.networks import NUM_TARGET_STATS
 
         # all >= 0; the outline's compactness (edges / sqrt(area) / 8) is the largest, at
@@ -121,16 +115,15 @@ def _viewpoint_obs(
     """The Gymnasium observation of ``batch[index]``: the points, or a dict that adds the
     grid depth and the target mask as float32 (``images``), the grid colour image
     (``rgb``) and the target statistics (``target_stats``)."""
-    images, rgb, stats = inputs
-    if not any(inputs):
+    if not any(inputs.values()):
         return batch["points"][index]
     out = {"points": batch["points"][index]}
-    if images:
+    if inputs["images"]:
         out["depth"] = batch["depth"][index]
         out["mask"] = batch["target_mask"][index].astype(np.float32)
-    if rgb:
+    if inputs["rgb"]:
         out["rgb"] = batch["rgb"][index]
-    if stats:
+    if inputs["target_stats"]:
         out["target_stats"] = batch["target_stats"][index]
     return out
 
@@ -305,9 +298,7 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         if not done[0]:
             return self._obs(obs), float(r[0]), False, False, out
         self._done = True
-        last = e.sim.observe_batch(
-            scene, info["view"], target, self._final_rng, **_observe_kwargs(self._inputs)
-        )
+        last = e.sim.observe_batch(scene, info["view"], target, self._final_rng, **self._inputs)
         truncated = bool(info["truncated"][0])
         return self._obs(last), float(r[0]), not truncated, truncated, out
 
@@ -405,7 +396,7 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
                 info["view"][idx],
                 target[idx],
                 self._final_rng,
-                **_observe_kwargs(self._inputs),
+                **self._inputs,
             )
             final_obs = np.empty(self.num_envs, dtype=object)
             final_info = np.empty(self.num_envs, dtype=object)
