@@ -182,9 +182,11 @@ def main() -> None:
                 cells.append(f"s{s}: {p:.2g} ({a_only} / {b_only})")
                 d.append(float(a.mean() - b.mean()))
             dm, dh = _t_interval(d)
-            paired, diffs = "; ".join(cells), f"{dm:+.3f} +- {dh:.3f}"
+            diffs = f"{dm:+.3f}" if len(d) == 1 else f"{dm:+.3f} +- {dh:.3f}"
+            paired = "; ".join(cells)
         per_seed = f"{rates[0]:.3f} (one policy)" if one else " / ".join(f"{r:.3f}" for r in rates)
-        interval = f"**{mean:.3f}**" if one else f"**{mean:.3f}** +- {half:.3f}"
+        single = one or len(rates) == 1  # no interval from one value
+        interval = f"**{mean:.3f}**" if single else f"**{mean:.3f}** +- {half:.3f}"
         lines.append(
             f"| `{label}` | {per_seed} | {interval} | {steps:.2f} | {wall} | {paired} | {diffs} |"
         )
