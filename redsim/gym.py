@@ -149,21 +149,24 @@ def _simulator(
 
 def _task_config(
     task: ViewpointTaskConfig | None,
+    *,
     split: str,
     delta: float | None,
     max_steps: int | None,
     images: bool,
+    rgb: bool,
+    target_stats: bool,
     action_encoding: str,
-    protocol: str = "paper",
-    achievable_only: bool = True,
-    rgb: bool = False,
-    target_stats: bool = False,
+    protocol: str,
+    achievable_only: bool,
+    target_rule: str | None,
 ) -> ViewpointTaskConfig:
+    """``task`` itself, or the task of the envs' keyword arguments."""
     if task is not None:
         return task
     import dataclasses
 
-    rules = protocol_rules(protocol, achievable_only=achievable_only)
+    rules = protocol_rules(protocol, achievable_only=achievable_only, target_rule=target_rule)
     if delta is not None:
         rules = dataclasses.replace(rules, delta=float(delta))
     if max_steps is not None:
@@ -199,13 +202,15 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         ``released`` (the released code's reward with its cap penalty, delta 0.85, the
         1st or 2nd least visible target); see :mod:`redsim.episode.rules`.
       achievable_only: draw targets only among objects some view shows with psi > delta.
+      target_rule: replace the protocol's target rule (``least``, ``released`` or
+        ``random``), keeping its reward and delta.
       delta, max_steps: override the protocol's delta and the step cap (20).
       images: also observe the stride-grid depth and target mask.
       rgb: also observe the stride-grid colour image (the released CNN's input).
       target_stats: also observe the target mask's outline statistics (the shipped
         PointNet policies read them).
       action_encoding: ``redsim`` (L R U D grasp) or ``released`` (grasp U D L R).
-      task: a full :class:`ViewpointTaskConfig` instead of the nine above.
+      task: a full :class:`ViewpointTaskConfig` instead of the eleven above.
       noise: observation noise of the simulator.
       detector: whose target flags the points carry: ``oracle`` (ground truth) or a
         learned segmenter (``learned``, ``deeplab-*``), run once per view of the dataset.
@@ -229,6 +234,7 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         action_encoding: str = "redsim",
         protocol: str = "paper",
         achievable_only: bool = True,
+        target_rule: str | None = None,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
         detector: str = "oracle",
@@ -237,15 +243,16 @@ class ViewpointGymEnv(gym.Env[Any, np.int64]):
         sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
             task,
-            split,
-            delta,
-            max_steps,
-            images,
-            action_encoding,
-            protocol,
-            achievable_only,
-            rgb,
-            target_stats,
+            split=split,
+            delta=delta,
+            max_steps=max_steps,
+            images=images,
+            rgb=rgb,
+            target_stats=target_stats,
+            action_encoding=action_encoding,
+            protocol=protocol,
+            achievable_only=achievable_only,
+            target_rule=target_rule,
         )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=1, seed=seed)
         self._inputs = _inputs(cfg)
@@ -330,6 +337,7 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         action_encoding: str = "redsim",
         protocol: str = "paper",
         achievable_only: bool = True,
+        target_rule: str | None = None,
         task: ViewpointTaskConfig | None = None,
         noise: NoiseConfig | None = None,
         detector: str = "oracle",
@@ -338,15 +346,16 @@ class ViewpointVectorEnv(VectorEnv[Any, Any, Any]):
         sim = _simulator(data, simulator, num_points, noise, detector)
         cfg = _task_config(
             task,
-            split,
-            delta,
-            max_steps,
-            images,
-            action_encoding,
-            protocol,
-            achievable_only,
-            rgb,
-            target_stats,
+            split=split,
+            delta=delta,
+            max_steps=max_steps,
+            images=images,
+            rgb=rgb,
+            target_stats=target_stats,
+            action_encoding=action_encoding,
+            protocol=protocol,
+            achievable_only=achievable_only,
+            target_rule=target_rule,
         )
         self._env = BatchedViewpointEnv(sim, cfg, batch_size=num_envs, seed=seed)
         self._inputs = _inputs(cfg)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -13,9 +14,10 @@ gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import redsim.gym as rgym  # noqa: E402
-from redsim.envs import BatchedViewpointEnv  # noqa: E402
+from redsim.envs import BatchedViewpointEnv, ViewpointTaskConfig  # noqa: E402
 from redsim.envs.simulator import EmbodiedSimulator  # noqa: E402
-from redsim.errors import InvalidValueError  # noqa: E402
+from redsim.episode.rules import EpisodeRules, protocol_rules  # noqa: E402
+from redsim.errors import InvalidValueError, UnknownNameError  # noqa: E402
 from redsim.observation import ObservationConfig  # noqa: E402
 
 
@@ -118,8 +120,9 @@ def test_the_vector_env_is_the_batched_env_with_same_step_autoreset(
         simulator=sim, split="all", max_steps=4,
     )  # fmt: skip
     assert venv.observation_space.shape == (8, 256, 4)
+    rules = dataclasses.replace(protocol_rules("paper"), max_steps=4)
     ref = BatchedViewpointEnv(
-        sim, rgym._task_config(None, "all", None, 4, False, "redsim"), batch_size=8, seed=3
+        sim, ViewpointTaskConfig(split="all", episode=rules), batch_size=8, seed=3
     )
     obs, _ = venv.reset(seed=3)
     assert np.array_equal(obs, ref.reset()["points"])
@@ -143,6 +146,26 @@ def test_the_vector_env_is_the_batched_env_with_same_step_autoreset(
     assert finished > 0
     with pytest.raises(InvalidValueError, match="shape"):
         venv.step(np.zeros(3, dtype=int))
+
+
+def test_the_envs_may_replace_the_protocols_target_rule(sim: EmbodiedSimulator) -> None:
+    """``target_rule`` keeps the protocol's reward and delta and draws the targets of that
+    rule; a rule that draws no target in every scene gets one clear error."""
+    venv = rgym.ViewpointVectorEnv(16, simulator=sim, split="all", protocol="released",
+                                   target_rule="least", seed=5)  # fmt: skip
+    least = EpisodeRules(reward="released", delta=0.85, target_rule="least_visible")
+    assert venv._env.config.episode == least
+    venv.reset(seed=5)
+    ref = BatchedViewpointEnv(sim, ViewpointTaskConfig(split="all", episode=least), 16, seed=5)
+    ref.reset()
+    assert np.array_equal(venv._env.target, ref.target)
+    released = rgym.ViewpointVectorEnv(16, simulator=sim, split="all", protocol="released")
+    released.reset(seed=5)  # the released rule takes the 2nd least visible too
+    assert not np.array_equal(released._env.target, venv._env.target)
+    env = rgym.ViewpointGymEnv(simulator=sim, split="all", target_rule="random")
+    assert env._env.config.episode == protocol_rules("paper", target_rule="uniform")
+    with pytest.raises(UnknownNameError, match="valid: least, random, released"):
+        rgym.ViewpointGymEnv(simulator=sim, target_rule="fixed")
 
 
 def test_registration_is_idempotent() -> None:

@@ -173,10 +173,30 @@ PROTOCOLS: dict[str, dict[str, object]] = {
 """The named protocols (module docstring); each is a set of :class:`EpisodeRules` fields."""
 
 
-def protocol_rules(name: str, *, achievable_only: bool = True, **overrides: object) -> EpisodeRules:
-    """The :class:`EpisodeRules` of a named protocol (``paper`` or ``released``)."""
+DRAWN_TARGET_RULES = ("least", "released", "random")
+"""The target rules that draw a target in any scene (``fixed`` names one instance id,
+which differs from scene to scene): those a protocol's target rule may be replaced by."""
+
+
+def protocol_rules(
+    name: str,
+    *,
+    achievable_only: bool = True,
+    target_rule: str | None = None,
+    **overrides: object,
+) -> EpisodeRules:
+    """The :class:`EpisodeRules` of a named protocol (``paper`` or ``released``).
+
+    ``target_rule`` (one of :data:`DRAWN_TARGET_RULES`, or its full name) replaces the
+    protocol's and keeps its reward and delta, to tell the target rule's effect apart;
+    other ``overrides`` are :class:`EpisodeRules` fields."""
     if name not in PROTOCOLS:
         raise UnknownNameError("protocol", name, tuple(PROTOCOLS))
+    if target_rule is not None:
+        full = TARGET_RULE_ALIASES.get(target_rule, target_rule)
+        if full not in {TARGET_RULE_ALIASES.get(r, r) for r in DRAWN_TARGET_RULES}:
+            raise UnknownNameError("target rule", target_rule, DRAWN_TARGET_RULES)
+        overrides["target_rule"] = full
     fields = {**PROTOCOLS[name], "achievable_only": achievable_only, **overrides}
     return EpisodeRules(**fields)  # type: ignore[arg-type]
 

@@ -181,20 +181,6 @@ _ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-TRAIN_TARGET_RULES = ("least", "released", "random")
-"""The target rules a training run may override its protocol's with (``fixed`` names one
-instance, which differs from scene to scene)."""
-
-
-def _episode_rules(protocol: str, achievable_only: bool, target_rule: str | None) -> EpisodeRules:
-    """A protocol's rules, with its target rule replaced where ``target_rule`` is given."""
-    if target_rule is None:
-        return protocol_rules(protocol, achievable_only=achievable_only)
-    if target_rule not in TRAIN_TARGET_RULES:
-        raise UnknownNameError("target rule", target_rule, TRAIN_TARGET_RULES)
-    return protocol_rules(protocol, achievable_only=achievable_only, target_rule=target_rule)
-
-
 def make_config(
     method: str,
     *,
@@ -246,7 +232,7 @@ def make_config(
         target_stats=target_stats,
         cnn_inputs=cnn_inputs,
         threads=threads,
-        episode=_episode_rules(protocol, achievable_only, target_rule),
+        episode=protocol_rules(protocol, achievable_only=achievable_only, target_rule=target_rule),
         sampling=sampling,
         focus_points=focus_points,
         init=init,
