@@ -74,6 +74,7 @@ def _variant(args: argparse.Namespace) -> str:
     out += f"-l{args.lstm}" if args.lstm else ""
     out += "-ts" if args.target_stats else ""
     out += "-rgb" if args.cnn_inputs == "rgb+mask" else ""
+    out += f"-z{args.size}" if args.size != "default" else ""
     out += "-greedy" if args.greedy_expert else ""
     out += f"-t{args.target_rule}" if args.target_rule else ""
     return out + (f"-c{args.crop}" if args.crop else "")
@@ -92,6 +93,7 @@ def _observation_options(args: argparse.Namespace) -> list[tuple[str, Any]]:
         ("--target-stats", args.target_stats),
         ("--cnn-inputs", args.cnn_inputs),
         ("--lstm", args.lstm),
+        ("--size", None if args.size == "default" else args.size),
     ]
 
 
@@ -572,6 +574,10 @@ def main() -> None:
         p.add_argument("--num-points", type=int, default=None, help="student points per view")
         p.add_argument("--labels", default=None, choices=("one", "set"), help="DAgger labels")
         p.add_argument("--lstm", type=int, default=0, help="the student's LSTM units (0: none)")
+        p.add_argument(
+            "--size", default="default", choices=("default", "paper", "released"),
+            help="the student's network size (run-name suffix -z<size> unless default)",
+        )  # fmt: skip
         p.add_argument("--beta-steps", type=int, default=None, help="DAgger beta schedule")
         p.add_argument("--crop", type=int, default=0, help="the student's target crop (0: none)")
         p.add_argument(
