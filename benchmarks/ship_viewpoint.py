@@ -176,7 +176,7 @@ def main() -> None:
 
 Limits: trained and evaluated on generated data only (no sensor noise, oracle target
 masks); the baselines and the seed comparison are in benchmarks/RESULTS.md
-(section `{args.section}`) and docs/viewpoint.md.
+(section `{args.section}`) and docs/viewpoint.md (the experiments: docs/viewpoint_results.md).
 """
     card_path = dst.parent / (
         "MODEL_CARD.md" if name == "pointnet-a2c" else f"MODEL_CARD_{name.replace('-', '_')}.md"
