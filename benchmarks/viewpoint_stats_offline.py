@@ -7,7 +7,7 @@ achievable (some view shows it with psi > 0.9), the simulator's table of
 :func:`redsim.policies.networks.target_statistics`; a small MLP (7-64-64-1) learns
 psi > 0.9 from them (or from a subset of the columns), and is scored on the validation
 scenes: accuracy, the share of views with psi in (0.7, 0.9] it calls good, and its
-recall on the good views. Prints a table (docs/viewpoint.md quotes it).
+recall on the good views. Prints a table (docs/viewpoint_results.md quotes it).
 """
 
 from __future__ import annotations
